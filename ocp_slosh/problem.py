@@ -11,7 +11,7 @@ import numpy as np
 from .discretization import Grid
 from .liquid import Container
 from .robot import Robot
-from .validation import as_vector, positive
+from .validation import as_vector, positive, short_repr
 
 #: options every solver reads, with their defaults
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -20,6 +20,7 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "acceleration_bounds": True,  # constraint family 3 on/off
     "regularization": 0.002,  # weight of mean ||u||^2 [1/(rad/s)^2] in the shared objective
     "free_yaw": False,  # leave the rotation about the container axis free
+    "max_start_tilt_deg": 1.0,  # largest angle of the container axis at q0 from upright [deg]
 }
 
 
@@ -33,7 +34,8 @@ class Problem:
         displacement: goal minus start of the container origin [m], world frame.
         t_f: motion duration [s]; dt: control interval [s], must divide t_f.
         container: liquid container (for slosh metrics).
-        options: see ``DEFAULT_OPTIONS``; unknown keys are an error.
+        options: see ``DEFAULT_OPTIONS``; unknown keys are an error. A start whose container
+            axis is more than ``max_start_tilt_deg`` (default 1 deg) from upright is an error.
         name, description: labels.
     """
 
@@ -67,6 +69,11 @@ class Problem:
             )
         if not isinstance(self.container, Container):
             raise ValueError("container must be an ocp_slosh.liquid.Container")
+        if not isinstance(self.options, dict) or not all(isinstance(k, str) for k in self.options):
+            raise ValueError(
+                f"options must be a table (dict) of option names to values, got "
+                f"{short_repr(self.options)}; keys among {sorted(DEFAULT_OPTIONS)}"
+            )
         unknown = sorted(set(self.options) - set(DEFAULT_OPTIONS))
         if unknown:
             raise ValueError(
@@ -75,9 +82,28 @@ class Problem:
         self.options = {**DEFAULT_OPTIONS, **self.options}
         for key in ("tilt_tolerance_deg", "yaw_tolerance_deg", "regularization"):
             self.options[key] = positive(self.options[key], f"options.{key}", allow_zero=True)
+        self.options["max_start_tilt_deg"] = positive(
+            self.options["max_start_tilt_deg"], "options.max_start_tilt_deg"
+        )
         for key in ("acceleration_bounds", "free_yaw"):
-            if not isinstance(self.options[key], bool):
+            if not isinstance(self.options[key], (bool, np.bool_)):
                 raise ValueError(f"options.{key} must be true or false, got {self.options[key]!r}")
+            self.options[key] = bool(self.options[key])
+        tilt = self.start_tilt_deg
+        if tilt > self.options["max_start_tilt_deg"]:
+            raise ValueError(
+                f"the container axis at q0 is tilted {tilt:.2f} deg from upright (world +z; "
+                f"container axis {np.round(self.R0[:, 2], 4).tolist()}): the glass must start "
+                f"upright, within options.max_start_tilt_deg = "
+                f"{self.options['max_start_tilt_deg']:g} deg; choose an upright q0 or raise "
+                "max_start_tilt_deg to allow this start"
+            )
+
+    @property
+    def start_tilt_deg(self) -> float:
+        """Angle [deg] between the container axis at q0 and the world's upward z-axis."""
+        axis = self.R0[:, 2]
+        return float(np.degrees(np.arctan2(np.hypot(axis[0], axis[1]), axis[2])))
 
     @cached_property
     def grid(self) -> Grid:
@@ -108,17 +134,3 @@ class Problem:
     @property
     def m_max(self) -> float:
         return self.robot.max_manipulability()
-
-    def with_options(self, **options: Any) -> Problem:
-        """A copy with some options changed."""
-        return Problem(
-            self.robot,
-            self.q0,
-            self.displacement,
-            self.t_f,
-            self.dt,
-            self.container,
-            {**self.options, **options},
-            self.name,
-            self.description,
-        )

@@ -1,16 +1,45 @@
-"""Input checks that turn bad values into ValueErrors naming the value and what was expected."""
+"""Input checks that turn bad values into ValueErrors naming the value and what was expected.
+
+Booleans are not numbers here (Python's ``True == 1`` would let ``t_f = true`` pass as one
+second), nor are strings (``float("100")`` would let a typo of type pass silently).
+"""
 
 from __future__ import annotations
+
+import numbers
 
 import numpy as np
 
 
+def short_repr(value: object, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _has_non_number(value: object) -> bool:
+    """True when a (nested) list/tuple holds something that is not a real number (a bool, a
+    string, a table, None, ...)."""
+    if isinstance(value, (list, tuple)):
+        return any(_has_non_number(v) for v in value)
+    return isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real)
+
+
 def as_vector(value: object, length: int, name: str) -> np.ndarray:
     """``value`` as a finite float vector of ``length``; ValueError otherwise."""
-    try:
-        arr = np.asarray(value, dtype=float)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a vector of {length} numbers, got {value!r}") from err
+    expected = f"{name} must be a vector of {length} finite numbers"
+    if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
+        arr = value.astype(float, copy=True)
+    else:
+        items = value.tolist() if isinstance(value, np.ndarray) else value
+        if isinstance(items, (list, tuple)):
+            if _has_non_number(items):
+                raise ValueError(f"{expected}, got {short_repr(value)}")
+        elif not hasattr(items, "__array__"):  # a scalar, string, table, None, ...
+            raise ValueError(f"{expected}, got {short_repr(value)}")
+        try:
+            arr = np.array(items, dtype=float)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{expected}, got {short_repr(value)}") from err
     if arr.ndim == 2 and 1 in arr.shape:
         arr = arr.reshape(-1)
     if arr.shape != (length,):
@@ -20,13 +49,20 @@ def as_vector(value: object, length: int, name: str) -> np.ndarray:
     return arr
 
 
+def is_number(value: object) -> bool:
+    """True for a real number (int, float, numpy scalar, 0-d numeric array), False for bools,
+    strings and everything else."""
+    if isinstance(value, np.ndarray):
+        return value.ndim == 0 and value.dtype.kind in "iuf"
+    return isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
+
+
 def positive(value: object, name: str, allow_zero: bool = False) -> float:
     """``value`` as a finite float > 0 (or >= 0); ValueError otherwise."""
-    try:
-        v = float(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a number, got {value!r}") from err
+    bound = ">= 0" if allow_zero else "> 0"
+    if not is_number(value):
+        raise ValueError(f"{name} must be a finite number {bound}, got {short_repr(value)}")
+    v = float(value)  # type: ignore[arg-type]
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
-        bound = ">= 0" if allow_zero else "> 0"
-        raise ValueError(f"{name} must be a finite number {bound}, got {value!r}")
+        raise ValueError(f"{name} must be a finite number {bound}, got {short_repr(value)}")
     return v

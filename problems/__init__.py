@@ -37,6 +37,7 @@ import numpy as np
 from ocp_slosh.liquid import Container
 from ocp_slosh.problem import Problem
 from ocp_slosh.robot import Robot
+from ocp_slosh.validation import as_vector, positive, short_repr
 
 try:  # Python >= 3.11
     import tomllib
@@ -86,58 +87,95 @@ def _check_keys(table: dict[str, Any], section: str, source: str) -> None:
         )
 
 
+def _table(data: dict[str, Any], section: str, source: str) -> dict[str, Any]:
+    value = data.get(section, {})
+    if not isinstance(value, dict):
+        raise ValueError(
+            f"{source}: [{section}] must be a table (a [{section}] section or "
+            f"{section} = {{ key = value }}), got {short_repr(value)}"
+        )
+    return value
+
+
+def _string(table: dict[str, Any], key: str, where: str, default: str) -> str:
+    value = table.get(key, default)
+    if not isinstance(value, str):
+        raise ValueError(f'{where}{key} must be a string ("..."), got {short_repr(value)}')
+    return value
+
+
 def from_toml(text: str, base: Path | None = None, source: str = "<toml>") -> Problem:
-    """Parse a problem from TOML text (see the module docstring for the format)."""
+    """Parse a problem from TOML text (see the module docstring for the format).
+
+    Every bad value is a ValueError that starts with ``source`` and names the field and the
+    expected form.
+    """
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
-        raise ValueError(f"{source}: malformed TOML: {err}") from err
+        raise ValueError(f"{source}: malformed TOML: {_one_line(err)}") from err
     _check_keys(data, "", source)
+    tables = {s: _table(data, s, source) for s in ("robot", "motion", "container", "options")}
     for section in ("robot", "motion", "container"):
-        if not isinstance(data.get(section, {}), dict):
-            raise ValueError(f"{source}: [{section}] must be a table")
-        _check_keys(data.get(section, {}), section, source)
+        _check_keys(tables[section], section, source)
     if "motion" not in data:
         raise ValueError(f"{source}: missing [motion] table")
-    robot = _robot(data.get("robot", {}), base, source)
-    motion = data["motion"]
-    if ("q0" in motion) == ("q0_deg" in motion):
-        raise ValueError(f"{source}: [motion] needs exactly one of q0 (rad) or q0_deg (deg)")
-    if "q0_deg" in motion:
-        q0 = np.radians(np.asarray(motion["q0_deg"], dtype=float))
-    else:
-        q0 = np.asarray(motion["q0"], dtype=float)
-    if "displacement" not in motion:
-        raise ValueError(f"{source}: [motion] needs displacement = [dx, dy, dz] (m)")
     try:
-        container = Container(**data.get("container", {}))
-    except TypeError as err:
-        raise ValueError(f"{source}: bad [container]: {err}") from err
+        return _problem(data, tables, base, source)
+    except ValueError as err:
+        raise ValueError(f"{source}: {_one_line(err)}") from None
+
+
+def _problem(
+    data: dict[str, Any], tables: dict[str, dict[str, Any]], base: Path | None, source: str
+) -> Problem:
+    name = _string(data, "name", "", source)
+    description = _string(data, "description", "", "")
+    _string(data, "notes", "", "")
+    robot = _robot(tables["robot"], base)
+    motion = tables["motion"]
+    if ("q0" in motion) == ("q0_deg" in motion):
+        raise ValueError("[motion] needs exactly one of q0 (rad) or q0_deg (deg)")
+    if "displacement" not in motion:
+        raise ValueError("[motion] needs displacement = [dx, dy, dz] (m)")
+    if "q0_deg" in motion:
+        q0 = np.radians(as_vector(motion["q0_deg"], robot.nq, "[motion] q0_deg"))
+    else:
+        q0 = as_vector(motion["q0"], robot.nq, "[motion] q0")
     return Problem(
         robot=robot,
         q0=q0,
-        displacement=motion["displacement"],
-        t_f=motion.get("t_f", 2.0),
-        dt=motion.get("dt", 0.01),
-        container=container,
-        options=dict(data.get("options", {})),
-        name=str(data.get("name", source)),
-        description=str(data.get("description", "")),
+        displacement=as_vector(motion["displacement"], 3, "[motion] displacement"),
+        t_f=positive(motion.get("t_f", 2.0), "[motion] t_f"),
+        dt=positive(motion.get("dt", 0.01), "[motion] dt"),
+        container=Container(**tables["container"]),
+        options=dict(tables["options"]),
+        name=name,
+        description=description,
     )
 
 
-def _robot(table: dict[str, Any], base: Path | None, source: str) -> Robot:
-    offset = table.get("container_offset", 0.10)
+def _one_line(text: object) -> str:
+    return " ".join(str(text).split())
+
+
+def _robot(table: dict[str, Any], base: Path | None) -> Robot:
+    where = "[robot] "
+    offset = positive(table.get("container_offset", 0.10), f"{where}container_offset", True)
     if "urdf" in table:
         if "flange" not in table:
-            raise ValueError(f'{source}: [robot] with urdf needs flange = "frame name"')
-        path = Path(table["urdf"])
+            raise ValueError(f'{where}with urdf needs flange = "frame name"')
+        path = Path(_string(table, "urdf", where, ""))
+        flange = _string(table, "flange", where, "")
         if base is not None and not path.is_absolute():
             path = base / path
-        return Robot.from_urdf(path, table["flange"], container_offset=offset)
-    model = table.get("model", "iiwa7")
+        return Robot.from_urdf(path, flange, container_offset=offset)
+    model = _string(table, "model", where, "iiwa7")
+    flange = table.get("flange")
+    if flange is not None:
+        flange = _string(table, "flange", where, "")
     if model == "iiwa7":
+        if flange is not None:
+            raise ValueError(f"{where}flange is only for urdf or example-robot-data arms")
         return Robot.iiwa7(container_offset=offset)
-    return Robot.from_example_robot_data(
-        model, flange_frame=table.get("flange"), container_offset=offset
-    )
+    return Robot.from_example_robot_data(model, flange_frame=flange, container_offset=offset)
