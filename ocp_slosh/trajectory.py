@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -10,6 +11,24 @@ from typing import Any
 import numpy as np
 
 from .jsonutil import to_json_data
+from .validation import positive, short_repr
+
+#: the arrays of a trajectory file, besides ``info`` (JSON text)
+ARRAYS = ("t", "q", "u", "x", "R")
+
+
+def _float_array(value: object, name: str) -> np.ndarray:
+    """``value`` as a float array; ValueError naming ``Trajectory.<name>`` otherwise."""
+    try:
+        arr = np.asarray(value)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"Trajectory.{name} must be an array of numbers: {err}") from None
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(
+            f"Trajectory.{name} must be an array of numbers, got dtype {arr.dtype} "
+            f"({short_repr(value)})"
+        )
+    return arr.astype(float)
 
 
 @dataclass
@@ -33,20 +52,47 @@ class Trajectory:
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        n = len(self.t)
-        for name, arr, shape in (
-            ("q", self.q, (n, None)),
-            ("u", self.u, (n - 1, None)),
-            ("x", self.x, (n, 3)),
-            ("R", self.R, (n, 3, 3)),
+        t = _float_array(self.t, "t")
+        if t.ndim != 1:
+            raise ValueError(f"Trajectory.t must have shape (n,), got {t.shape}")
+        if len(t) < 2:
+            raise ValueError(
+                f"Trajectory.t must hold at least 2 samples (t_0 and t_1 define dt), got {len(t)}"
+            )
+        if not np.all(np.isfinite(t)):
+            raise ValueError(
+                f"Trajectory.t must be finite, got non-finite values {t[~np.isfinite(t)]}"
+            )
+        steps = np.diff(t)
+        if np.any(steps <= 0):
+            k = int(np.flatnonzero(steps <= 0)[0])
+            raise ValueError(
+                f"Trajectory.t must be strictly increasing, got t[{k}] = {t[k]!r} and "
+                f"t[{k + 1}] = {t[k + 1]!r}"
+            )
+        self.t = t
+        n = len(t)
+        for name, shape in (
+            ("q", (n, None)),
+            ("u", (n - 1, None)),
+            ("x", (n, 3)),
+            ("R", (n, 3, 3)),
         ):
-            arr = np.asarray(arr, dtype=float)
+            arr = _float_array(getattr(self, name), name)
             if arr.ndim != len(shape) or any(
                 s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)
             ):
                 raise ValueError(f"Trajectory.{name} must have shape {shape}, got {arr.shape}")
             setattr(self, name, arr)
-        self.t = np.asarray(self.t, dtype=float)
+        if self.u.shape[1] != self.q.shape[1]:
+            raise ValueError(
+                f"Trajectory.u must have as many columns as q ({self.q.shape[1]}), "
+                f"got {self.u.shape[1]}"
+            )
+        if self.info is None:
+            self.info = {}
+        if not isinstance(self.info, dict):
+            raise ValueError(f"Trajectory.info must be a dict, got {short_repr(self.info)}")
 
     @property
     def dt(self) -> float:
@@ -69,10 +115,46 @@ class Trajectory:
         u = np.diff(q, axis=0) / (t[1] - t[0])
         return cls(np.asarray(t, dtype=float), q, u, x, R, dict(info or {}))
 
+    def check_matches(self, problem: Any) -> None:
+        """ValueError naming the mismatch when this is not a trajectory of ``problem``: its
+        joint count (q's width vs the robot's nq), its sample count (len(t) vs N + 1), its time
+        grid (t_k vs k dt) or its start (q[0] vs q0, beyond 1e-6 rad)."""
+        from .problem import Problem
+
+        if not isinstance(problem, Problem):
+            raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
+        label = f"problem {problem.name!r}"
+        nq = problem.robot.nq
+        if self.q.shape[1] != nq:
+            raise ValueError(
+                f"trajectory q has {self.q.shape[1]} columns, but the robot "
+                f"{problem.robot.name!r} of {label} has nq = {nq} joints"
+            )
+        if len(self.t) != problem.N + 1:
+            raise ValueError(
+                f"trajectory has {len(self.t)} samples (len(t)), but {label} has "
+                f"N+1 = {problem.N + 1} (t_f = {problem.t_f:g} s, dt = {problem.dt:g} s)"
+            )
+        grid = problem.dt * np.arange(problem.N + 1)
+        off = float(np.max(np.abs(self.t - grid)))
+        if off > 1e-6:
+            raise ValueError(
+                f"trajectory time grid (t_0 = {self.t[0]:g} s, step {self.dt:g} s) is not the "
+                f"grid t_k = k dt of {label} (dt = {problem.dt:g} s): max |t_k - k dt| = "
+                f"{off:.3g} s"
+            )
+        dq = np.abs(self.q[0] - problem.q0)
+        if float(dq.max()) > 1e-6:
+            i = int(np.argmax(dq))
+            raise ValueError(
+                f"trajectory of another problem: its start q[0] differs from the q0 of {label} "
+                f"by {dq[i]:.3g} rad on joint {i + 1} (tolerance 1e-6 rad)"
+            )
+
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:
-        """Write a .npz (arrays and info as JSON)."""
-        path = Path(path)
+        """Write a .npz (arrays and info as JSON); ``.npz`` is appended to other names."""
+        path = _writable(path)
         np.savez(
             path,
             t=self.t,
@@ -86,26 +168,36 @@ class Trajectory:
 
     @classmethod
     def load(cls, path: str | Path) -> Trajectory:
-        """Read a file written by :meth:`save`."""
+        """Read a file written by :meth:`save`; ValueError for a missing, truncated or corrupt
+        file, or one that lacks an array or the info."""
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"trajectory file not found: {str(path)!r}")
-        with np.load(path, allow_pickle=False) as data:
-            info = json.loads(str(data["info"]))
-            return cls(data["t"], data["q"], data["u"], data["x"], data["R"], info)
+        arrays, text = _read_npz(path)
+        try:
+            info = json.loads(text)
+        except ValueError as err:
+            raise ValueError(f"{str(path)!r}: info is not JSON text ({err})") from None
+        if not isinstance(info, dict):
+            raise ValueError(f"{str(path)!r}: info must be a JSON object, got {short_repr(info)}")
+        try:
+            return cls(*(arrays[k] for k in ARRAYS), info)
+        except ValueError as err:
+            raise ValueError(f"{str(path)!r}: {err}") from None
 
     def resample(self, rate: float) -> dict[str, np.ndarray]:
         """Joint positions, velocities and container poses at ``rate`` [Hz].
 
         Joint positions are piecewise linear (exact for the held-velocity model), velocities
-        piecewise constant; container positions linear, axes normalized-linear.
+        piecewise constant; container positions linear, rotations interpolated element-wise
+        and projected on the nearest rotation.
         """
-        if not np.isfinite(rate) or rate <= 0:
-            raise ValueError(f"rate must be a positive number of Hz, got {rate!r}")
-        t = np.arange(0.0, self.t[-1] + 0.5 / rate, 1.0 / rate)
-        t = t[t <= self.t[-1] + 1e-12]
+        rate = _rate(rate)
+        t0, t1 = float(self.t[0]), float(self.t[-1])
+        t = t0 + np.arange(0.0, t1 - t0 + 0.5 / rate, 1.0 / rate)
+        t = t[t <= t1 + 1e-12]
         k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
-        s = ((t - self.t[k]) / self.dt)[:, None]
+        s = ((t - self.t[k]) / (self.t[k + 1] - self.t[k]))[:, None]
         q = self.q[k] + s * (self.q[k + 1] - self.q[k])
         u = self.u[k]
         x = self.x[k] + s * (self.x[k + 1] - self.x[k])
@@ -116,22 +208,21 @@ class Trajectory:
 
     def to_csv(self, path: str | Path, rate: float | None = None) -> Path:
         """CSV with t, q_i, u_i (joint velocity over the interval starting at t), the container
-        position x, y, z [m] and its rotation as a quaternion qw, qx, qy, qz; optionally at
-        another ``rate`` [Hz]."""
-        data = (
-            self.resample(rate)
-            if rate
-            else {
+        position x, y, z [m] and its rotation as a quaternion qw, qx, qy, qz;
+        on the control grid, or at another ``rate`` [Hz] when one is given."""
+        if rate is None:
+            data = {
                 "t": self.t,
                 "q": self.q,
-                "u": np.vstack([self.u, self.u[-1:] * 0]),
+                "u": np.vstack([self.u, np.zeros_like(self.u[-1:])]),
                 "x": self.x,
                 "R": self.R,
             }
-        )
-        if rate:
+        else:
+            data = self.resample(rate)
             data["u"] = data["u"].copy()
             data["u"][-1] = 0.0
+        path = _writable(path)
         n = self.q.shape[1]
         quat = np.array([_quaternion(r) for r in data["R"]])
         header = (
@@ -141,9 +232,57 @@ class Trajectory:
             + ["x", "y", "z", "qw", "qx", "qy", "qz"]
         )
         table = np.column_stack([data["t"], data["q"], data["u"], data["x"], quat])
-        path = Path(path)
         np.savetxt(path, table, delimiter=",", header=",".join(header), comments="", fmt="%.9g")
         return path
+
+
+def _rate(rate: object) -> float:
+    try:
+        return positive(rate, "rate")
+    except ValueError:
+        raise ValueError(
+            f"rate must be a positive number of Hz (or None for the control grid), "
+            f"got {short_repr(rate)}"
+        ) from None
+
+
+def _writable(path: str | Path) -> Path:
+    """``path`` as a Path whose folder exists (ValueError naming the folder otherwise)."""
+    path = Path(path)
+    folder = path.parent
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise ValueError(f"cannot write {path.name!r}: the folder {str(folder)!r} {what}")
+    return path
+
+
+def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], str]:
+    """The arrays and the info text of a trajectory file; ValueError for any defect."""
+    where = repr(str(path))
+    try:
+        with zipfile.ZipFile(path) as zf:
+            bad = zf.testzip()  # reads every member and checks its CRC
+        if bad is not None:
+            raise ValueError(f"member {bad!r} is corrupt (CRC mismatch)")
+        with np.load(path, allow_pickle=False) as data:
+            missing = [k for k in (*ARRAYS, "info") if k not in data.files]
+            if not missing:
+                arrays = {k: data[k] for k in ARRAYS}
+                info = data["info"]
+    except Exception as err:  # any defect of the file: zip, npy header, data, CRC
+        raise ValueError(
+            f"{where} is not a readable trajectory file (truncated or corrupt: "
+            f"{type(err).__name__}: {' '.join(str(err).split())})"
+        ) from None
+    if missing:
+        raise ValueError(
+            f"{where} is not a trajectory file: missing {', '.join(map(repr, missing))} "
+            f"(expected the arrays {list(ARRAYS)} and the JSON text 'info', as written by "
+            "Trajectory.save)"
+        )
+    if info.dtype.kind != "U" or info.ndim != 0:
+        raise ValueError(f"{where}: info must be JSON text, got an array of dtype {info.dtype}")
+    return arrays, str(info)
 
 
 def _quaternion(R: np.ndarray) -> np.ndarray:

@@ -1,7 +1,9 @@
-"""Trajectory files: .npz round trip, CSV export and resampling (issue 3)."""
+"""Trajectory files: .npz round trip, CSV export and resampling (issue 3); named errors for bad
+trajectories and files, exact CSV quaternions (issue 11)."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -74,3 +76,142 @@ def test_shapes_are_checked() -> None:
         osl.Trajectory(
             t, np.zeros((4, 7)), np.zeros((3, 7)), np.zeros((4, 2)), np.tile(np.eye(3), (4, 1, 1))
         )
+
+
+# ----------------------------------------------------------- named errors (issue 11)
+def _traj(n: int = 5, nq: int = 3) -> osl.Trajectory:
+    rng = np.random.default_rng(0)
+    t = 0.1 * np.arange(n)
+    return osl.Trajectory(
+        t,
+        rng.normal(size=(n, nq)),
+        rng.normal(size=(n - 1, nq)),
+        rng.normal(size=(n, 3)),
+        np.tile(np.eye(3), (n, 1, 1)),
+        {"status": "success", "zeta": 0.3},
+    )
+
+
+def _arrays(traj: osl.Trajectory) -> dict[str, np.ndarray]:
+    return {k: getattr(traj, k) for k in ("t", "q", "u", "x", "R")}
+
+
+def test_load_of_a_file_without_info(tmp_path: Path) -> None:
+    path = tmp_path / "noinfo.npz"
+    np.savez(path, **_arrays(_traj()))
+    with pytest.raises(ValueError, match=r"noinfo.npz.*missing.*'info'"):
+        osl.Trajectory.load(path)
+
+
+@pytest.mark.parametrize("name", ["t", "q", "u", "x", "R"])
+def test_load_of_a_file_missing_an_array(tmp_path: Path, name: str) -> None:
+    traj = _traj()
+    arrays = {k: v for k, v in _arrays(traj).items() if k != name}
+    path = tmp_path / "part.npz"
+    np.savez(path, info=np.array(json.dumps(traj.info)), **arrays)
+    with pytest.raises(ValueError, match=rf"missing.*'{name}'"):
+        osl.Trajectory.load(path)
+
+
+def test_load_of_a_truncated_file(tmp_path: Path) -> None:
+    path = _traj().save(tmp_path / "run.npz")
+    data = path.read_bytes()
+    for cut in (0, 10, len(data) // 2, len(data) - 1):
+        path.write_bytes(data[:cut])
+        with pytest.raises(ValueError, match="not a readable trajectory file"):
+            osl.Trajectory.load(path)
+
+
+def test_load_of_a_file_that_is_not_a_trajectory(tmp_path: Path) -> None:
+    path = tmp_path / "text.npz"
+    path.write_text("hello")
+    with pytest.raises(ValueError, match="not a readable trajectory file"):
+        osl.Trajectory.load(path)
+    path = tmp_path / "badinfo.npz"
+    np.savez(path, info=np.array("{not json"), **_arrays(_traj()))
+    with pytest.raises(ValueError, match="info"):
+        osl.Trajectory.load(path)
+    np.savez(path, info=np.array("[1, 2]"), **_arrays(_traj()))
+    with pytest.raises(ValueError, match="info"):
+        osl.Trajectory.load(path)
+
+
+def test_save_into_a_missing_folder_names_the_folder(tmp_path: Path) -> None:
+    folder = tmp_path / "no" / "such"
+    with pytest.raises(ValueError, match=f"folder {str(folder)!r} does not exist"):
+        _traj().save(folder / "run.npz")
+    with pytest.raises(ValueError, match=f"folder {str(folder)!r} does not exist"):
+        _traj().to_csv(folder / "run.csv")
+
+
+def test_one_sample_trajectory_is_an_error() -> None:
+    with pytest.raises(ValueError, match=r"at least 2 samples"):
+        osl.Trajectory(
+            np.zeros(1), np.zeros((1, 3)), np.zeros((0, 3)), np.zeros((1, 3)), np.eye(3)[None]
+        )
+
+
+@pytest.mark.parametrize(
+    ("t", "message"),
+    [
+        ([0.0, 0.1, np.nan, 0.3], "Trajectory.t must be finite"),
+        ([0.0, 0.1, np.inf, 0.3], "Trajectory.t must be finite"),
+        ([0.0, 0.1, 0.1, 0.3], "Trajectory.t must be strictly increasing"),
+        ([0.0, 0.2, 0.1, 0.3], "Trajectory.t must be strictly increasing"),
+        ([[0.0, 0.1, 0.2, 0.3]], r"Trajectory.t must have shape \(n,\)"),
+        (["0", "0.1", "0.2", "0.3"], "Trajectory.t must be an array of numbers"),
+    ],
+)
+def test_bad_time_grid(t, message) -> None:
+    n = 4
+    with pytest.raises(ValueError, match=message):
+        osl.Trajectory(
+            t,
+            np.zeros((n, 2)),
+            np.zeros((n - 1, 2)),
+            np.zeros((n, 3)),
+            np.tile(np.eye(3), (n, 1, 1)),
+        )
+
+
+@pytest.mark.parametrize("rate", ["100", 0, 0.0, -5.0, float("nan"), float("inf"), True])
+def test_bad_csv_rate(tmp_path: Path, rate) -> None:
+    with pytest.raises(ValueError, match="rate must be a positive number of Hz"):
+        _traj().to_csv(tmp_path / "run.csv", rate=rate)
+    assert not (tmp_path / "run.csv").exists()
+
+
+# ------------------------------------------------------------------------- check_matches
+@pytest.fixture(scope="module")
+def grid_traj() -> tuple[osl.Problem, osl.Trajectory]:
+    """A trajectory of problem A on its grid: the start held (no solver needed)."""
+    p = osl.problems.load("A")
+    q = np.tile(p.q0, (p.N + 1, 1))
+    return p, osl.Trajectory.from_joints(p.robot, p.dt * np.arange(p.N + 1), q)
+
+
+def test_check_matches_accepts_its_own_problem(grid_traj) -> None:
+    p, traj = grid_traj
+    traj.check_matches(p)  # no error
+
+
+def test_check_matches_names_the_mismatch(grid_traj) -> None:
+    p, traj = grid_traj
+    coarse = osl.Problem(p.robot, p.q0, p.displacement, t_f=2.0, dt=0.02)
+    with pytest.raises(ValueError, match=r"201 samples.*N\+1 = 101"):
+        traj.check_matches(coarse)
+    shifted = osl.Problem(p.robot, p.q0, p.displacement, t_f=4.0, dt=0.02)  # same N, other dt
+    with pytest.raises(ValueError, match=r"time grid.*dt = 0.02 s"):
+        traj.check_matches(shifted)
+    other = osl.problems.load("B")
+    with pytest.raises(ValueError, match="trajectory of another problem"):
+        traj.check_matches(other)
+    narrow = osl.Trajectory(traj.t, traj.q[:, :6], traj.u[:, :6], traj.x, traj.R)
+    with pytest.raises(ValueError, match=r"q has 6 columns.*nq = 7"):
+        narrow.check_matches(p)
+    with pytest.raises(ValueError, match="must be an ocp_slosh.Problem"):
+        traj.check_matches("A")
+    # a start that differs by less than 1e-6 rad is the same problem
+    q = traj.q.copy()
+    q[0, 3] += 5e-7
+    osl.Trajectory(traj.t, q, traj.u, traj.x, traj.R).check_matches(p)
