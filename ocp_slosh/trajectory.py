@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pinocchio as pin
 
 from .jsonutil import to_json_data
 from .validation import positive, short_repr
@@ -208,7 +209,7 @@ class Trajectory:
 
     def to_csv(self, path: str | Path, rate: float | None = None) -> Path:
         """CSV with t, q_i, u_i (joint velocity over the interval starting at t), the container
-        position x, y, z [m] and its rotation as a quaternion qw, qx, qy, qz;
+        position x, y, z [m] and its rotation as a unit quaternion qw, qx, qy, qz (qw >= 0);
         on the control grid, or at another ``rate`` [Hz] when one is given."""
         if rate is None:
             data = {
@@ -224,7 +225,7 @@ class Trajectory:
             data["u"][-1] = 0.0
         path = _writable(path)
         n = self.q.shape[1]
-        quat = np.array([_quaternion(r) for r in data["R"]])
+        quat = np.array([quaternion_wxyz(r) for r in data["R"]])
         header = (
             ["t"]
             + [f"q{i + 1}" for i in range(n)]
@@ -232,8 +233,17 @@ class Trajectory:
             + ["x", "y", "z", "qw", "qx", "qy", "qz"]
         )
         table = np.column_stack([data["t"], data["q"], data["u"], data["x"], quat])
-        np.savetxt(path, table, delimiter=",", header=",".join(header), comments="", fmt="%.9g")
+        np.savetxt(path, table, delimiter=",", header=",".join(header), comments="", fmt="%.15g")
         return path
+
+
+def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation matrix, with w >= 0, by Pinocchio (Eigen's
+    exact conversion, also at 180-degree rotations)."""
+    x, y, z, w = pin.Quaternion(np.asarray(R, dtype=float)).coeffs()
+    q = np.array([w, x, y, z])
+    q /= np.linalg.norm(q)
+    return -q if q[0] < 0 else q
 
 
 def _rate(rate: object) -> float:
@@ -283,13 +293,3 @@ def _read_npz(path: Path) -> tuple[dict[str, np.ndarray], str]:
     if info.dtype.kind != "U" or info.ndim != 0:
         raise ValueError(f"{where}: info must be JSON text, got an array of dtype {info.dtype}")
     return arrays, str(info)
-
-
-def _quaternion(R: np.ndarray) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation matrix (w >= 0)."""
-    w = np.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = np.copysign(np.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2, R[2, 1] - R[1, 2])
-    y = np.copysign(np.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2, R[0, 2] - R[2, 0])
-    z = np.copysign(np.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2, R[1, 0] - R[0, 1])
-    q = np.array([w, x, y, z])
-    return q / np.linalg.norm(q)

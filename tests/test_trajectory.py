@@ -78,6 +78,47 @@ def test_shapes_are_checked() -> None:
         )
 
 
+def _rot(axis: tuple[float, float, float], deg: float) -> np.ndarray:
+    """Rodrigues' formula (independent of Pinocchio and of the code under test)."""
+    k = np.asarray(axis, dtype=float)
+    k /= np.linalg.norm(k)
+    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+    a = np.radians(deg)
+    return np.eye(3) + np.sin(a) * K + (1 - np.cos(a)) * K @ K
+
+
+YAW_180 = np.diag([-1.0, -1.0, 1.0])  # exactly 180 degrees about z
+HALF_TURNS = [
+    YAW_180 @ _rot((1, 0, 0), 3.0),
+    YAW_180 @ _rot((1, 0, 0), -3.0),
+    YAW_180 @ _rot((0, 1, 0), -3.0),
+    _rot((1, 0, 0), -3.0) @ YAW_180,
+    np.diag([1.0, -1.0, -1.0]) @ _rot((0, 0, 1), -3.0),  # 180 about x, then -3 deg yaw
+    np.diag([-1.0, 1.0, -1.0]) @ _rot((1, 0, 0), -3.0),  # 180 about y, then -3 deg about x
+    _rot((1, 1, 0), 180.0) @ _rot((0, 0, 1), -3.0),
+    YAW_180,
+    np.eye(3),
+]
+
+
+def test_csv_quaternions_are_exact_at_half_turns(tmp_path: Path) -> None:
+    n = len(HALF_TURNS)
+    R = np.array(HALF_TURNS)
+    assert np.allclose(np.einsum("nij,nkj->nik", R, R), np.eye(3), atol=1e-15)
+    traj = osl.Trajectory(
+        0.01 * np.arange(n), np.zeros((n, 2)), np.zeros((n - 1, 2)), np.zeros((n, 3)), R
+    )
+    table = np.loadtxt(traj.to_csv(tmp_path / "half.csv"), delimiter=",", skiprows=1)
+    quat = table[:, -4:]
+    assert np.allclose(np.linalg.norm(quat, axis=1), 1.0, atol=1e-12)
+    assert np.all(quat[:, 0] >= 0)
+    for q, Rk in zip(quat, R, strict=True):
+        assert np.abs(quaternion_to_matrix(q) - Rk).max() < 1e-9
+    # a glass yawed 180 degrees and tilted 3 degrees about its x-axis: the axis leans to +y
+    axis = quaternion_to_matrix(quat[0])[:, 2]
+    assert axis[1] == pytest.approx(np.sin(np.radians(3.0)), abs=1e-12)
+
+
 # ----------------------------------------------------------- named errors (issue 11)
 def _traj(n: int = 5, nq: int = 3) -> osl.Trajectory:
     rng = np.random.default_rng(0)
