@@ -1,15 +1,14 @@
 """Command line of ocp-slosh: ``ocp-slosh problems | receding | plan | compare | bench``.
 
 Run ``ocp-slosh COMMAND --help`` for the options of each command. :func:`main` returns the
-exit code (0 success, 1 bad input or a failed run, 2 bad usage); bad input is reported on
-stderr as one line, without a traceback.
+exit code (0 success, 1 bad input, a failed run or any other error, 2 bad usage, 130
+interrupted); every error is reported on stderr as one line, never a traceback.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import inspect
 import json
 import math
 import os
@@ -18,7 +17,7 @@ import sys
 import textwrap
 import time
 import warnings
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -181,52 +180,6 @@ def offline_options(args: argparse.Namespace) -> dict[str, Any]:
     return opts
 
 
-def _offline_planner() -> Callable[..., Any]:
-    import ocp_slosh as osl
-
-    try:
-        return osl.plan_offline
-    except (ImportError, AttributeError) as err:
-        raise NotImplementedError(
-            "the offline planner (ocp_slosh.plan_offline) is not available in this installation"
-        ) from err
-
-
-_FLAGS = {
-    "tilt": "--tilt",
-    "manipulability": "--no-manipulability",
-    "free_yaw": "--free-yaw",
-    "slosh_model": "--slosh-model",
-}
-
-
-def _accepted(func: Callable[..., Any]) -> tuple[set[str], bool]:
-    try:
-        params = inspect.signature(func).parameters.values()
-    except (TypeError, ValueError):
-        return set(), True
-    names = {p.name for p in params}
-    return names, any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params)
-
-
-def _check_offline_options(planner: Callable[..., Any], opts: dict[str, Any]) -> None:
-    """NotImplementedError naming the flag when the offline planner has no such option."""
-    names, var_kw = _accepted(planner)
-    if var_kw:  # plan_offline(problem, zeta, warm_start=None, **options) -> HorizonNLP(...)
-        try:
-            from ocp_slosh.solvers import HorizonNLP
-        except ImportError:
-            return
-        names, var_kw = _accepted(HorizonNLP)
-        if var_kw:
-            return
-    for key in opts:
-        if key not in names:
-            raise NotImplementedError(
-                f"{_FLAGS.get(key, key)} is not supported by the offline planner yet"
-            )
-
-
 def run_online(problem: Any, zeta: float, **opts: Any) -> Any:
     """``run_receding`` with the solver banners silenced and warnings reported on stderr."""
     import ocp_slosh as osl
@@ -238,32 +191,18 @@ def run_online(problem: Any, zeta: float, **opts: Any) -> Any:
 def run_offline(problem: Any, zeta: float, warm_start: Any = None, **opts: Any) -> Any:
     """``plan_offline`` with the solver output silenced and warnings reported on stderr.
 
-    When the planner can return an unconverged result (``on_failure="return"``), it does, so
-    that its status is reported with the rest instead of aborting the command.
+    A failed plan is returned (``on_failure="return"``), so that its status is reported with
+    the rest instead of aborting the command.
     """
-    planner = _offline_planner()
-    _check_offline_options(planner, opts)
-    if _accepts(planner, "on_failure"):
-        opts = {"on_failure": "return", **opts}
+    import ocp_slosh as osl
+
     with _reported_warnings(), quiet_stdout():
-        return planner(problem, zeta, warm_start=warm_start, **opts)
-
-
-def _accepts(planner: Callable[..., Any], name: str) -> bool:
-    names, var_kw = _accepted(planner)
-    if name in names:
-        return True
-    if not var_kw:
-        return False
-    try:
-        from ocp_slosh.solvers import HorizonNLP
-    except ImportError:
-        return False
-    return name in _accepted(HorizonNLP)[0]
+        return osl.plan_offline(problem, zeta, warm_start=warm_start, on_failure="return", **opts)
 
 
 def offline_failed(traj: Any) -> bool:
-    """True when the offline planner reported that it did not converge."""
+    """True when the offline plan's status is not success (the solver did not converge or the
+    plan does not meet the contract)."""
     return traj.info.get("success", True) is False
 
 
@@ -339,8 +278,9 @@ def _print_run_summary(
         head += f", solver {info['solver']}"
     print(f"{head}, {problem.N} steps, {elapsed:.2f} s")
     status = f"  status: {info.get('status', '?')}"
-    if info.get("message"):
-        status += f" ({_one_line(info['message'])})"
+    message = info.get("status_message") or info.get("message")
+    if message:
+        status += f" ({_one_line(message)})"
     if "iterations" in info:
         status += f", {info['iterations']} iterations"
     if "solve_time" in info:
@@ -359,10 +299,20 @@ def _print_run_summary(
     print(
         f"  max slosh {metrics.max_slosh_deg:.2f} deg (residual "
         f"{metrics.residual_slosh_deg:.2f} deg), max tilt {metrics.max_tilt_deg:.2f} deg, "
-        f"max constraint violation {metrics.max_violation:.2e}"
+        + _worst(metrics)
     )
     names = ", ".join(str(files[k]) for k in ("npz", "csv", "json", "png", "gif") if k in files)
     print(f"  wrote {names}")
+
+
+def _worst(metrics: Any) -> str:
+    """The worst family of the shared constraint set, in its unit."""
+    from ocp_slosh.contract import UNITS
+
+    family, value = metrics.worst_family, metrics.worst_violation
+    if not family or not value > 0:
+        return "no constraint violated"
+    return f"worst violation {family} {value:.2e} {UNITS.get(family, '')}".rstrip()
 
 
 # ---------------------------------------------------------------------------- commands
@@ -417,11 +367,10 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
         )
         return online
     traj = Trajectory.load(args.warm_start)
-    if traj.q.shape != (problem.N + 1, problem.robot.nq):
-        raise ValueError(
-            f"--warm-start {args.warm_start!r} has q of shape {traj.q.shape}, "
-            f"expected {(problem.N + 1, problem.robot.nq)} for this problem"
-        )
+    try:
+        traj.check_matches(problem)
+    except ValueError as err:
+        raise ValueError(f"--warm-start {args.warm_start!r}: {err}") from None
     return traj
 
 
@@ -429,8 +378,6 @@ def cmd_plan(args: argparse.Namespace) -> int:
     _check_solver(args.solver)
     out = prepare_out(args.out)
     problem = load_problem(args.problem)
-    planner = _offline_planner()
-    _check_offline_options(planner, offline_options(args))
     warm = _warm_start(args, problem)
     tic = time.perf_counter()
     traj = run_offline(problem, args.zeta, warm_start=warm, **offline_options(args))
@@ -439,8 +386,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     _print_run_summary("plan (offline NLP)", problem, traj, files["metrics"], elapsed, files)
     if offline_failed(traj):
         print(
-            f"{PROG} plan: error: the offline NLP did not converge (status "
-            f"{traj.info.get('status')!r}); its last iterate was written",
+            f"{PROG} plan: error: the offline plan did not succeed (status "
+            f"{traj.info.get('status')!r}); its result was written",
             file=sys.stderr,
         )
         return 1
@@ -483,7 +430,7 @@ def gap_table(
 ) -> str:
     """Markdown: offline minus online for every scalar metric, one column per zeta.
 
-    ``unconverged`` maps the zetas whose offline solve did not converge to its status: their
+    ``unconverged`` maps the zetas whose offline plan did not succeed to its status: their
     columns are marked with a dagger and a note follows the table.
     """
     from ocp_slosh.metrics import Metrics
@@ -500,7 +447,7 @@ def gap_table(
         which = ", ".join(f"ζ={z:g}: {status}" for z, status in unconverged.items())
         lines += [
             "",
-            f"† the offline NLP did not converge ({which}); the column compares its last iterate.",
+            f"† the offline plan did not succeed ({which}); the column compares its result.",
         ]
     return "\n".join(lines)
 
@@ -530,10 +477,6 @@ def cmd_compare(args: argparse.Namespace) -> int:
     problem = load_problem(args.problem)
     zetas = args.zetas
     do_offline = not args.online_only
-    planner = None
-    if do_offline:
-        planner = _offline_planner()
-        _check_offline_options(planner, offline_options(args))
     no_tilt = args.tilt != "none"
     total = len(zetas) * (2 if do_offline else 1) + (1 if no_tilt else 0)
     start = time.perf_counter()
@@ -931,13 +874,16 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{PROG} {args.command}: error: not available: {_one_line(err)}", file=sys.stderr)
     except (ValueError, OSError) as err:
         print(f"{PROG} {args.command}: error: {_one_line(err)}", file=sys.stderr)
-    except RuntimeError as err:
-        if type(err).__name__ != "SolverError":  # a bug or a CasADi failure: keep the traceback
-            raise
-        print(f"{PROG} {args.command}: error: {_one_line(err)}", file=sys.stderr)
     except KeyboardInterrupt:
         print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as err:  # a solver failure, a CasADi error or a bug: one line
+        text = _one_line(err)
+        if type(err).__name__ == "SolverError":
+            print(f"{PROG} {args.command}: error: {text}", file=sys.stderr)
+        else:
+            detail = f"{type(err).__name__}: {text}" if text else type(err).__name__
+            print(f"{PROG}: error: {detail}", file=sys.stderr)
     return 1
 
 

@@ -151,6 +151,34 @@ def test_plan_runs_the_offline_nlp(coarse_toml, tmp_path, capsys) -> None:
     assert "warm start: online" in err
 
 
+def test_plan_without_manipulability(tmp_path, capsys) -> None:
+    """The paper's reference offline: ``--no-manipulability`` reaches HorizonNLP."""
+    rc = main(
+        ["plan", "--problem", "A", "--zeta", "0.1", "--no-manipulability", "--out", str(tmp_path)]
+    )
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    record = json.loads((tmp_path / "plan_A_zeta0.1_nomanip.json").read_text())
+    assert record["options"]["no_manipulability"] is True and record["status"] == "success"
+    problem = osl.problems.load("A")
+    traj = Trajectory.load(tmp_path / "plan_A_zeta0.1_nomanip.npz")
+    x = _pin_fk(problem, traj.q)
+    assert np.linalg.norm(x[-1] - problem.xf) < 1e-3  # arrived, by Pinocchio's kinematics
+
+
+def test_compare_without_manipulability(coarse_toml, tmp_path, capsys) -> None:
+    """Minimum-norm online and offline: the horizon optimum needs no more joint speed than
+    the greedy online run it was warm-started from (both meet the same constraint set)."""
+    out_dir = tmp_path / "ref"
+    argv = ["compare", "--problem", str(coarse_toml), "--zetas", "0.1", "--no-manipulability"]
+    rc = main([*argv, "--out", str(out_dir)])
+    _, err = capsys.readouterr()
+    assert rc == 0, err
+    on = Trajectory.load(out_dir / "runs" / "online-zeta0.1.npz")
+    off = Trajectory.load(out_dir / "runs" / "offline-zeta0.1.npz")
+    assert np.sum(off.u**2) <= 1.02 * np.sum(on.u**2)
+
+
 def _table_rows(text: str, header_start: str) -> list[list[str]]:
     lines = text.splitlines()
     i = next(k for k, line in enumerate(lines) if line.startswith(header_start))
@@ -188,7 +216,8 @@ def test_compare_writes_report_figures_and_prints_the_table(coarse_toml, tmp_pat
     # every metric of evaluate, for every run
     problem = osl.problems.load(coarse_toml)
     all_rows = _table_rows(report, "| metric |")
-    assert [r[0] for r in all_rows] == [label for _, label, _ in Metrics.FIELDS]
+    labels = [label for _, label, _ in Metrics.FIELDS]
+    assert [r[0] for r in all_rows][: len(labels)] == labels
     assert len(all_rows[0]) == 1 + 5
 
     # the gap: offline minus online mean manipulability, recomputed with Pinocchio
@@ -227,24 +256,52 @@ def test_bench_prints_step_timing(coarse_toml, capsys) -> None:
     assert 0 < median <= p99 <= worst
 
 
+BAD_TOML = """options = [1, 2]
+[motion]
+q0_deg = [-7.7, 87.8, -107.2, -35.2, 103.0, -78.4, 0.0]
+displacement = [0.0, 0.5, 0.0]
+"""
+
+
 def _bad_inputs(tmp_path: Path) -> list[list[str]]:
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
+    bad_toml = tmp_path / "bad.toml"
+    bad_toml.write_text(BAD_TOML)
+    corrupt = tmp_path / "corrupt.npz"
+    corrupt.write_bytes(b"PK\x03\x04 truncated")
+    other = tmp_path / "other.npz"
+    n = 11
+    Trajectory(
+        0.1 * np.arange(n),
+        np.zeros((n, 7)),
+        np.zeros((n - 1, 7)),
+        np.zeros((n, 3)),
+        np.tile(np.eye(3), (n, 1, 1)),
+    ).save(other)
+    out = ["--out", str(tmp_path / "o")]
     return [
-        ["receding", "--problem", "C", "--out", str(tmp_path / "o")],
-        ["receding", "--problem", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")],
-        ["receding", "--zeta", "abc", "--out", str(tmp_path / "o")],
-        ["receding", "--zeta", "-0.1", "--out", str(tmp_path / "o")],
-        ["compare", "--zetas", "0,x", "--out", str(tmp_path / "o")],
-        ["receding", "--solver", "nosuchqp", "--out", str(tmp_path / "o")],
+        ["receding", "--problem", "C", *out],
+        ["receding", "--problem", str(tmp_path / "missing.toml"), *out],
+        ["receding", "--zeta", "abc", *out],
+        ["receding", "--zeta", "-0.1", *out],
+        ["compare", "--zetas", "0,x", *out],
+        ["compare", "--zetas", ",", *out],
+        ["receding", "--solver", "nosuchqp", *out],
         ["receding", "--out", str(blocker / "sub")],
         ["compare", "--out", str(blocker)],
         ["receding", "--tilt", "sideways"],
         ["nosuchcommand"],
+        ["receding", "--problem", str(bad_toml), *out],
+        ["compare", "--problem", str(bad_toml), *out],
+        ["plan", "--warm-start", str(corrupt), *out],
+        ["plan", "--warm-start", str(tmp_path / "missing.npz"), *out],
+        ["plan", "--warm-start", str(other), *out],
+        ["receding", "--csv-rate", "0", *out],
     ]
 
 
-@pytest.mark.parametrize("case", range(10))
+@pytest.mark.parametrize("case", range(17))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, capsys) -> None:
     argv = _bad_inputs(tmp_path)[case]
     rc = main(argv)
@@ -256,27 +313,68 @@ def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, capsys) -> None:
     assert out == ""
 
 
-def test_not_implemented_in_a_solver_is_a_clean_error(tmp_path, capsys, monkeypatch) -> None:
-    def not_yet(*args, **kwargs):
-        raise NotImplementedError("tilt='dynamic' is not available yet")
+def test_bad_inputs_name_the_field(tmp_path, capsys) -> None:
+    cases = _bad_inputs(tmp_path)
+    expected = {
+        11: r"bad.toml: \[options\] must be a table",
+        13: r"corrupt.npz' is not a readable trajectory file",
+        15: r"--warm-start .*other.npz.*11 samples",
+    }
+    for case, pattern in expected.items():
+        assert main(cases[case]) == 1
+        assert re.search(pattern, capsys.readouterr().err), case
 
-    monkeypatch.setattr(osl, "run_receding", not_yet, raising=False)
-    rc = main(["receding", "--tilt", "dynamic", "--out", str(tmp_path)])
+
+def test_an_unexpected_error_is_one_line_without_traceback(tmp_path, capsys, monkeypatch) -> None:
+    def broken(*args, **kwargs):
+        raise RuntimeError("CasADi says:\n  something deep\n  failed")
+
+    monkeypatch.setattr(osl, "plan_offline", broken)
+    rc = main(["plan", "--warm-start", "none", "--out", str(tmp_path)])
     err = capsys.readouterr().err
-    assert rc == 1 and err.count("\n") == 1 and "not available" in err
+    assert rc == 1 and "Traceback" not in err
+    assert err.splitlines() == [
+        "ocp-slosh: error: RuntimeError: CasADi says: something deep failed"
+    ]
 
 
-def test_option_the_offline_planner_lacks_is_a_clean_error(tmp_path, capsys, monkeypatch) -> None:
+def test_interrupt_exits_130(tmp_path, capsys, monkeypatch) -> None:
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(osl, "run_receding", interrupted)
+    assert main(["receding", "--out", str(tmp_path)]) == 130
+    assert "Traceback" not in capsys.readouterr().err
+
+
+def test_plan_passes_every_option_to_the_planner(tmp_path, capsys, monkeypatch) -> None:
     calls = []
 
-    def planner(problem, zeta, warm_start=None):  # no slosh_model option
-        calls.append(zeta)
+    class Stop(Exception):
+        pass
 
-    monkeypatch.setattr(osl, "plan_offline", planner, raising=False)
-    rc = main(["plan", "--slosh-model", "--warm-start", "none", "--out", str(tmp_path)])
-    err = capsys.readouterr().err
-    assert rc == 1 and calls == []
-    assert err.count("\n") == 1 and "--slosh-model" in err and "Traceback" not in err
+    def planner(problem, zeta, warm_start=None, **options):
+        calls.append((zeta, warm_start, options))
+        raise Stop("recorded")
+
+    monkeypatch.setattr(osl, "plan_offline", planner)
+    argv = ["plan", "--zeta", "0.2", "--warm-start", "none", "--out", str(tmp_path)]
+    main([*argv, "--no-manipulability", "--free-yaw", "--slosh-model", "--tilt", "none"])
+    assert calls == [
+        (
+            0.2,
+            None,
+            {
+                "on_failure": "return",
+                "tilt": False,
+                "manipulability": False,
+                "free_yaw": True,
+                "slosh_model": True,
+            },
+        )
+    ]
+    main(argv)
+    assert calls[-1] == (0.2, None, {"on_failure": "return"})
 
 
 def _console_script() -> str:
