@@ -194,6 +194,20 @@ class ConstraintSet:
             return self.g * ca.DM(self.R0[:, 2])
         return a + ca.DM([0.0, 0.0, self.g])
 
+    def tilt_cone_rows(self, z: Array, n: Array) -> tuple[Array, Array]:
+        """The smooth (inner) form of the tilt cone for axis ``z`` and specific force ``n``:
+        rows c = (z x n)_xy / g and their half-width m = TILT_BOX sin(tol) n_z / g, to be held
+        as -m <= c <= m. Both solvers use this form (the offline NLP through
+        ``stage_function("smooth")``, the online QP linearized in u); it implies the exact cone
+        (angle <= 0.98 tol for an axis within 90 degrees of n), which ``violations`` checks."""
+        c = ca.cross(z, n)[0:2] / self.g
+        margin = self.TILT_BOX * np.sin(self.tilt_tolerance) * n[2] / self.g
+        return c, margin
+
+    def rest_force(self) -> ca.DM:
+        """The specific force at rest after arrival (put-down stage) [m/s^2]."""
+        return self.specific_force(ca.DM.zeros(3))
+
     #: inner approximation of the tilt cone used by ``form="smooth"``: each horizontal
     #: component of axis x n bounded by TILT_BOX sin(tol) n_z, with n_z <= |n|, keeps the
     #: angle below 0.98 tol (the vertical component only adds a factor 1 + tilt^2/2)
@@ -226,10 +240,8 @@ class ConstraintSet:
         if form == "exact":
             g_tilt = 1 - ca.dot(R[:, 2], self.target_axis(a))
         else:
-            n = self.specific_force(a)
-            c = ca.cross(R[:, 2], n)[0:2]
-            margin = self.TILT_BOX * np.sin(self.tilt_tolerance) * n[2]
-            g_tilt = ca.vertcat(c - margin, c + margin) / self.g
+            c, margin = self.tilt_cone_rows(R[:, 2], self.specific_force(a))
+            g_tilt = ca.vertcat(c - margin, c + margin)
         g_yaw = self.yaw_residual(R)
         return ca.Function(
             f"stage_{form}",
@@ -296,9 +308,15 @@ class ConstraintSet:
     def violations(
         self, q: np.ndarray, u: np.ndarray, x: np.ndarray, R: np.ndarray
     ) -> dict[str, float]:
-        """Worst violation of each family (0 when satisfied).
+        """Worst violation of each family: its excess over the bound (0 when satisfied).
 
-        Units: rad, rad/s, m/s, m/s^2, deg (tilt angle beyond its tolerance), deg (yaw)."""
+        Units: joint position rad, joint velocity rad/s, velocity corridor m/s, acceleration
+        corridor m/s^2, tilt deg (angle between the axis and the target beyond the tilt
+        tolerance, t_0..t_N), put-down deg (the same at rest after arrival), yaw deg (beyond
+        the yaw tolerance). Never NaN: a non-finite trajectory is an error."""
+        for name, arr in (("q", q), ("u", u), ("x", x), ("R", R)):
+            if not np.all(np.isfinite(arr)):
+                raise ValueError(f"trajectory {name} has non-finite entries")
         robot = self.problem.robot
         out = {
             "joint_position": float(max(0.0, np.max(robot.lower - q), np.max(q - robot.upper))),
@@ -313,21 +331,64 @@ class ConstraintSet:
         out["velocity_corridor"] = float(excess[0:3].max())
         out["acceleration_corridor"] = float(excess[3:6].max())
         angle = np.degrees(np.arccos(np.clip(1 - g[6], -1.0, 1.0)))
-        out["tilt"] = float(max(0.0, np.max(angle) - np.degrees(self.tilt_tolerance)))
+        excess_deg = np.maximum(angle - np.degrees(self.tilt_tolerance), 0.0)
+        out["tilt"] = float(excess_deg[:-1].max())
+        out["put_down"] = float(excess_deg[-1])
         out["yaw"] = float(np.degrees(excess[7].max()))
         return out
 
 
+#: the options a trajectory was solved with, as recorded in ``traj.info``, that decide which
+#: constraint set judges it
+SOLVED_WITH = ("zeta", "tilt", "free_yaw", "acceleration_bounds")
+
+
+def solved_with(info: dict[str, Any], problem: Problem, **given: Any) -> dict[str, Any]:
+    """The set's options for a trajectory: those ``given`` (not None), else those recorded in
+    its ``info``, else the defaults (zeta 0, quasi-static tilt, the problem's options)."""
+    opts = {
+        "zeta": 0.0,
+        "tilt": "quasi-static",
+        "free_yaw": problem.options["free_yaw"],
+        "acceleration_bounds": problem.options["acceleration_bounds"],
+    }
+    for key in SOLVED_WITH:
+        value = given.get(key)
+        if value is None:
+            value = info.get(key)
+        if value is not None:
+            opts[key] = value
+    opts["zeta"] = check_zeta(opts["zeta"])
+    opts["tilt"] = tilt_mode(opts["tilt"])
+    return opts
+
+
 def constraint_violations(
-    traj: Any, problem: Problem, zeta: float, tilt: bool | str = True, free_yaw: bool | None = None
+    traj: Any,
+    problem: Problem,
+    zeta: float | None = None,
+    tilt: bool | str | None = None,
+    free_yaw: bool | None = None,
+    acceleration_bounds: bool | None = None,
 ) -> dict[str, float]:
     """Worst violation per constraint family of ``traj`` (see :meth:`ConstraintSet.violations`).
 
-    Tilt and yaw default to the trajectory's own settings when it records them."""
-    info = getattr(traj, "info", {}) or {}
-    tilt = info.get("tilt", tilt) if tilt is True else tilt
-    free_yaw = info.get("free_yaw", free_yaw) if free_yaw is None else free_yaw
+    Every option defaults to the one the trajectory was solved with (``traj.info``). With
+    ``tilt="dynamic"`` the tilt family here is the quasi-static one; :func:`ocp_slosh.evaluate`
+    replaces it by the dynamic law's own (the liquid's surface angle to the container)."""
+    opts = solved_with(
+        getattr(traj, "info", {}) or {},
+        problem,
+        zeta=zeta,
+        tilt=tilt,
+        free_yaw=free_yaw,
+        acceleration_bounds=acceleration_bounds,
+    )
     cs = ConstraintSet(
-        problem, zeta, tilt=tilt if tilt != "dynamic" else "quasi-static", free_yaw=free_yaw
+        problem,
+        opts["zeta"],
+        tilt="quasi-static" if opts["tilt"] == "dynamic" else opts["tilt"],
+        free_yaw=opts["free_yaw"],
+        acceleration_bounds=opts["acceleration_bounds"],
     )
     return cs.violations(traj.q, traj.u, traj.x, traj.R)

@@ -172,8 +172,11 @@ class Kinematics:
         self.fk = ca.Function("fk", [q], [p, rot], ["q"], ["p", "R"])
         self.jacobian = ca.Function("jacobian", [q], [jac], ["q"], ["J"])
         self.manipulability = ca.Function("manipulability", [q], [m], ["q"], ["m"])
+        # d sqrt(det) = d det / (2 m) is 0/0 at an exact singularity (m = 0): there the
+        # gradient is taken as 0 (if_else discards the NaN branch), so a step stays finite
+        grad_m = ca.if_else(m > 1e-12, ca.gradient(m, q), ca.DM.zeros(model.nq))
         self.manipulability_gradient = ca.Function(
-            "manipulability_gradient", [q], [ca.gradient(m, q)], ["q"], ["dm_dq"]
+            "manipulability_gradient", [q], [grad_m], ["q"], ["dm_dq"]
         )
         m_shifted = [
             self.manipulability(q + fd_step * ca.DM.eye(model.nq)[:, i]) for i in range(model.nq)

@@ -7,12 +7,13 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .constraints import constraint_violations
+from .constraints import constraint_violations, solved_with
+from .contract import UNITS, Verdict, judge
 from .discretization import acceleration
-from .liquid import simulate_slosh
+from .liquid import SloshResult, simulate_slosh
 from .minjerk import rest_to_rest
 from .objective import normalized_manipulability, shared_objective
-from .tilt import axis_error, tilt_angle
+from .tilt import axis_error
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -36,8 +37,10 @@ class Metrics:
     residual_wave_mm: float
     joint_position_margin: float  # min distance to a joint limit [rad]
     joint_velocity_margin: float  # min of 1 - |u|/u_max (fraction, negative = exceeded)
-    max_violation: float  # worst violation of the shared constraint set (mixed units)
-    violations: dict[str, float] = field(default_factory=dict)
+    status: str  # the status rule of ocp_slosh.contract applied to this trajectory
+    worst_family: str | None  # the family furthest beyond its tolerance (relative)
+    worst_violation: float  # its violation, in that family's unit (see ``UNITS``)
+    violations: dict[str, float] = field(default_factory=dict)  # per family, in its unit
     objective: float = float("nan")  # the shared objective (higher is better)
     compute: dict[str, Any] = field(default_factory=dict)
 
@@ -61,29 +64,90 @@ class Metrics:
         ("residual_wave_mm", "residual wave [mm]", "{:.2f}"),
         ("joint_position_margin", "joint position margin [rad]", "{:.3f}"),
         ("joint_velocity_margin", "joint velocity margin", "{:.3f}"),
-        ("max_violation", "max constraint violation", "{:.2e}"),
     )
+
+
+def check_trajectory(traj: object, problem: Problem) -> None:
+    """ValueError unless ``traj`` is a Trajectory on ``problem``'s grid, robot and start."""
+    from .trajectory import Trajectory  # noqa: PLC0415 - the module imports metrics' users
+
+    if not isinstance(traj, Trajectory):
+        raise ValueError(f"expected an ocp_slosh.Trajectory, got {type(traj).__name__}")
+    expected = (problem.N + 1, problem.robot.nq)
+    if traj.q.shape != expected:
+        raise ValueError(
+            f"trajectory q has shape {traj.q.shape}, but problem {problem.name!r} needs "
+            f"{expected} (N+1 samples of {problem.robot.nq} joints)"
+        )
+    if abs(traj.dt - problem.dt) > 1e-9:
+        raise ValueError(f"trajectory dt={traj.dt:g} s differs from the problem's {problem.dt:g} s")
+    gap = float(np.max(np.abs(traj.q[0] - problem.q0)))
+    if gap > 1e-6:
+        raise ValueError(
+            f"trajectory starts {gap:.3g} rad away from q0 of problem {problem.name!r}: "
+            "a trajectory of another problem?"
+        )
+
+
+def contract_violations(
+    traj: Trajectory, problem: Problem, slosh: SloshResult | None = None, **options: Any
+) -> dict[str, float]:
+    """Per-family violations (in their units) of ``traj`` against the set it was solved with.
+
+    With ``tilt="dynamic"`` the tilt law is the container axis along the liquid's surface
+    normal, so the tilt family is the surface angle relative to the container during the
+    motion beyond the tilt tolerance (from ``slosh``, simulated here when not given)."""
+    violations = constraint_violations(traj, problem, **options)
+    opts = solved_with(traj.info or {}, problem, **options)
+    if opts["tilt"] == "dynamic":
+        if slosh is None:
+            slosh = simulate_slosh(traj.t, traj.x, traj.R, problem.container)
+        tol = problem.options["tilt_tolerance_deg"]
+        violations["tilt"] = max(0.0, slosh.max_angle_motion_deg - tol)
+    return violations
+
+
+def failures_of(info: dict[str, Any]) -> tuple[int, str]:
+    """(number of failed solves, the status they give) recorded by a solver in ``info``."""
+    if info.get("fallback_steps"):
+        return int(info["fallback_steps"]), "fallback"
+    if info.get("solver_success") is False:
+        return 1, "solver_failed"
+    return 0, "solver_failed"
+
+
+def verdict(
+    traj: Trajectory, problem: Problem, slosh: SloshResult | None = None, **options: Any
+) -> Verdict:
+    """The status rule (:mod:`ocp_slosh.contract`) applied to ``traj``: the one judgement
+    that every solver records in ``traj.info`` and that :func:`evaluate` reports."""
+    violations = contract_violations(traj, problem, slosh, **options)
+    arrival = 1e3 * float(np.linalg.norm(traj.x[-1] - problem.xf))
+    failures, kind = failures_of(traj.info or {})
+    return judge(violations, arrival, failures, kind)
 
 
 def evaluate(
     traj: Trajectory, problem: Problem, zeta: float | None = None, hold: float = 1.0
 ) -> Metrics:
-    """All metrics of ``traj`` on ``problem``; ``zeta`` defaults to ``traj.info["zeta"]``."""
+    """All metrics of ``traj`` on ``problem``, judged against the constraint set it was solved
+    with (``traj.info``: zeta, tilt, free_yaw, acceleration_bounds; ``zeta`` overrides)."""
+    check_trajectory(traj, problem)
     info = traj.info or {}
-    if zeta is None:
-        zeta = float(info.get("zeta", 0.0))
     robot = problem.robot
     m = normalized_manipulability(problem, traj.q)
     x, xf, x0 = traj.x, problem.xf, problem.x0
     line = xf - x0
-    s = np.clip((x - x0) @ line / (line @ line), 0.0, 1.0)
+    s = np.clip((x - x0) @ line / max(float(line @ line), 1e-300), 0.0, 1.0)
     deviation = np.linalg.norm(x - (x0 + s[:, None] * line), axis=1)
     x_ref, _, _ = rest_to_rest(x0, xf, problem.t_f, traj.t)
     a = acceleration(x, problem.dt)
     axis = traj.axis
     tilt = np.degrees(np.arccos(np.clip(axis[:, 2], -1.0, 1.0)))
     slosh = simulate_slosh(traj.t, x, traj.R, problem.container, hold=hold)
-    violations = constraint_violations(traj, problem, zeta)
+    violations = contract_violations(traj, problem, slosh, zeta=zeta)
+    arrival_mm = 1e3 * float(np.linalg.norm(x[-1] - xf))
+    judged = judge(violations, arrival_mm, *failures_of(info))
     margin_q = float(np.min(np.minimum(traj.q - robot.lower, robot.upper - traj.q)))
     margin_u = float(np.min(1 - np.abs(traj.u) / robot.velocity_limit)) if len(traj.u) else 1.0
     compute = {
@@ -92,9 +156,11 @@ def evaluate(
             "method",
             "solver",
             "status",
+            "solver_status",
             "iterations",
             "solve_time",
             "qp_failures",
+            "fallback_steps",
             "slack_max",
         )
         if k in info
@@ -104,26 +170,23 @@ def evaluate(
         compute.update(
             step_time_mean_ms=1e3 * float(st.mean()), step_time_max_ms=1e3 * float(st.max())
         )
-    try:
-        tilt_error = float(np.degrees(np.max(axis_error(axis, a))))
-        tilt_angle(a)  # free fall would make the tilt law undefined
-    except ValueError:
-        tilt_error = float("nan")
     return Metrics(
         mean_manipulability=float(m.mean()),
         min_manipulability=float(m.min()),
-        arrival_error_mm=1e3 * float(np.linalg.norm(x[-1] - xf)),
+        arrival_error_mm=arrival_mm,
         path_deviation_mm=1e3 * float(deviation.max()),
         tracking_error_mm=1e3 * float(np.max(np.linalg.norm(x - x_ref, axis=1))),
         max_tilt_deg=float(tilt.max()),
-        max_tilt_error_deg=tilt_error,
+        max_tilt_error_deg=float(np.degrees(np.max(axis_error(axis, a)))),
         max_slosh_deg=slosh.max_angle_motion_deg,
         residual_slosh_deg=slosh.max_angle_residual_deg,
         max_wave_mm=slosh.max_wave_motion_mm,
         residual_wave_mm=slosh.max_wave_residual_mm,
         joint_position_margin=margin_q,
         joint_velocity_margin=margin_u,
-        max_violation=float(max(violations.values())),
+        status=judged.status,
+        worst_family=judged.worst_family,
+        worst_violation=judged.worst_violation,
         violations=violations,
         objective=shared_objective(problem, traj.q, traj.u),
         compute=compute,
@@ -138,4 +201,10 @@ def metrics_table(rows: dict[str, Metrics]) -> str:
         lines.append(
             f"| {label} | " + " | ".join(fmt.format(getattr(rows[n], attr)) for n in names) + " |"
         )
+    for family, unit in UNITS.items():
+        values = [rows[n].violations.get(family, float("nan")) for n in names]
+        lines.append(
+            f"| {family} violation [{unit}] | " + " | ".join(f"{v:.2e}" for v in values) + " |"
+        )
+    lines.append("| status | " + " | ".join(rows[n].status for n in names) + " |")
     return "\n".join(lines)

@@ -22,6 +22,8 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from matplotlib.figure import Figure
 
+from .contract import UNITS
+
 if TYPE_CHECKING:
     from .problem import Problem
     from .trajectory import Trajectory
@@ -349,11 +351,15 @@ def plot_summary(
     zeta = _zeta(traj)
     head = title or (
         f"Problem {problem.name}: {kind}, ζ = {zeta:g} m, "
-        f"tilt {info.get('tilt', '?')}, status {info.get('status', '?')}"
+        f"tilt {info.get('tilt', '?')}, status {metrics.status}"
+    )
+    worst = (
+        f"worst: {metrics.worst_family} {metrics.worst_violation:.2g} {UNITS[metrics.worst_family]}"
+        if metrics.worst_family and metrics.worst_violation > 0
+        else "every constraint family met"
     )
     fig.suptitle(
         f"{head}\narrival error {metrics.arrival_error_mm:.2f} mm, path deviation "
-        f"{metrics.path_deviation_mm:.1f} mm, max constraint violation "
-        f"{metrics.max_violation:.2e}"
+        f"{metrics.path_deviation_mm:.1f} mm, {worst}"
     )
     return _finish(fig, path)

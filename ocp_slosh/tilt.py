@@ -85,5 +85,6 @@ def twist_angle(R: Array, R0: np.ndarray) -> Array:
 def axis_error(z: np.ndarray, a: np.ndarray, g: float = G) -> np.ndarray:
     """Angle [rad] between container axes ``z`` (n, 3) and the specific force of ``a``."""
     n = specific_force(a, g)
-    cosang = np.sum(z * n, axis=-1) / (np.linalg.norm(n, axis=-1) * np.linalg.norm(z, axis=-1))
+    norms = np.linalg.norm(n, axis=-1) * np.linalg.norm(z, axis=-1)
+    cosang = np.sum(z * n, axis=-1) / np.maximum(norms, 1e-300)  # free fall: n = 0 -> 90 deg
     return np.arccos(np.clip(cosang, -1.0, 1.0))

@@ -1,9 +1,23 @@
 """Offline whole-horizon NLP on the same constraints and objective (Ipopt via CasADi).
 
 Decision: the joint positions q_1..q_N (q_0 is the start; u_k = (q_{k+1} - q_k)/dt). The
-exact shared constraint set of :mod:`ocp_slosh.constraints` is imposed at every step: its
-stage Function is mapped over the horizon, forward kinematics too, and the NLP is built once
-per planner and reused for every solve. Objective: the shared objective, maximized.
+shared constraint set of :mod:`ocp_slosh.constraints` is imposed at every step: its stage
+Function is mapped over the horizon, forward kinematics too, and the NLP is built once per
+planner and reused for every solve. Objective: the shared objective, maximized
+(``manipulability=False``: the paper's reference, minimum-norm joint velocities only).
+
+Equivalent forms (each tested against the exact set in ``tests/test_horizon.py``):
+
+* the tilt and put-down cones are held in their smooth inner form
+  (:meth:`~ocp_slosh.constraints.ConstraintSet.tilt_cone_rows`, the online QP's form too),
+  which implies the exact cone;
+* at zeta = 0 the acceleration rows are left out: with a zero-width velocity corridor they
+  are implied by the velocity rows (the minimum-jerk replan reproduces itself step after step,
+  so x_{k+2} - 2 x_{k+1} + x_k equals the acceleration corridor's centre), and as redundant
+  equalities they would make the constraint Jacobian rank-deficient.
+
+The run's status is the verdict of :mod:`ocp_slosh.contract` on the exact set; Ipopt's own
+status is kept in ``info["solver_status"]``.
 """
 
 from __future__ import annotations
@@ -15,10 +29,14 @@ import casadi as ca
 import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
+from ocp_slosh.contract import Verdict, warn_unless_success
 from ocp_slosh.liquid import interval_step_function, rotation_rate
+from ocp_slosh.metrics import verdict
 from ocp_slosh.objective import shared_objective
+from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
+from ocp_slosh.validation import positive
 
 #: scale of the (smooth-form) stage rows inside the NLP: velocity [m/s], acceleration * dt
 #: [m/s], tilt (axis x specific force)/g, yaw [rad]
@@ -57,6 +75,8 @@ class HorizonNLP:
         problem: the transport problem.
         zeta: corridor width parameter [m] (>= 0).
         tilt: True/"quasi-static" (eq. 1) or False/"none" (stay upright).
+        manipulability: include the manipulability term of the shared objective (False: the
+            paper's reference, only the regularization of u).
         free_yaw, acceleration_bounds: as for :class:`~ocp_slosh.constraints.ConstraintSet`.
         hessian: ``"exact"`` (default) or ``"limited-memory"`` (L-BFGS).
         max_iter: Ipopt iteration limit; max_wall_time: wall-time limit [s].
@@ -83,6 +103,7 @@ class HorizonNLP:
         problem: Problem,
         zeta: float = 0.0,
         tilt: bool | str = True,
+        manipulability: bool = True,
         free_yaw: bool | None = None,
         acceleration_bounds: bool | None = None,
         hessian: str = "exact",
@@ -104,9 +125,24 @@ class HorizonNLP:
             raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
         if on_failure not in ("raise", "return"):
             raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
+        if (
+            not isinstance(max_iter, (int, np.integer))
+            or isinstance(max_iter, bool)
+            or max_iter < 0
+        ):
+            raise ValueError(f"max_iter must be a whole number >= 0, got {max_iter!r}")
+        max_wall_time = positive(max_wall_time, "max_wall_time")
+        tol = positive(tol, "tol")
+        if not isinstance(print_level, (int, np.integer)) or not 0 <= print_level <= 12:
+            raise ValueError(f"print_level must be a whole number in 0..12, got {print_level!r}")
+        if ipopt_options is not None and not isinstance(ipopt_options, dict):
+            raise ValueError(
+                f"ipopt_options must be a dict of Ipopt options, got {ipopt_options!r}"
+            )
         self.problem = problem
         self.zeta = check_zeta(zeta)
         self.tilt = tilt_mode(tilt)
+        self.manipulability = bool(manipulability)
         if self.tilt == "dynamic":
             raise NotImplementedError(
                 "tilt='dynamic' is an online option; offline use slosh_model=True"
@@ -128,8 +164,8 @@ class HorizonNLP:
                 f"slosh_hessian must be 'exact' or 'gauss-newton', got {slosh_hessian!r}"
             )
         self.slosh_hessian = slosh_hessian
-        self.slosh_bound_deg = float(slosh_bound_deg)
-        self.residual_bound_deg = float(residual_bound_deg)
+        self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
+        self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
         self.on_failure = on_failure
         self._options = {
             "ipopt.print_level": int(print_level),
@@ -153,7 +189,13 @@ class HorizonNLP:
                 for k, v in (ipopt_options or {}).items()
             },
         }
-        self._build()
+        try:
+            self._build()
+        except RuntimeError as err:  # e.g. an Ipopt option that does not exist
+            raise ValueError(
+                f"cannot build the horizon NLP with ipopt_options={ipopt_options!r}: "
+                f"{' '.join(str(err).split())[:300]}"
+            ) from None
 
     # ------------------------------------------------------------------ build once
     def _build(self) -> None:
@@ -185,8 +227,9 @@ class HorizonNLP:
         lbg.append(-vmax)
         ubg.append(vmax)
         m = kin.manipulability.map(N)(Q)
-        w_u = prob.options["regularization"]
-        J = ca.sum2(m) / (N * prob.m_max) - w_u * ca.sumsqr(U) / N
+        J = -self._velocity_weight * ca.sumsqr(U) / N
+        if self.manipulability:
+            J = J + ca.sum2(m) / (N * prob.m_max)
         variables = [ca.vec(Q)]
         self._lbx = [np.tile(prob.robot.lower, N)]
         self._ubx = [np.tile(prob.robot.upper, N)]
@@ -216,6 +259,12 @@ class HorizonNLP:
             options["hess_lag"] = hess
         self._solver = ca.nlpsol("horizon_nlp", "ipopt", {"x": x, "f": -J, "g": g}, options)
         self.n_variables, self.n_constraints = int(x.numel()), int(g.numel())
+
+    @property
+    def _velocity_weight(self) -> float:
+        """Weight of mean ||u||^2 in the NLP's objective: the shared regularization, or 1 for
+        the minimum-norm reference (``manipulability=False``)."""
+        return self.problem.options["regularization"] if self.manipulability else 1.0
 
     # ------------------------------------------------------------------ liquid model
     @property
@@ -341,9 +390,9 @@ class HorizonNLP:
         w1s, w2s = ca.SX.sym("w1", 4), ca.SX.sym("w2", 4)
         pos = [kin.fk(Y[:, i])[0] for i in range(5)]
         g_k = cs.stage_function(_FORM)(ca.horzcat(*pos), kin.fk(Y[:, 2])[1], w1s, w2s)
-        ell = ca.dot(lam, g_k * ca.DM(scale)) - w_obj * kin.manipulability(Y[:, 2]) / (
-            N * prob.m_max
-        )
+        ell = ca.dot(lam, g_k * ca.DM(scale))
+        if self.manipulability:
+            ell = ell - w_obj * kin.manipulability(Y[:, 2]) / (N * prob.m_max)
         y = ca.vec(Y)
         H_step = ca.Function("step_hessian", [y, lam, w_obj, w1s, w2s], [ca.hessian(ell, y)[0]])
         K = cs.n_stages
@@ -393,7 +442,7 @@ class HorizonNLP:
             / dt
         )
         reg = ca.DM(n_x, n_x)
-        reg[:nq_var, :nq_var] = (2 * prob.options["regularization"] / N) * (D.T @ D)
+        reg[:nq_var, :nq_var] = (2 * self._velocity_weight / N) * (D.T @ D)
         H = H + lam_f * reg
         return ca.Function(
             "hess_lag",
@@ -415,15 +464,21 @@ class HorizonNLP:
                 self.problem,
                 self.zeta,
                 tilt=self.tilt,
+                manipulability=self.manipulability,
                 free_yaw=self.free_yaw,
                 acceleration_bounds=self.constraints.acceleration_bounds,
                 on_failure="raise",
             ).solve(None)
             return plain.q, "quasi-static offline", plain
+        same_set = {
+            "tilt": self.tilt,
+            "free_yaw": self.free_yaw,
+            "acceleration_bounds": self.constraints.acceleration_bounds,
+        }
         if warm_start is None or warm_start == "online":
             online = RecedingQP(
-                self.problem, self.zeta, tilt=self.tilt, free_yaw=self.free_yaw
-            ).run()
+                self.problem, self.zeta, manipulability=self.manipulability, **same_set
+            ).run(warn=False)
             return online.q, "online", online
         if isinstance(warm_start, str):
             if warm_start != "reference":
@@ -431,9 +486,7 @@ class HorizonNLP:
                     f"warm_start must be None, 'online', 'reference' or a "
                     f"Trajectory, got {warm_start!r}"
                 )
-            ref = RecedingQP(
-                self.problem, 0.0, manipulability=False, tilt=self.tilt, free_yaw=self.free_yaw
-            ).run()
+            ref = RecedingQP(self.problem, 0.0, manipulability=False, **same_set).run(warn=False)
             return ref.q, "reference", None
         if isinstance(warm_start, Trajectory):
             if warm_start.q.shape != (self.problem.N + 1, self.problem.robot.nq):
@@ -442,6 +495,8 @@ class HorizonNLP:
                     f"{(self.problem.N + 1, self.problem.robot.nq)}, got "
                     f"{warm_start.q.shape}"
                 )
+            if not np.all(np.isfinite(warm_start.q)):
+                raise ValueError("warm_start.q has non-finite entries")
             return warm_start.q, "trajectory", warm_start
         raise ValueError(
             f"warm_start must be None, 'online', 'reference' or a Trajectory, got "
@@ -466,7 +521,7 @@ class HorizonNLP:
             out.append(state)
         return np.array(out)
 
-    def solve(self, warm_start: Trajectory | str | None = None) -> Trajectory:
+    def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve the NLP from ``warm_start``: None / "online" (run the receding QP first, the
         default), "reference" (the paper's reference rollout: a cold start), or a Trajectory.
         With ``slosh_model``, None starts from the quasi-static offline plan (itself started
@@ -488,16 +543,18 @@ class HorizonNLP:
         n_q = prob.N * prob.robot.nq
         q = np.vstack([prob.q0, x_opt[:n_q].reshape(prob.N, prob.robot.nq)])
         traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
-        status = str(stats.get("return_status", "unknown"))
+        solver_status = str(stats.get("return_status", "unknown"))
         info = {
             "method": "horizon_nlp",
             "solver": "ipopt",
             "zeta": self.zeta,
             "tilt": self.tilt,
+            "manipulability": self.manipulability,
             "free_yaw": self.free_yaw,
+            "acceleration_bounds": self.constraints.acceleration_bounds,
             "hessian": self.hessian,
-            "status": status,
-            "success": bool(stats.get("success", False)),
+            "solver_status": solver_status,
+            "solver_success": bool(stats.get("success", False)),
             "iterations": int(stats.get("iter_count", -1)),
             "solve_time": elapsed,
             "objective": shared_objective(prob, traj.q, traj.u),
@@ -517,13 +574,21 @@ class HorizonNLP:
             info["online_objective"] = start_traj.info["online_objective"]
             info["quasi_static_objective"] = start_traj.info["objective"]
         traj.info = info
-        if not info["success"] and self.on_failure == "raise":
+        if np.all(np.isfinite(q)):
+            judged = verdict(traj, prob)
+        else:  # never seen; the verdict cannot measure a non-finite plan
+            judged = Verdict("solver_failed", "the solver returned a non-finite plan", None, 0.0)
+        info.update(judged.as_info())
+        if not info["solver_success"] and self.on_failure == "raise":
             raise SolverError(
                 f"Ipopt did not solve the horizon NLP ({prob.name}, zeta={self.zeta}): "
-                f"status {status!r} after {info['iterations']} iterations, {elapsed:.1f} s",
-                status,
+                f"status {solver_status!r} after {info['iterations']} iterations, "
+                f"{elapsed:.1f} s; {info['status_message']}",
+                solver_status,
                 info,
             )
+        if warn:
+            warn_unless_success(judged, "HorizonNLP")
         return traj
 
 
@@ -546,4 +611,5 @@ def plan_offline(
     problem: Problem, zeta: float = 0.0, warm_start: Trajectory | str | None = None, **options: Any
 ) -> Trajectory:
     """Plan the whole motion with the horizon NLP (see :class:`HorizonNLP` for options)."""
+    check_options(HorizonNLP, options, "plan_offline")
     return HorizonNLP(problem, zeta, **options).solve(warm_start)

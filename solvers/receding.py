@@ -1,21 +1,39 @@
 """Online receding QP (the paper's method, §3.2 and §4.1): one small QP per control step.
 
 Step k decides the joint velocity u_k held over [t_k, t_k + dt]. Forward kinematics are
-linearized at the predicted configuration q_bar = q_k + dt u_{k-1}:
+linearized at the predicted configuration q_bar = q_k + dt u_{k-1} (``linearize="predicted"``,
+the default) or at q_k itself (``"measured"``, the paper's reading):
 
-    x_{k+1}(u) = p(q_bar) + dt J_v(q_bar) (u - u_{k-1}),
-    R_{k+1}(u) = (I + dt [J_w(q_bar) (u - u_{k-1})]x) R(q_bar),
+    x_{k+1}(u) = p(q_bar) + dt J_v(q_bar) (u - u_lin),
+    R_{k+1}(u) = (I + dt [J_w(q_bar) (u - u_lin)]x) R(q_bar),    u_lin = u_{k-1} or 0,
 
-and the shared constraints of :mod:`ocp_slosh.constraints` are imposed on that model:
-the step's velocity corridor, the previous step's acceleration corridor (it involves
-x_{k+1}), the tilt law at t_{k+1} with the acceleration a_{k+1} predicted from the corridor's
-centre one step further, and the yaw hold. Each row has a slack with a large quadratic
-penalty, so the QP is always feasible; the slack used is reported. The objective is the
-step term of the shared objective with m linearized by its exact (AD) or finite-difference
-gradient: maximize m(q_{k+1})/m_max - w_u ||u||^2.
+and the shared constraints of :mod:`ocp_slosh.constraints` are imposed on that model: the
+step's velocity corridor, the previous step's acceleration corridor (it involves x_{k+1}),
+the tilt cone at t_{k+1}, the yaw band and, at the last step, the put-down cone (the glass at
+rest after arrival). Each row has a slack with a large quadratic penalty, so the QP is always
+feasible; the slack used is reported, and the rollout is judged by the exact set.
+
+Equivalent forms (tested against the exact set in ``tests/test_receding.py``): the tilt cone
+and the put-down cone are held in their smooth inner form
+(:meth:`~ocp_slosh.constraints.ConstraintSet.tilt_cone_rows`, the offline NLP's form too),
+linearized in u; the yaw band is held on the linearized twist angle. The tilt target at
+t_{k+1} needs the acceleration a_{k+1}, which depends on the next step's decision:
+``tilt_acceleration="predicted"`` (default) takes the centre of step k's acceleration
+corridor, ``"commanded"`` the acceleration a_k that this step itself commands (one step of
+lag). The objective is the step term of the shared objective with m linearized by its exact
+(AD) or finite-difference gradient: maximize m(q_{k+1})/m_max - w_u ||u||^2.
+
+``variant="paper"`` gives the paper's method as written: forward-difference gradient (eq. 9),
+linearization at q_k, the corridor state from the measured positions (eq. 11), no added
+acceleration smoothing.
 
 FK, Jacobian, gradient, corridor bounds, tilt target and the QP solve are one CasADi
 Function built once per planner: a control step is one call.
+
+Safety: whatever the measurement, the command is finite and within the velocity limits. The
+joint box of the command returns a joint that is past its limit towards the box at no more
+than the velocity limit; a non-finite QP solution gives the previous command clipped to the
+box, status ``fallback``, and the history is advanced with the measured position.
 """
 
 from __future__ import annotations
@@ -30,10 +48,11 @@ import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
 from ocp_slosh.liquid import interval_step_function, rotation_rate
-from ocp_slosh.objective import shared_objective
+from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.trajectory import Trajectory
+from ocp_slosh.validation import positive
 
 #: QP plugins known to work here, with the options that make them exact enough
 QP_PLUGINS: dict[str, dict[str, Any]] = {
@@ -55,12 +74,29 @@ QP_PLUGINS: dict[str, dict[str, Any]] = {
 }
 
 SLACK_WEIGHT = 1e6  # penalty on the squared slack of each row (rows in m/s, m/s^2, rad)
+#: half-width of a row that is switched off (rows are O(1) at most)
+_INACTIVE = 1e3
+
+#: the options of ``variant="paper"``: the paper's QP as written
+PAPER_VARIANT: dict[str, Any] = {
+    "gradient": "fd",
+    "linearize": "measured",
+    "history": "measured",
+    "acceleration_smoothing": 0.0,
+}
+#: the options of ``variant="default"``
+DEFAULT_VARIANT: dict[str, Any] = {
+    "gradient": "ad",
+    "linearize": "predicted",
+    "history": "commanded",
+    "acceleration_smoothing": 1.5e-2,
+}
+VARIANTS = ("default", "paper")
 
 
-def _skew(w: ca.SX) -> ca.SX:
-    return ca.vertcat(
-        ca.horzcat(0, -w[2], w[1]), ca.horzcat(w[2], 0, -w[0]), ca.horzcat(-w[1], w[0], 0)
-    )
+def _choice(name: str, value: object, choices: tuple[str, ...]) -> None:
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
 
 
 class RecedingQP:
@@ -70,9 +106,16 @@ class RecedingQP:
         problem: the transport problem.
         zeta: corridor width parameter [m] (>= 0).
         solver: CasADi conic plugin name (``"qpoases"``, ``"daqp"``, ``"osqp"``, ...).
+        variant: ``"default"`` or ``"paper"`` (the paper's QP as written: the options in
+            ``PAPER_VARIANT``); an option given explicitly overrides the variant's.
         gradient: ``"ad"`` (exact) or ``"fd"`` (forward differences, the paper's eq. 9).
+        linearize: ``"predicted"`` (at q_k + dt u_{k-1}, where the step ends when the command
+            does not change) or ``"measured"`` (at q_k, the paper's reading).
         manipulability: include the manipulability gain (False: minimum-norm tracking).
         tilt: True/"quasi-static" (eq. 1), False/"none" (stay upright), "dynamic".
+        tilt_acceleration: the acceleration that sets the tilt target at t_{k+1}:
+            ``"predicted"`` (the centre of step k's acceleration corridor) or ``"commanded"``
+            (a_k, commanded by this step).
         free_yaw: leave the rotation about the container axis free (default: problem option).
         acceleration_bounds: family 3 on/off (default: problem option).
         solver_options: extra options merged into the plugin's options.
@@ -81,6 +124,10 @@ class RecedingQP:
             minimum-jerk replan is smooth and a measurement error is corrected in one step;
             ``"measured"``: forward kinematics of the measured joint positions (the literal
             reading of eq. 11; the three-point estimator amplifies measurement errors).
+        cone_fraction: the fraction (0..1) of the tilt, put-down and yaw tolerances that the
+            step's rows may use. 1: the offline NLP's rows; 0 (default): the rows aim at the
+            cones' axes, leaving the tolerance to absorb the step model's errors (the
+            linearization and the predicted a_{k+1}); measured in the README.
         acceleration_smoothing: weight [1/(m/s^2)^2] on the departure of the acceleration
             from the centre of its corridor. The step cannot see that an acceleration on the
             corridor's edge costs tilt at the next step; this term stands in for that cost
@@ -97,14 +144,18 @@ class RecedingQP:
         problem: Problem,
         zeta: float = 0.0,
         solver: str = "daqp",
-        gradient: str = "ad",
+        variant: str = "default",
+        gradient: str | None = None,
+        linearize: str | None = None,
         manipulability: bool = True,
         tilt: bool | str = True,
+        tilt_acceleration: str = "predicted",
         free_yaw: bool | None = None,
         acceleration_bounds: bool | None = None,
         solver_options: dict[str, Any] | None = None,
-        history: str = "commanded",
-        acceleration_smoothing: float = 1.5e-2,
+        history: str | None = None,
+        acceleration_smoothing: float | None = None,
+        cone_fraction: float = 0.0,
         compiled: bool = False,
     ) -> None:
         if not isinstance(problem, Problem):
@@ -114,12 +165,32 @@ class RecedingQP:
         if solver not in QP_PLUGINS or not ca.has_conic(solver):
             available = [p for p in QP_PLUGINS if ca.has_conic(p)]
             raise ValueError(f"unknown QP solver {solver!r}; expected one of {available}")
-        if gradient not in ("ad", "fd"):
-            raise ValueError(f"gradient must be 'ad' or 'fd', got {gradient!r}")
-        if history not in ("commanded", "measured"):
-            raise ValueError(f"history must be 'commanded' or 'measured', got {history!r}")
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        base = PAPER_VARIANT if variant == "paper" else DEFAULT_VARIANT
+        self.variant = variant
+        gradient = base["gradient"] if gradient is None else gradient
+        linearize = base["linearize"] if linearize is None else linearize
+        history = base["history"] if history is None else history
+        if acceleration_smoothing is None:
+            acceleration_smoothing = base["acceleration_smoothing"]
+        _choice("gradient", gradient, ("ad", "fd"))
+        _choice("linearize", linearize, ("predicted", "measured"))
+        _choice("history", history, ("commanded", "measured"))
+        _choice("tilt_acceleration", tilt_acceleration, ("predicted", "commanded"))
         self.history = history
-        self.acceleration_smoothing = float(acceleration_smoothing)
+        self.linearize = linearize
+        self.tilt_acceleration = tilt_acceleration
+        self.acceleration_smoothing = positive(
+            acceleration_smoothing, "acceleration_smoothing", allow_zero=True
+        )
+        self.cone_fraction = positive(cone_fraction, "cone_fraction", allow_zero=True)
+        if self.cone_fraction > 1:
+            raise ValueError(f"cone_fraction must lie in [0, 1], got {cone_fraction!r}")
+        if solver_options is not None and not isinstance(solver_options, dict):
+            raise ValueError(
+                f"solver_options must be a dict of {solver!r} options, got {solver_options!r}"
+            )
         self._measured = 1.0 if history == "measured" else 0.0
         self.solver = solver
         self.gradient = gradient
@@ -133,6 +204,7 @@ class RecedingQP:
             acceleration_bounds=acceleration_bounds,
         )
         self.free_yaw = self.constraints.free_yaw
+        self.acceleration_bounds = self.constraints.acceleration_bounds
         self._plugin_options = {
             **QP_PLUGINS[solver],
             **(solver_options or {}),
@@ -143,7 +215,13 @@ class RecedingQP:
         # qpOASES prints its licence banner when its QP is created and first called
         self._quiet = quiet_stdout if solver == "qpoases" else contextlib.nullcontext
         with self._quiet():
-            self._build()
+            try:
+                self._build()
+            except RuntimeError as err:  # e.g. an option the plugin does not know
+                raise ValueError(
+                    f"cannot build the {solver!r} QP with solver_options={solver_options!r}: "
+                    f"{' '.join(str(err).split())[:300]}"
+                ) from None
         self.compiled = False
         if compiled:
             self._compile()
@@ -156,7 +234,8 @@ class RecedingQP:
         prob, cs = self.problem, self.constraints
         kin = prob.robot.kinematics
         n, dt = prob.robot.nq, prob.dt
-        self.n_rows = 3 + 3 + 2 + (0 if self.free_yaw else 1)
+        # rows: velocity (3), acceleration (3), tilt cone (2), put-down cone (2), yaw (0/1)
+        self.n_rows = 3 + 3 + 2 + 2 + (0 if self.free_yaw else 1)
         nr = self.n_rows
         nz = n + nr  # decision: u and one slack per row
         pendulum = interval_step_function(dt)  # the liquid model, as simulate_slosh steps it
@@ -170,19 +249,21 @@ class RecedingQP:
         w1_prev = ca.SX.sym("w1_prev", 4)  # step k-1
         w2_prev = ca.SX.sym("w2_prev", 4)
         w2 = ca.SX.sym("w2", 4)  # step k, two steps ahead (tilt prediction)
-        bounds = ca.SX.sym("bounds", 3)  # half-widths: velocity (k), acceleration (k-1);
-        # 1 when step k-1's acceleration corridor is active
+        # half-widths: velocity (k), acceleration (k-1); 1 when step k-1's acceleration
+        # corridor is active; 1 at the last step (the put-down cone applies)
+        bounds = ca.SX.sym("bounds", 4)
         obs = ca.SX.sym("obs", 6)  # pendulum observer state at t_{k-1} (tilt="dynamic")
         R_prev = ca.SX.sym("R_prev", 3, 3)  # container rotation at t_{k-1}
         u = ca.SX.sym("u", n)
 
         x_meas, R_k = kin.fk(q)  # measured container pose at t_k
-        q_bar = q + dt * u_prev
+        u_lin = u_prev if self.linearize == "predicted" else ca.DM.zeros(n)
+        q_bar = q + dt * u_lin
         p_bar, R_bar = kin.fk(q_bar)
         J = kin.jacobian(q_bar)
-        du = u - u_prev
+        du = u - u_lin
         x_next = p_bar + dt * (J[0:3, :] @ du)
-        R_next = R_bar + dt * (_skew(J[3:6, :] @ du) @ R_bar)
+        R_next = R_bar + dt * (ca.skew(J[3:6, :] @ du) @ R_bar)
         x_km3, x_km2, x_km1 = hist[:, 0], hist[:, 1], hist[:, 2]
         x_k = measured * x_meas + (1 - measured) * hist[:, 3]
 
@@ -191,10 +272,8 @@ class RecedingQP:
             cs.velocity_residual(w1, [x_km2, x_km1, x_k], x_next),
             dt * cs.acceleration_residual(w1_prev, w2_prev, [x_km3, x_km2, x_km1], x_k, x_next),
         ]
-        # a_{k+1} predicted as the centre of step k's acceleration corridor: independent of
-        # u, so the tilt rows are met by rotating, not by bending the path
         hist_k = [x_km2, x_km1, x_k]
-        a_next = cs.acceleration_centre(w1, w2, hist_k)
+        a_next = cs.acceleration_centre(w1, w2, hist_k)  # predicted a_{k+1}, independent of u
         a_prev = (x_k - 2 * x_km1 + x_km2) / dt**2  # a_{k-1}
         w_prev = rotation_rate(R_prev, R_k, dt)  # container rate over [t_{k-1}, t_k]
         if self.tilt == "dynamic":
@@ -203,9 +282,14 @@ class RecedingQP:
             a_k_centre = (cs.velocity_centre(w1, hist_k) - 2 * x_k + x_km1) / dt**2
             s_k = pendulum(obs, a_prev, a_k_centre, w_prev, liquid)
             s_next = pendulum(s_k, a_k_centre, a_next, w_prev, liquid)
-            rows.append(cs.surface_residual(R_next[:, 2], s_next[0:3])[0:2])
+            force = -cs.g * s_next[0:3]  # along the surface normal -r
+        elif self.tilt_acceleration == "commanded":
+            force = cs.specific_force((x_next - 2 * x_k + x_km1) / dt**2)  # a_k(u)
         else:
-            rows.append(cs.axis_residual(R_next[:, 2], a_next)[0:2])
+            force = cs.specific_force(a_next)
+        tilt_rows, tilt_half = cs.tilt_cone_rows(R_next[:, 2], force)
+        put_down_rows, put_down_half = cs.tilt_cone_rows(R_next[:, 2], cs.rest_force())
+        rows += [tilt_rows, put_down_rows]
         if not self.free_yaw:
             rows.append(cs.yaw_residual(R_next))
         r = ca.vertcat(*rows)
@@ -213,15 +297,27 @@ class RecedingQP:
         A_u = ca.substitute(ca.jacobian(r, u), u, u_prev)
         r0 = ca.substitute(r, u, u_prev)
         b = r0 - A_u @ u_prev  # r(u) ~ A_u u + b
-        half_v, half_a = bounds[0], bounds[1]
-        target_lo = ca.vertcat(
-            -half_v * ca.DM.ones(3), -dt * half_a * ca.DM.ones(3), ca.DM.zeros(nr - 6)
+        half_v, half_a, put_down = bounds[0], bounds[1], bounds[3]
+        f = self.cone_fraction  # of the cones' half-widths that the step may use
+        half_tilt = f * ca.substitute(tilt_half, u, u_prev)
+        if self.tilt == "dynamic":
+            # the axis follows the liquid, which still moves at arrival: putting the glass
+            # down upright in one greedy step would excite it (measured: 0.74 deg at t_f
+            # instead of 0.3), so this mode leaves the put-down to the status (put_down)
+            put_down = 0.0
+        half_put_down = put_down * f * put_down_half + (1 - put_down) * _INACTIVE
+        half = ca.vertcat(
+            half_v * ca.DM.ones(3),
+            dt * half_a * ca.DM.ones(3),
+            half_tilt * ca.DM.ones(2),
+            half_put_down * ca.DM.ones(2),
+            f * cs.yaw_tolerance * ca.DM.ones(nr - 10),
         )
-        lba = target_lo - b
-        uba = -target_lo - b
+        lba = -half - b
+        uba = half - b
         A = ca.horzcat(A_u, ca.DM.eye(nr))
 
-        # objective: maximize m(q_bar)/m_max + grad.(dt (u - u_prev))/m_max - w_u ||u||^2
+        # objective: maximize m(q_bar)/m_max + grad.(dt (u - u_lin))/m_max - w_u ||u||^2
         w_u = prob.options["regularization"]
         if self.manipulability:
             grad = kin.gradient(self.gradient)(q_bar)
@@ -240,10 +336,11 @@ class RecedingQP:
         g = ca.vertcat(g_u, ca.DM.zeros(nr))
         H = ca.diagcat(H_u, 2 * SLACK_WEIGHT * ca.DM.eye(nr))
 
+        # joint box of the command: inside the velocity limits whatever q is; a joint past
+        # its limit returns towards the box at no more than its velocity limit
         vmax = prob.robot.velocity_limit
-        lbu = ca.fmax(-vmax, (prob.robot.lower - q) / dt)
-        ubu = ca.fmin(vmax, (prob.robot.upper - q) / dt)
-        lbu = ca.fmin(lbu, ubu)  # keep the box non-empty when q is (slightly) outside
+        ubu = ca.fmin(vmax, ca.fmax(-vmax, (prob.robot.upper - q) / dt))
+        lbu = ca.fmin(ca.fmax(-vmax, ca.fmin(vmax, (prob.robot.lower - q) / dt)), ubu)
         lbx = ca.vertcat(lbu, -ca.inf * ca.DM.ones(nr))
         ubx = ca.vertcat(ubu, ca.inf * ca.DM.ones(nr))
 
@@ -312,7 +409,8 @@ class RecedingQP:
             lam_a0=lam_a0,
         )
         z = sol["x"]
-        x_model = p_bar_ + dt * (Jv_ @ (z[:n] - args[1]))  # predicted x_{k+1}
+        u_lin_ = args[1] if self.linearize == "predicted" else ca.MX.zeros(n)
+        x_model = p_bar_ + dt * (Jv_ @ (z[:n] - u_lin_))  # predicted x_{k+1}
         # observer update over [t_{k-1}, t_k] with the acceleration a_k now commanded
         a_k = (x_model - 2 * xk_used + xkm1_used) / dt**2
         if self.tilt == "dynamic":
@@ -384,7 +482,7 @@ class RecedingQP:
         self._external = f.class_name() == "External" or self.compiled
 
     def _all_step_parameters(self) -> np.ndarray:
-        """Time-dependent numbers of every step, (N, 4+4+4+4+2)."""
+        """Time-dependent numbers of every step, (N, 4+4+4+4+4)."""
         rows = [
             np.concatenate([a if np.ndim(a) else [a] for a in step_numbers(self.constraints, k)])
             for k in range(self.problem.N)
@@ -447,7 +545,9 @@ class RecedingQP:
             success, status = self._evaluate()
         elapsed = time.perf_counter() - tic
         slack = z[n:].copy()
-        if np.isfinite(u_cmd).all():
+        # u_cmd is clipped inside the fused step, which would turn a NaN into a bound: judge
+        # the QP's own solution
+        if np.isfinite(z).all() and np.isfinite(x_next).all():
             # u_cmd is the QP's solution clipped to its joint box inside the fused step
             # (solvers meet bounds only to their tolerance)
             u = u_cmd.copy()
@@ -456,15 +556,15 @@ class RecedingQP:
             self._lam_x0[:] = lam_x
             self._lam_a0[:] = lam_a
         else:
-            dt = self.problem.dt
-            hi = np.minimum(self._vmax, (self._upper - q) / dt)
-            lo = np.minimum(np.maximum(-self._vmax, (self._lower - q) / dt), hi)
-            u = np.clip(self._u_prev, lo, hi)
+            u = self.safe_command(q, self._u_prev)
             ok = False
-            status = f"fallback to previous command ({status})"
+            status = f"fallback: previous command clipped to the joint box ({status})"
             slack = np.zeros(self._nr)
+        if not np.isfinite(x_k).all():  # cannot happen for a finite q; guard the history
+            x_k[:] = p[self._p_hist][9:]
         hist = p[self._p_hist]
-        if self.history == "measured":
+        if self.history == "measured" or not ok:
+            # measured history; and after a fallback the model's x_{k+1} is not trusted
             hist[:6] = hist[3:9].copy()
             hist[6:9] = x_k
             hist[9:] = x_k
@@ -482,6 +582,7 @@ class RecedingQP:
             "k": k,
             "status": status,
             "success": ok,
+            "fallback": not ok and status.startswith("fallback"),
             "slack": float(np.abs(slack).max()),
             "slack_rows": slack,
             "solve_time": elapsed,
@@ -490,6 +591,14 @@ class RecedingQP:
             "R": R_k.reshape(3, 3, order="F").copy(),
         }
         return u
+
+    def safe_command(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """``u`` (non-finite entries as 0) clipped to the command's joint box at ``q``: inside
+        the velocity limits, and towards the box at no more than them for a joint outside."""
+        dt, vmax = self.problem.dt, self._vmax
+        hi = np.clip((self._upper - q) / dt, -vmax, vmax)
+        lo = np.minimum(np.clip((self._lower - q) / dt, -vmax, vmax), hi)
+        return np.clip(np.where(np.isfinite(u), u, 0.0), lo, hi)
 
     def _evaluate(self) -> tuple[bool, str]:
         """One evaluation of the bound fused step: (success, solver status)."""
@@ -513,97 +622,55 @@ class RecedingQP:
             t = float(t)
         except (TypeError, ValueError) as err:
             raise ValueError(f"t must be a time in seconds, got {t!r}") from err
-        k = round(t / self.problem.dt)
-        if not np.isfinite(t) or t < -1e-9 or abs(k * self.problem.dt - t) > 1e-6:
+        k = round(t / self.problem.dt) if np.isfinite(t) else -1
+        if k < 0 or t < -1e-9 or abs(k * self.problem.dt - t) > 1e-6:
             raise ValueError(f"t={t} is not on the control grid t = k*{self.problem.dt} s, k >= 0")
         return k
 
     # ------------------------------------------------------------------ rollout
-    def run(self, q0: np.ndarray | None = None) -> Trajectory:
-        """Roll out the whole motion with ideal velocity tracking, q_{k+1} = q_k + dt u_k."""
-        prob = self.problem
-        self.reset()
-        q = prob.q0.copy() if q0 is None else prob.robot.check_q(q0, "q0")
-        N, dt, n = prob.N, prob.dt, self._n
-        qs = np.zeros((N + 1, n))
-        us = np.zeros((N, n))
-        times = np.zeros(N)
-        slack = np.zeros((N, self._nr))
-        statuses: list[str] = []
-        qs[0] = q
-        for k in range(N):
-            us[k] = self.step(qs[k], k * dt)
-            qs[k + 1] = qs[k] + dt * us[k]
-            times[k] = self.last["solve_time"]
-            slack[k] = self.last["slack_rows"]
-            statuses.append(self.last["status"])
-        traj = Trajectory.from_joints(prob.robot, prob.grid.t, qs)
-        failures = sum(1 for s in statuses if not _is_success(s))
-        slack_max = float(np.max(np.abs(slack))) if N else 0.0
-        arrival = float(np.linalg.norm(traj.x[-1] - prob.xf))
-        if failures:
-            status = "qp_failures"
-        elif slack_max < 1e-6:
-            status = "success"
-        else:
-            status = "slack_used"
-        message = (
-            f"{failures} QP failures, max slack {slack_max:.3g}, "
-            f"arrival error {1e3 * arrival:.2f} mm"
-        )
-        info = {
+    def describe(self) -> dict[str, Any]:
+        """The options this controller solves with (recorded in ``traj.info``)."""
+        return {
             "method": "receding_qp",
             "solver": self.solver,
+            "variant": self.variant,
             "zeta": self.zeta,
             "tilt": self.tilt,
+            "tilt_acceleration": self.tilt_acceleration,
             "free_yaw": self.free_yaw,
+            "acceleration_bounds": self.acceleration_bounds,
             "manipulability": self.manipulability,
             "gradient": self.gradient,
-            "step_times": times,
-            "slack": slack,
-            "slack_max": slack_max,
-            "statuses": statuses,
-            "qp_failures": failures,
-            "status": status,
-            "message": message,
-            "arrival_error": arrival,
-            "objective": shared_objective(prob, traj.q, traj.u),
+            "linearize": self.linearize,
+            "history": self.history,
+            "acceleration_smoothing": self.acceleration_smoothing,
+            "cone_fraction": self.cone_fraction,
+            "compiled": self.compiled,
         }
-        traj.info = info
-        if failures:
-            first = next(s for s in statuses if not _is_success(s))
-            warnings.warn(
-                f"RecedingQP: {failures} of {N} QP solves failed (first status: "
-                f"{first}); {message}",
-                stacklevel=2,
-            )
-        elif arrival > 0.01:
-            warnings.warn(
-                f"RecedingQP: the container missed the goal: {message} (the goal may be"
-                " out of reach; see traj.info['slack'])",
-                stacklevel=2,
-            )
-        return traj
+
+    def run(self, q0: np.ndarray | None = None, **closed_loop: Any) -> Trajectory:
+        """Roll out the whole motion through :func:`ocp_slosh.simulate.simulate` (default:
+        the ideal plant, q_{k+1} = q_k + dt u_k; ``closed_loop``: its noise, latency, ...)."""
+        from ocp_slosh.simulate import simulate  # noqa: PLC0415 - core service
+
+        return simulate(self.problem, self, q0=q0, **closed_loop)
 
 
 def step_numbers(cs: ConstraintSet, k: int) -> tuple:
     """The numbers step k of the receding QP needs from the shared constraint set:
     (w1_k, w1_{k-1}, w2_{k-1}, w2_k, velocity half-width_k, acceleration half-width_{k-1},
-    1 if step k-1's acceleration corridor is active else 0)."""
+    1 if step k-1's acceleration corridor is active else 0, 1 at the last step else 0)."""
     steps = cs.steps
     prev = steps[k - 1] if k >= 1 else None
     if prev is not None and prev.acceleration_active:
         w1p, w2p, half_a, active = prev.w1, prev.w2, prev.half_acceleration, 1.0
     else:
         w1p, w2p, half_a, active = np.zeros(4), np.zeros(4), 1e9, 0.0
-    return steps[k].w1, w1p, w2p, steps[k].w2, steps[k].half_velocity, half_a, active
-
-
-def _is_success(status: str) -> bool:
-    s = status.lower()
-    return ("success" in s or "solved" in s or s in ("optimal", "1")) and "fallback" not in s
+    put_down = 1.0 if k == cs.grid.N - 1 else 0.0  # the last step ends at rest
+    return steps[k].w1, w1p, w2p, steps[k].w2, steps[k].half_velocity, half_a, active, put_down
 
 
 def run_receding(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
     """Roll out the receding QP on ``problem`` (see :class:`RecedingQP` for options)."""
+    check_options(RecedingQP, options, "run_receding")
     return RecedingQP(problem, zeta, **options).run()

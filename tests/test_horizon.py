@@ -33,7 +33,7 @@ def solved(problem_a, problem_b, rollouts):
 @pytest.mark.parametrize(("name", "zeta"), CASES)
 def test_offline_solves_the_exact_set_and_beats_online(solved, name: str, zeta: float) -> None:
     prob, online, warm, _ = solved[name, zeta]
-    assert warm.info["status"] == "Solve_Succeeded"
+    assert warm.info["solver_status"] == "Solve_Succeeded" and warm.info["status"] == "success"
     # the objective is the one shared function, recomputed here from the joint trajectories
     j_off = shared_objective(prob, warm.q, warm.u)
     j_on = shared_objective(prob, online.q, online.u)
@@ -53,7 +53,11 @@ def test_offline_solves_the_exact_set_and_beats_online(solved, name: str, zeta: 
 @pytest.mark.parametrize(("name", "zeta"), CASES)
 def test_cold_and_warm_start_agree_or_are_distinct_optima(solved, name: str, zeta: float):
     prob, _, warm, cold = solved[name, zeta]
-    assert cold.info["status"] == "Solve_Succeeded" and cold.info["warm_start"] == "reference"
+    assert (
+        cold.info["solver_status"] == "Solve_Succeeded"
+        and cold.info["status"] == "success"
+        and cold.info["warm_start"] == "reference"
+    )
     j_w, j_c = warm.info["objective"], cold.info["objective"]
     gap = abs(j_w - j_c) / abs(j_w)
     distance = np.max(np.abs(warm.q - cold.q))
@@ -71,7 +75,7 @@ def test_zero_corridor_gives_the_reference_path(problem_a: osl.Problem) -> None:
     traj = osl.plan_offline(problem_a, zeta=0.0, warm_start="reference")
     ref, _, _ = osl.minjerk.rest_to_rest(problem_a.x0, problem_a.xf, problem_a.t_f, traj.t)
     assert np.max(np.linalg.norm(traj.x - ref, axis=1)) <= 1e-3
-    assert traj.info["status"] == "Solve_Succeeded"
+    assert traj.info["solver_status"] == "Solve_Succeeded"
 
 
 def test_unreachable_goal_raises_with_ipopts_status(problem_a: osl.Problem) -> None:
@@ -81,7 +85,11 @@ def test_unreachable_goal_raises_with_ipopts_status(problem_a: osl.Problem) -> N
         nlp.solve(warm_start="reference")
     assert err.value.info["iterations"] <= 200
     returned = HorizonNLP(far, 0.1, max_iter=20, on_failure="return").solve("reference")
-    assert returned.info["success"] is False and returned.info["iterations"] <= 20
+    assert (
+        returned.info["solver_success"] is False
+        and returned.info["status"] != "success"
+        and returned.info["iterations"] <= 20
+    )
 
 
 def test_bad_options(problem_a: osl.Problem) -> None:
@@ -109,6 +117,6 @@ def test_compiled_hessian_gives_the_same_plan(problem_a: osl.Problem) -> None:
     nlp = HorizonNLP(coarse, 0.3, compiled=True)
     assert nlp.hessian_compiled == (find_compiler() is not None)
     compiled = nlp.solve("reference")
-    assert compiled.info["status"] == "Solve_Succeeded"
+    assert compiled.info["solver_status"] == "Solve_Succeeded"
     assert np.max(np.abs(compiled.q - vm.q)) < 1e-6
     assert compiled.info["objective"] == pytest.approx(vm.info["objective"], abs=1e-9)

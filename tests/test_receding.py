@@ -105,10 +105,10 @@ def test_control_loop_with_noisy_joint_states_arrives(problem_a: osl.Problem) ->
 
 def test_unreachable_goal_finishes_with_finite_commands(problem_a: osl.Problem) -> None:
     far = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 3.0, 0.0])
-    with pytest.warns(UserWarning, match="missed the goal"):
+    with pytest.warns(UserWarning, match="status '.*_violated'"):
         traj = osl.run_receding(far, zeta=0.1)
     assert np.all(np.isfinite(traj.u)) and np.all(np.isfinite(traj.q))
-    assert traj.info["status"] == "slack_used" and traj.info["slack_max"] > 1.0
+    assert traj.info["status"].endswith("_violated") and traj.info["slack_max"] > 1.0
     assert traj.info["arrival_error"] > 1.0
     assert np.all(np.abs(traj.u) <= problem_a.robot.velocity_limit + 1e-9)
 
@@ -136,6 +136,9 @@ def test_online_violation_of_the_exact_set_is_measured(problem_a: osl.Problem, r
         "velocity_corridor",
         "acceleration_corridor",
         "tilt",
+        "put_down",
         "yaw",
     }
-    assert 0.0 < m.max_violation < 0.1  # linearization leaves a small, nonzero residual
+    # linearization leaves a small, nonzero residual, reported in its unit (m/s^2)
+    assert m.worst_family == "acceleration_corridor"
+    assert 0.0 < m.worst_violation < 0.1

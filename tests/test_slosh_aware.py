@@ -55,7 +55,7 @@ def test_tilt_option_names(problem_a: osl.Problem) -> None:
 def test_slosh_aware_offline_cuts_motion_and_residual_slosh(problem_a: osl.Problem) -> None:
     quasi = osl.plan_offline(problem_a, 0.3)
     aware = osl.plan_offline(problem_a, 0.3, warm_start=quasi, slosh_model=True)
-    assert aware.info["status"] == "Solve_Succeeded"
+    assert aware.info["solver_status"] == "Solve_Succeeded" and aware.info["status"] == "success"
     mq, ma = osl.evaluate(quasi, problem_a), osl.evaluate(aware, problem_a)
     print(
         f"A zeta=0.3 offline: max surface angle {mq.max_slosh_deg:.3f} -> {ma.max_slosh_deg:.3f}"

@@ -1,0 +1,123 @@
+"""The status rule: one judgement of a trajectory against the shared contract, for every solver.
+
+Every family of the shared constraint set (:mod:`ocp_slosh.constraints`) is measured on its
+own, in its physical unit, as the worst excess over its bound (0 when the bound holds), and
+compared with the family's tolerance below. A run is ``"success"`` only when every family is
+within its tolerance, the container arrived within ``GOAL_TOLERANCE_MM`` of the goal and no
+step of the solver failed; otherwise the status names what went wrong, worst first:
+
+* ``"<family>_violated"`` (e.g. ``"tilt_violated"``): the family whose violation is the largest
+  multiple of its tolerance; ``info["worst_family"]``, ``info["worst_violation"]`` (in the
+  family's unit) and ``info["status_message"]`` give the numbers;
+* ``"goal_missed"``: every family holds, but the arrival error exceeds its tolerance;
+* ``"solver_failed"`` (offline: Ipopt did not converge; its own status is kept in
+  ``info["solver_status"]``) or ``"fallback"`` (online: some steps used the safe fallback
+  command; their count is ``info["fallback_steps"]``): the trajectory meets the contract, but the
+  solver did not do what it claims.
+
+Tolerances are on the excess over the constraint's own bound (for example the tilt cone's
+half-angle is the problem option ``tilt_tolerance_deg``; the tilt family is violated when the
+angle exceeds it by more than ``TOLERANCES["tilt"]``). They are chosen as what is physically
+negligible: 1 mm/s of corridor velocity is 10 micrometres per control step; 0.02 m/s^2 of
+corridor acceleration tilts the specific force by 0.12 degrees; 0.05 degrees of tilt, yaw or
+put-down is far below what a person can see or the liquid feels (the slosh metrics quantify
+that separately); joint limits allow round-off only.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+#: family -> (unit, tolerance on the excess over the family's bound)
+FAMILIES: dict[str, tuple[str, float]] = {
+    "joint_position": ("rad", 1e-6),
+    "joint_velocity": ("rad/s", 1e-6),
+    "velocity_corridor": ("m/s", 1e-3),
+    "acceleration_corridor": ("m/s^2", 2e-2),
+    "tilt": ("deg", 0.05),
+    "put_down": ("deg", 0.05),
+    "yaw": ("deg", 0.05),
+}
+TOLERANCES: dict[str, float] = {name: tol for name, (_, tol) in FAMILIES.items()}
+UNITS: dict[str, str] = {name: unit for name, (unit, _) in FAMILIES.items()}
+#: the goal is reached when the container's final position is this close to x_f [mm]
+GOAL_TOLERANCE_MM = 1.0
+
+STATUS_SUCCESS = "success"
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """The judgement of one trajectory: ``status`` and the numbers behind it."""
+
+    status: str
+    message: str
+    worst_family: str | None  # the family with the largest violation/tolerance ratio
+    worst_violation: float  # its violation, in its unit (0 when every family holds)
+
+    @property
+    def success(self) -> bool:
+        return self.status == STATUS_SUCCESS
+
+    def as_info(self) -> dict[str, Any]:
+        """Entries for ``traj.info``."""
+        return {
+            "status": self.status,
+            "success": self.success,
+            "status_message": self.message,
+            "worst_family": self.worst_family,
+            "worst_violation": self.worst_violation,
+        }
+
+
+def worst_family(violations: dict[str, float]) -> tuple[str | None, float]:
+    """The family with the largest violation relative to its tolerance, and its violation."""
+    name = max(violations, key=lambda f: violations[f] / TOLERANCES[f], default=None)
+    return name, (violations[name] if name is not None else 0.0)
+
+
+def judge(
+    violations: dict[str, float],
+    arrival_error_mm: float,
+    solver_failures: int = 0,
+    failure_kind: str = "solver_failed",
+) -> Verdict:
+    """Apply the status rule (module docstring) to per-family violations (in their units).
+
+    ``solver_failures``: number of failed solves (offline: 0 or 1; online: fallback steps);
+    ``failure_kind``: the status they give (``"solver_failed"`` or ``"fallback"``)."""
+    unknown = set(violations) - set(FAMILIES)
+    if unknown:
+        raise ValueError(f"unknown constraint families {sorted(unknown)}; known: {list(FAMILIES)}")
+    name, value = worst_family(violations)
+    failures = f"; {solver_failures} failed solve(s)" if solver_failures else ""
+    if name is not None and value > TOLERANCES[name]:
+        unit = UNITS[name]
+        message = (
+            f"{name} violated by {value:.3g} {unit} (tolerance {TOLERANCES[name]:g} {unit}); "
+            f"arrival error {arrival_error_mm:.3g} mm{failures}"
+        )
+        return Verdict(f"{name}_violated", message, name, value)
+    if not arrival_error_mm <= GOAL_TOLERANCE_MM:  # also catches NaN
+        message = (
+            f"goal missed by {arrival_error_mm:.3g} mm (tolerance {GOAL_TOLERANCE_MM:g} mm); "
+            f"every constraint family within tolerance{failures}"
+        )
+        return Verdict("goal_missed", message, name, value)
+    if solver_failures:
+        message = (
+            f"every constraint family within tolerance and the goal reached, but "
+            f"{solver_failures} solve(s) failed"
+        )
+        return Verdict(failure_kind, message, name, value)
+    return Verdict(
+        STATUS_SUCCESS, "every constraint family within tolerance; goal reached", name, value
+    )
+
+
+def warn_unless_success(verdict: Verdict, who: str, stacklevel: int = 3) -> None:
+    """A ``UserWarning`` naming the status and its numbers, unless the run is a success."""
+    if not verdict.success:
+        warnings.warn(f"{who}: status {verdict.status!r}: {verdict.message}", stacklevel=stacklevel)

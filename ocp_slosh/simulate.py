@@ -1,0 +1,107 @@
+"""The closed loop: a plant driven by any controller, apart from the controllers themselves.
+
+A controller is anything with ``reset()`` and ``step(q, t) -> u`` (joint positions [rad] in,
+joint velocity command [rad/s] out, held over [t, t + dt]) and, optionally, a ``last`` dict
+(``solve_time`` [s], ``status``, ``slack``, ``fallback``) and ``describe() -> dict`` (its
+options, copied into ``traj.info``). The simulator owns the plant, the measurement (noise,
+latency), the per-step records and the verdict of :mod:`ocp_slosh.contract`, so every
+controller is judged by the same rule.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Protocol
+
+import numpy as np
+
+from .contract import warn_unless_success
+from .metrics import verdict
+from .objective import shared_objective
+from .problem import Problem
+from .trajectory import Trajectory
+from .validation import positive
+
+PLANTS = ("ideal",)
+
+
+class Controller(Protocol):
+    def reset(self) -> None: ...
+
+    def step(self, q: np.ndarray, t: float) -> np.ndarray: ...
+
+
+def _ideal(q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+    """Ideal velocity tracking: q_{k+1} = q_k + dt u_k."""
+    return q + dt * u
+
+
+def simulate(
+    problem: Problem,
+    controller: Controller,
+    plant: str = "ideal",
+    noise: float = 0.0,
+    latency: int = 0,
+    seed: int = 0,
+    q0: np.ndarray | None = None,
+    warn: bool = True,
+) -> Trajectory:
+    """Close the loop around ``controller`` on ``problem`` for its N steps.
+
+    Args:
+        plant: ``"ideal"`` (q_{k+1} = q_k + dt u_k).
+        noise: standard deviation [rad] of Gaussian noise added to every measured joint.
+        latency: whole control steps of measurement delay (the controller at t_k sees
+            q_{k - latency}; before the start it sees q_0).
+        seed: seed of the noise generator.
+        q0: start configuration (default: the problem's).
+        warn: warn when the run's status is not ``success``.
+
+    Returns the trajectory of the plant (true joint positions); ``info`` holds the
+    controller's options, per-step ``step_times`` [s], ``statuses``, ``slack`` (max per step),
+    ``fallback_steps`` and the verdict (``status``, ``status_message``, ...).
+    """
+    if plant not in PLANTS:
+        raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
+    noise = positive(noise, "noise", allow_zero=True)
+    if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
+        raise ValueError(f"latency must be a whole number of steps >= 0, got {latency!r}")
+    rng = np.random.default_rng(seed)
+    N, dt, n = problem.N, problem.dt, problem.robot.nq
+    qs = np.zeros((N + 1, n))
+    qs[0] = problem.q0 if q0 is None else problem.robot.check_q(q0, "q0")
+    us = np.zeros((N, n))
+    times, slack, statuses = np.zeros(N), np.zeros(N), []
+    fallbacks = 0
+    controller.reset()
+    for k in range(N):
+        measured = qs[max(k - latency, 0)]
+        if noise:
+            measured = measured + rng.normal(0.0, noise, n)
+        us[k] = controller.step(measured, k * dt)
+        qs[k + 1] = _ideal(qs[k], us[k], dt)
+        last = getattr(controller, "last", {}) or {}
+        times[k] = float(last.get("solve_time", np.nan))
+        slack[k] = float(last.get("slack", 0.0))
+        statuses.append(str(last.get("status", "")))
+        fallbacks += bool(last.get("fallback", False))
+    traj = Trajectory.from_joints(problem.robot, problem.grid.t, qs)
+    describe = getattr(controller, "describe", None)
+    info: dict[str, Any] = dict(describe()) if callable(describe) else {}
+    info.update(
+        plant=plant,
+        noise=noise,
+        latency=int(latency),
+        step_times=times,
+        slack=slack,
+        slack_max=float(slack.max()) if N else 0.0,
+        statuses=statuses,
+        fallback_steps=fallbacks,
+        arrival_error=float(np.linalg.norm(traj.x[-1] - problem.xf)),
+        objective=shared_objective(problem, traj.q, traj.u),
+    )
+    traj.info = info
+    judged = verdict(traj, problem)
+    info.update(judged.as_info())
+    if warn:
+        warn_unless_success(judged, str(info.get("method", type(controller).__name__)))
+    return traj
