@@ -139,13 +139,13 @@ def _problem(
     if "displacement" not in motion:
         raise ValueError("[motion] needs displacement = [dx, dy, dz] (m)")
     if "q0_deg" in motion:
-        q0 = np.radians(as_vector(motion["q0_deg"], robot.nq, "[motion] q0_deg"))
+        q0 = np.radians(_vector(motion, "q0_deg", robot.nq))
     else:
-        q0 = as_vector(motion["q0"], robot.nq, "[motion] q0")
+        q0 = _vector(motion, "q0", robot.nq)
     return Problem(
         robot=robot,
         q0=q0,
-        displacement=as_vector(motion["displacement"], 3, "[motion] displacement"),
+        displacement=_vector(motion, "displacement", 3),
         t_f=positive(motion.get("t_f", 2.0), "[motion] t_f"),
         dt=positive(motion.get("dt", 0.01), "[motion] dt"),
         container=Container(**tables["container"]),
@@ -153,6 +153,17 @@ def _problem(
         name=name,
         description=description,
     )
+
+
+def _vector(motion: dict[str, Any], key: str, length: int) -> np.ndarray:
+    """A flat TOML array of ``length`` finite numbers (a nested array is an error)."""
+    value = motion[key]
+    if isinstance(value, list) and any(isinstance(v, (list, dict)) for v in value):
+        raise ValueError(
+            f"[motion] {key} must be a flat array of {length} finite numbers, "
+            f"got {short_repr(value)}"
+        )
+    return as_vector(value, length, f"[motion] {key}")
 
 
 def _one_line(text: object) -> str:

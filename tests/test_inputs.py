@@ -65,6 +65,10 @@ def _toml(old: str, new: str) -> str:
             _toml("container_offset = 0.10", "container_offset = nan"),
             r"\[robot\] container_offset must be a finite number >= 0",
         ),
+        (
+            _toml("displacement = [0.0, 0.5, 0.0]", "displacement = [[0.0, 0.5, 0.0]]"),
+            r"\[motion\] displacement must be a flat array of 3 finite numbers",
+        ),
         (_toml("t_f = 2.0", "t_f = true"), r"\[motion\] t_f must be a finite number > 0, got True"),
         (_toml("dt = 0.01", "dt = nan"), r"\[motion\] dt must be a finite number > 0, got nan"),
         (
