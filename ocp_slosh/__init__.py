@@ -7,7 +7,7 @@
 
 from pathlib import Path as _Path
 
-from . import liquid, minjerk
+from . import contract, liquid, minjerk
 from .constraints import ConstraintSet, constraint_violations
 from .liquid import Container
 from .problem import Problem
@@ -37,6 +37,10 @@ def __getattr__(name: str):  # lazy: solvers and problems depend on the core, no
         from .solvers import plan_offline
 
         return plan_offline
+    if name == "simulate":
+        from .simulate import simulate
+
+        return simulate
     if name in ("evaluate", "Metrics"):
         from . import metrics
 
@@ -47,6 +51,8 @@ def __getattr__(name: str):  # lazy: solvers and problems depend on the core, no
 __all__ = [
     "ConstraintSet",
     "Container",
+    "contract",
+    "simulate",
     "Problem",
     "Robot",
     "Trajectory",

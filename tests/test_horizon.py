@@ -76,6 +76,10 @@ def test_zero_corridor_gives_the_reference_path(problem_a: osl.Problem) -> None:
     ref, _, _ = osl.minjerk.rest_to_rest(problem_a.x0, problem_a.xf, problem_a.t_f, traj.t)
     assert np.max(np.linalg.norm(traj.x - ref, axis=1)) <= 1e-3
     assert traj.info["solver_status"] == "Solve_Succeeded"
+    # at zeta = 0 the NLP leaves out the acceleration rows as implied by the velocity rows:
+    # the exact set, which has them, holds all the same
+    v = osl.evaluate(traj, problem_a).violations
+    assert v["acceleration_corridor"] <= 1e-6 and max(v.values()) <= 1e-6
 
 
 def test_unreachable_goal_raises_with_ipopts_status(problem_a: osl.Problem) -> None:

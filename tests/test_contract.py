@@ -1,0 +1,289 @@
+"""The honest contract (issue 11): statuses that match the measured violations, one set for
+both solvers, safe commands whatever the measurement."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+import ocp_slosh as osl
+from ocp_slosh.contract import TOLERANCES, judge
+from ocp_slosh.discretization import acceleration
+from ocp_slosh.solvers import RecedingQP
+
+
+def independent_tilt_error_deg(traj: osl.Trajectory) -> float:
+    """Largest angle between the container axis and a + g e_z, by plain numpy."""
+    a = acceleration(traj.x, traj.dt)
+    n = a + np.array([0.0, 0.0, 9.81])
+    cos = np.sum(traj.axis * n, axis=1) / np.linalg.norm(n, axis=1)
+    return float(np.degrees(np.arccos(np.clip(cos, -1, 1))).max())
+
+
+def quiet_run(problem, zeta, **options) -> osl.Trajectory:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return osl.run_receding(problem, zeta, **options)
+
+
+# ---------------------------------------------------------------- statuses tell the truth
+@pytest.mark.parametrize(
+    "options",
+    [
+        {"acceleration_smoothing": 0.0},  # the README's former "paper's plain QP"
+        {"acceleration_smoothing": 0.0, "gradient": "fd", "history": "measured"},
+        {"variant": "paper"},
+    ],
+)
+def test_a_disaster_is_not_a_success(problem_a, options) -> None:
+    with pytest.warns(UserWarning, match="status 'tilt_violated'|status 'acceleration_corr"):
+        traj = osl.run_receding(problem_a, 0.3, **options)
+    m = osl.evaluate(traj, problem_a)
+    tilt_error = independent_tilt_error_deg(traj)
+    print(f"A 0.3 {options}: {m.status}, independent tilt error {tilt_error:.1f} deg")
+    assert tilt_error > 5.0  # the failure is real (measured independently) ...
+    assert m.status != "success" and traj.info["status"] == m.status  # ... and reported
+    assert np.isfinite(m.max_tilt_error_deg)  # never NaN (was NaN for the fd/measured run)
+    assert abs(m.max_tilt_error_deg - tilt_error) < 1e-6
+
+
+def test_status_matches_the_measured_violations(problem_a, problem_b, rollouts) -> None:
+    for problem in (problem_a, problem_b):
+        for zeta in (0.0, 0.3):
+            traj = rollouts.get(problem, zeta)
+            m = osl.evaluate(traj, problem)
+            tilt_tol = problem.options["tilt_tolerance_deg"]
+            tilt_excess = independent_tilt_error_deg(traj) - tilt_tol
+            # the independent tilt error and the tilt family agree (stage N+1 aside)
+            assert m.violations["tilt"] == pytest.approx(max(tilt_excess, 0.0), abs=1e-6)
+            within = all(v <= TOLERANCES[f] for f, v in m.violations.items())
+            assert (m.status == "success") == (within and m.arrival_error_mm <= 1.0)
+            if not within:
+                assert m.status == f"{m.worst_family}_violated"
+
+
+def test_rule_names_the_worst_family_relative_to_its_tolerance() -> None:
+    v = dict.fromkeys(TOLERANCES, 0.0)
+    assert judge(v, 0.5).status == "success"
+    assert judge(v, 1.5).status == "goal_missed"
+    assert judge(v, 0.5, solver_failures=2, failure_kind="fallback").status == "fallback"
+    v.update(tilt=0.1, acceleration_corridor=0.03)  # 2x vs 1.5x their tolerances
+    verdict = judge(v, 0.0)
+    assert verdict.status == "tilt_violated" and verdict.worst_violation == 0.1
+    assert "0.1 deg" in verdict.message
+    with pytest.raises(ValueError, match="unknown constraint families"):
+        judge({"torque": 1.0}, 0.0)
+
+
+def test_evaluate_judges_by_the_options_recorded(problem_a, rollouts) -> None:
+    traj = quiet_run(problem_a, 0.3, acceleration_bounds=False)
+    assert traj.info["acceleration_bounds"] is False
+    m = osl.evaluate(traj, problem_a)
+    strict = osl.constraint_violations(traj, problem_a, acceleration_bounds=True)
+    assert m.violations["acceleration_corridor"] == 0.0  # not a family of this run
+    assert strict["acceleration_corridor"] > 0.0  # but it would be of another
+
+
+def test_offline_and_online_on_one_set(problem_a, rollouts) -> None:
+    """The offline plan meets every family with Ipopt's precision; the online default's worst
+    family is reported (small)."""
+    online = rollouts.get(problem_a, 0.3)
+    offline = osl.plan_offline(problem_a, 0.3, warm_start=online)
+    m_on, m_off = osl.evaluate(online, problem_a), osl.evaluate(offline, problem_a)
+    print(f"A 0.3 online {m_on.status} ({m_on.worst_violation:.3g}); offline {m_off.status}")
+    assert set(m_on.violations) == set(m_off.violations) == set(TOLERANCES)
+    assert m_off.status == "success" and max(m_off.violations.values()) <= 1e-6
+    assert m_on.worst_violation < 0.1
+
+
+# ---------------------------------------------------------------- safe commands
+def test_measurement_past_a_joint_limit_returns_within_the_velocity_limit(problem_a) -> None:
+    robot = problem_a.robot
+    for joint in range(robot.nq):
+        for side, limit in ((1, robot.upper), (-1, robot.lower)):
+            ctl = RecedingQP(problem_a, 0.3)
+            ctl.reset()
+            q = problem_a.q0.copy()
+            q[joint] = limit[joint] + side * 0.05
+            u = ctl.step(q, 0.0)
+            assert np.all(np.isfinite(u))
+            assert np.all(np.abs(u) <= robot.velocity_limit + 1e-12), (joint, u)
+            assert side * u[joint] < 0.0  # back towards the box
+
+
+def test_non_finite_solution_falls_back_without_poisoning_the_history(problem_a) -> None:
+    ctl = RecedingQP(problem_a, 0.3)
+    ctl.reset()
+    q = problem_a.q0.copy()
+    for k in range(5):
+        u_prev = ctl.step(q, k * problem_a.dt)
+        q = q + problem_a.dt * u_prev
+    real_eval = ctl._eval
+
+    def nan_solver():  # the QP returns NaN
+        real_eval()
+        ctl._out[0][:] = np.nan
+
+    ctl._eval = nan_solver
+    u = ctl.step(q, 5 * problem_a.dt)
+    assert ctl.last["status"].startswith("fallback") and ctl.last["fallback"]
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= problem_a.robot.velocity_limit)
+    assert np.allclose(u, np.clip(u_prev, -np.inf, np.inf))  # the previous command
+    assert np.all(np.isfinite(ctl._p))  # the controller's state stays finite
+    ctl._eval = real_eval
+    u_next = ctl.step(q + problem_a.dt * u, 6 * problem_a.dt)  # and it goes on
+    assert np.all(np.isfinite(u_next)) and ctl.last["success"]
+
+
+def test_fallback_steps_give_the_fallback_status(problem_a) -> None:
+    ctl = RecedingQP(problem_a, 0.3)
+    real_eval = ctl._eval
+    calls = {"n": 0}
+
+    def sometimes_nan():
+        real_eval()
+        calls["n"] += 1
+        if calls["n"] == 50:
+            ctl._out[0][:] = np.nan
+
+    ctl._eval = sometimes_nan
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traj = ctl.run()
+    assert traj.info["fallback_steps"] == 1
+    # one held command leaves the corridor a little: the worst family is named, or fallback
+    assert traj.info["status"] != "success"
+
+
+def test_exactly_singular_start_runs(iiwa) -> None:
+    """q = 0 (arm straight up: m = 0, the AD gradient 0/0) runs. Along x the arm can move
+    and arrives; along y, a direction the singular arm cannot move in at all, it stays and
+    the status says so."""
+    assert iiwa.kinematics.manipulability(np.zeros(7)) == 0.0
+    for displacement, arrives in (([0.1, 0.0, -0.1], True), ([0.0, 0.1, -0.1], False)):
+        problem = osl.Problem(iiwa, np.zeros(7), displacement, t_f=1.0)
+        traj = quiet_run(problem, 0.0)
+        assert np.all(np.isfinite(traj.u))
+        assert np.all(np.abs(traj.u) <= iiwa.velocity_limit + 1e-12)
+        m = osl.evaluate(traj, problem)
+        assert (m.arrival_error_mm < 1.0) == arrives
+        assert m.status != "success"  # the acceleration corridor is left while escaping
+
+
+def test_randomized_control_loop_commands_are_always_safe(problem_a, problem_b) -> None:
+    """10,000 control steps on A and B at random zeta with measurements perturbed by noise
+    from 1e-6 to 0.3 rad and sometimes pushed past a joint limit."""
+    rng = np.random.default_rng(2026)
+    steps, bad_finite, bad_limit = 0, 0, 0
+    controllers = {}
+    while steps < 10_000:
+        problem = (problem_a, problem_b)[rng.integers(2)]
+        zeta = float(rng.choice([0.0, 0.1, 0.3, 0.5]))
+        key = (problem.name, zeta)
+        if key not in controllers:
+            controllers[key] = RecedingQP(problem, zeta)
+        ctl = controllers[key]
+        ctl.reset()
+        robot = problem.robot
+        sigma = 10 ** rng.uniform(-6, np.log10(0.3))
+        q = problem.q0.copy()
+        for k in range(problem.N):
+            measured = q + rng.normal(0.0, sigma, robot.nq)
+            if rng.random() < 0.02:
+                j = rng.integers(robot.nq)
+                past = rng.uniform(0.0, 0.2)
+                measured[j] = robot.upper[j] + past if rng.random() < 0.5 else robot.lower[j] - past
+            u = ctl.step(measured, k * problem.dt)
+            bad_finite += not np.all(np.isfinite(u))
+            bad_limit += not np.all(np.abs(u) <= robot.velocity_limit + 1e-12)
+            q = q + problem.dt * u
+            steps += 1
+    print(f"{steps} steps: {bad_finite} non-finite, {bad_limit} beyond a velocity limit")
+    assert bad_finite == 0 and bad_limit == 0
+
+
+@settings(max_examples=40, deadline=None)
+@given(
+    offset=st.lists(st.floats(-0.5, 0.5), min_size=7, max_size=7),
+    k=st.integers(0, 3),
+    zeta=st.sampled_from([0.0, 0.3]),
+)
+def test_step_property_finite_and_inside_the_limits(problem_a, offset, k, zeta) -> None:
+    ctl = _controller(problem_a, zeta)
+    ctl.reset()
+    q = problem_a.q0.copy()
+    for i in range(k):
+        q = q + problem_a.dt * ctl.step(q, i * problem_a.dt)
+    u = ctl.step(q + np.asarray(offset), k * problem_a.dt)
+    assert np.all(np.isfinite(u))
+    assert np.all(np.abs(u) <= problem_a.robot.velocity_limit + 1e-12)
+
+
+_CONTROLLERS: dict = {}
+
+
+def _controller(problem, zeta) -> RecedingQP:
+    if zeta not in _CONTROLLERS:
+        _CONTROLLERS[zeta] = RecedingQP(problem, zeta)
+    return _CONTROLLERS[zeta]
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    scale=st.floats(0.0, 0.3),
+    seed=st.integers(0, 2**16),
+)
+def test_evaluate_property_never_nan_and_nonnegative(problem_a, scale, seed) -> None:
+    """Any joint trajectory on A's grid: every violation finite and >= 0, a status always."""
+    rng = np.random.default_rng(seed)
+    steps = rng.normal(0.0, scale * problem_a.dt, (problem_a.N, 7))
+    q = problem_a.q0 + np.vstack([np.zeros(7), np.cumsum(steps, axis=0)])
+    traj = osl.Trajectory.from_joints(problem_a.robot, problem_a.grid.t, q)
+    m = osl.evaluate(traj, problem_a)
+    assert all(np.isfinite(v) and v >= 0.0 for v in m.violations.values())
+    assert np.isfinite(m.max_tilt_error_deg) and isinstance(m.status, str)
+    if scale == 0.0:  # standing still: no slosh, but the corridor (zeta 0) asks to move
+        assert m.max_slosh_deg < 1e-3 and m.status.endswith("_corridor_violated")
+
+
+def test_evaluate_rejects_other_problems_and_non_trajectories(problem_a, problem_b, rollouts):
+    traj = rollouts.get(problem_a, 0.0)
+    with pytest.raises(ValueError, match="another problem"):
+        osl.evaluate(traj, problem_b)
+    with pytest.raises(ValueError, match="expected an ocp_slosh.Trajectory"):
+        osl.evaluate(traj.q, problem_a)
+    short = osl.Problem(problem_a.robot, problem_a.q0, problem_a.displacement, t_f=1.0)
+    with pytest.raises(ValueError, match="shape"):
+        osl.evaluate(traj, short)
+
+
+def test_unknown_options_are_named(problem_a) -> None:
+    with pytest.raises(ValueError, match=r"run_receding: unknown option\(s\) \['smoothing'\]"):
+        osl.run_receding(problem_a, 0.1, smoothing=0.1)
+    with pytest.raises(ValueError, match=r"plan_offline: unknown option\(s\) \['iters'\]"):
+        osl.plan_offline(problem_a, 0.1, iters=3)
+    bad = [
+        ({"max_iter": -1}, "max_iter"),
+        ({"ipopt_options": [1]}, "ipopt_options"),
+        ({"ipopt_options": {"no_such_option": 1}}, "ipopt_options"),
+        ({"tol": float("nan")}, "tol"),
+        ({"slosh_bound_deg": -1.0}, "slosh_bound_deg"),
+    ]
+    for options, name in bad:
+        with pytest.raises(ValueError, match=name):
+            osl.solvers.HorizonNLP(problem_a, 0.1, **options)
+    for options, name in [
+        ({"acceleration_smoothing": -1.0}, "acceleration_smoothing"),
+        ({"acceleration_smoothing": float("nan")}, "acceleration_smoothing"),
+        ({"solver_options": "fast"}, "solver_options"),
+        ({"variant": "literal"}, "variant"),
+    ]:
+        with pytest.raises(ValueError, match=name):
+            RecedingQP(problem_a, 0.1, **options)
+    ctl = RecedingQP(problem_a, 0.1)
+    with pytest.raises(ValueError, match="not on the control grid"):
+        ctl.step(problem_a.q0, float("nan"))
