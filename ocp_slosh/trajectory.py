@@ -68,8 +68,8 @@ class Trajectory:
         if np.any(steps <= 0):
             k = int(np.flatnonzero(steps <= 0)[0])
             raise ValueError(
-                f"Trajectory.t must be strictly increasing, got t[{k}] = {t[k]!r} and "
-                f"t[{k + 1}] = {t[k + 1]!r}"
+                f"Trajectory.t must be strictly increasing, got t[{k}] = {float(t[k])!r} and "
+                f"t[{k + 1}] = {float(t[k + 1])!r}"
             )
         self.t = t
         n = len(t)
