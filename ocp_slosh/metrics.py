@@ -68,25 +68,12 @@ class Metrics:
 
 
 def check_trajectory(traj: object, problem: Problem) -> None:
-    """ValueError unless ``traj`` is a Trajectory on ``problem``'s grid, robot and start."""
+    """ValueError unless ``traj`` is a Trajectory of ``problem`` (grid, robot and start)."""
     from .trajectory import Trajectory  # noqa: PLC0415 - the module imports metrics' users
 
     if not isinstance(traj, Trajectory):
         raise ValueError(f"expected an ocp_slosh.Trajectory, got {type(traj).__name__}")
-    expected = (problem.N + 1, problem.robot.nq)
-    if traj.q.shape != expected:
-        raise ValueError(
-            f"trajectory q has shape {traj.q.shape}, but problem {problem.name!r} needs "
-            f"{expected} (N+1 samples of {problem.robot.nq} joints)"
-        )
-    if abs(traj.dt - problem.dt) > 1e-9:
-        raise ValueError(f"trajectory dt={traj.dt:g} s differs from the problem's {problem.dt:g} s")
-    gap = float(np.max(np.abs(traj.q[0] - problem.q0)))
-    if gap > 1e-6:
-        raise ValueError(
-            f"trajectory starts {gap:.3g} rad away from q0 of problem {problem.name!r}: "
-            "a trajectory of another problem?"
-        )
+    traj.check_matches(problem)
 
 
 def contract_violations(

@@ -257,7 +257,7 @@ def test_evaluate_rejects_other_problems_and_non_trajectories(problem_a, problem
     with pytest.raises(ValueError, match="expected an ocp_slosh.Trajectory"):
         osl.evaluate(traj.q, problem_a)
     short = osl.Problem(problem_a.robot, problem_a.q0, problem_a.displacement, t_f=1.0)
-    with pytest.raises(ValueError, match="shape"):
+    with pytest.raises(ValueError, match="201 samples"):
         osl.evaluate(traj, short)
 
 
