@@ -327,7 +327,7 @@ class PlainReceding:
 
     def _qp_data(self, q: np.ndarray, u_prev: np.ndarray, k: int) -> tuple:
         model, data, fid, dt, n, nr = self.model, self.data, self.fid, self.dt, self.n, self.nr
-        w1, w1p, w2p, w2, half_v, half_a, active = self.params[k]
+        w1, w1p, w2p, w2, half_v, half_a, active, _put_down = self.params[k]
         pin.framesForwardKinematics(model, data, q)
         x_meas = data.oMf[fid].translation.copy()
         R_k = data.oMf[fid].rotation.copy()
