@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import contextlib
 import inspect
+from collections.abc import Iterator
 from typing import Any
 
 
@@ -14,3 +16,15 @@ def check_options(target: Any, options: dict[str, Any], caller: str) -> None:
     unknown = sorted(set(options) - set(accepted))
     if unknown:
         raise ValueError(f"{caller}: unknown option(s) {unknown}; expected among {accepted}")
+
+
+@contextlib.contextmanager
+def options_named_on_build_error(what: str, name: str, options: Any) -> Iterator[None]:
+    """Turn a CasADi RuntimeError raised while building ``what`` (e.g. an option the solver
+    does not know) into a ValueError naming the ``name=options`` the user passed."""
+    try:
+        yield
+    except RuntimeError as err:
+        raise ValueError(
+            f"cannot build the {what} with {name}={options!r}: {' '.join(str(err).split())[:300]}"
+        ) from None

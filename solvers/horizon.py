@@ -33,7 +33,7 @@ from ocp_slosh.contract import Verdict, warn_unless_success
 from ocp_slosh.liquid import interval_step_function, rotation_rate
 from ocp_slosh.metrics import verdict
 from ocp_slosh.objective import shared_objective
-from ocp_slosh.options import check_options
+from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import positive
@@ -189,13 +189,8 @@ class HorizonNLP:
                 for k, v in (ipopt_options or {}).items()
             },
         }
-        try:
+        with options_named_on_build_error("horizon NLP", "ipopt_options", ipopt_options):
             self._build()
-        except RuntimeError as err:  # e.g. an Ipopt option that does not exist
-            raise ValueError(
-                f"cannot build the horizon NLP with ipopt_options={ipopt_options!r}: "
-                f"{' '.join(str(err).split())[:300]}"
-            ) from None
 
     # ------------------------------------------------------------------ build once
     def _build(self) -> None:

@@ -48,7 +48,7 @@ import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
 from ocp_slosh.liquid import interval_step_function, rotation_rate
-from ocp_slosh.options import check_options
+from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.trajectory import Trajectory
@@ -214,14 +214,11 @@ class RecedingQP:
         self._lower, self._upper = problem.robot.lower, problem.robot.upper
         # qpOASES prints its licence banner when its QP is created and first called
         self._quiet = quiet_stdout if solver == "qpoases" else contextlib.nullcontext
-        with self._quiet():
-            try:
-                self._build()
-            except RuntimeError as err:  # e.g. an option the plugin does not know
-                raise ValueError(
-                    f"cannot build the {solver!r} QP with solver_options={solver_options!r}: "
-                    f"{' '.join(str(err).split())[:300]}"
-                ) from None
+        with (
+            self._quiet(),
+            options_named_on_build_error(f"{solver!r} QP", "solver_options", solver_options),
+        ):
+            self._build()
         self.compiled = False
         if compiled:
             self._compile()

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from quaternion_oracle import quaternion_to_matrix
 
 import ocp_slosh as osl
 from ocp_slosh.problems import from_toml
@@ -290,17 +291,6 @@ def test_corrupted_files_give_a_value_error_or_the_same_trajectory(
 
 
 # ----------------------------------------------------------------- CSV quaternions
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
-
-
 @st.composite
 def rotations(draw: st.DrawFn) -> np.ndarray:
     """Rotation matrices from random unit quaternions, often exact half turns (w = 0) and

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from quaternion_oracle import quaternion_to_matrix
 
 import ocp_slosh as osl
 
@@ -15,17 +16,6 @@ import ocp_slosh as osl
 @pytest.fixture(scope="module")
 def traj(problem_a: osl.Problem) -> osl.Trajectory:
     return osl.run_receding(problem_a, 0.3)
-
-
-def quaternion_to_matrix(q: np.ndarray) -> np.ndarray:
-    w, x, y, z = q
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
 
 
 def test_npz_round_trip(traj: osl.Trajectory, tmp_path: Path) -> None:
