@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .constraints import constraint_violations, solved_with
-from .contract import UNITS, Verdict, judge
+from .contract import Verdict, judge
 from .discretization import acceleration
 from .liquid import SloshResult, simulate_slosh
 from .minjerk import rest_to_rest
@@ -181,17 +181,7 @@ def evaluate(
 
 
 def metrics_table(rows: dict[str, Metrics]) -> str:
-    """Markdown table: one column per labelled trajectory, one row per scalar metric."""
-    names = list(rows)
-    lines = ["| metric | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
-    for attr, label, fmt in Metrics.FIELDS:
-        lines.append(
-            f"| {label} | " + " | ".join(fmt.format(getattr(rows[n], attr)) for n in names) + " |"
-        )
-    for family, unit in UNITS.items():
-        values = [rows[n].violations.get(family, float("nan")) for n in names]
-        lines.append(
-            f"| {family} violation [{unit}] | " + " | ".join(f"{v:.2e}" for v in values) + " |"
-        )
-    lines.append("| status | " + " | ".join(rows[n].status for n in names) + " |")
-    return "\n".join(lines)
+    """Markdown table of metrics: see :func:`ocp_slosh.report.metrics_table`."""
+    from .report import metrics_table as table
+
+    return table(rows)
