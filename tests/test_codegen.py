@@ -90,29 +90,22 @@ def test_compiled_qp_matches_original(tmp_path, rng, plugin):
 
 
 def _step_inputs(ctl, k: int, rng) -> np.ndarray:
-    """A ``p`` as ``RecedingQP.step()`` builds it: q, u_prev, the position history, the
-    measured flag and the step's corridor numbers, then (when present) the liquid observer's
-    state (6, at rest) and the previous rotation (3 x 3)."""
+    """A ``p`` as ``RecedingQP.step()`` builds it, by the names of its layout: perturbed q,
+    u_prev and position history, the step's corridor numbers, the liquid observer at rest and
+    the start rotation."""
     problem = ctl.problem
     x0, R0 = problem.x0, problem.R0
     n = problem.robot.nq
-    head = [
-        problem.q0 + 0.02 * rng.normal(size=n),
-        0.1 * rng.normal(size=n),
-        np.concatenate([x0 + 0.01 * rng.normal(size=3) for _ in range(4)]),
-        [0.0],
-        ctl._step_params[k],
-    ]
-    parts = [np.asarray(v, dtype=float).ravel() for v in head]
-    sizes = [ctl._qp_data.numel_in(i) for i in range(ctl._qp_data.n_in())]
-    used, i = sum(v.size for v in parts), 0
-    while used > 0:  # skip the inputs the head fills
-        used -= sizes[i]
-        i += 1
-    assert used == 0
-    rest = {6: np.concatenate([-R0[:, 2], np.zeros(3)]), 9: R0.ravel(order="F")}
-    parts += [rest.get(size, np.zeros(size)) for size in sizes[i:]]
-    return np.concatenate(parts)
+    p = np.zeros(ctl.layout.size)
+    s = ctl.layout.views(p)
+    s.q[:] = problem.q0 + 0.02 * rng.normal(size=n)
+    s.u_prev[:] = 0.1 * rng.normal(size=n)
+    s.history[:] = np.stack([x0 + 0.01 * rng.normal(size=3) for _ in range(4)], axis=1)
+    s.measured[:] = 0.0
+    p[ctl.layout.numbers] = ctl._step_params[k]
+    s.observer[:] = np.concatenate([-R0[:, 2], np.zeros(3)])
+    s.R_prev[:] = R0
+    return p
 
 
 @needs_compiler
