@@ -1,0 +1,82 @@
+"""Helpers shared by the commands: one-line messages, output folders, the QP plugin check and
+Python warnings turned into stderr lines."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import re
+import sys
+import warnings
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PROG = "ocp-slosh"
+
+
+def one_line(text: object) -> str:
+    """``text`` with its white space (newlines too) folded to single spaces."""
+    return " ".join(str(text).split())
+
+
+def progress(message: str) -> None:
+    """Print a progress line on stderr (stdout holds the results)."""
+    print(message, file=sys.stderr, flush=True)
+
+
+def qp_plugins() -> list[str]:
+    """The CasADi conic plugins the receding QP supports that are installed."""
+    import casadi as ca
+
+    from ocp_slosh.solvers import QP_PLUGINS
+
+    return [p for p in QP_PLUGINS if ca.has_conic(p)]
+
+
+def check_solver(name: str) -> str:
+    """``name`` if it is an installed QP plugin of the receding QP, else ValueError."""
+    plugins = qp_plugins()
+    if name not in plugins:
+        raise ValueError(f"unknown QP solver {name!r}; expected one of {plugins}")
+    return name
+
+
+def prepare_out(path: str | Path) -> Path:
+    """Create the output folder and check that it is writable (OSError with a clear text)."""
+    out = Path(path)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".ocp-slosh-write-test-{os.getpid()}"
+        probe.write_bytes(b"")
+        probe.unlink()
+    except OSError as err:
+        reason = err.strerror or type(err).__name__
+        raise OSError(f"cannot write to --out {str(out)!r}: {reason}") from None
+    return out
+
+
+def safe_name(text: str) -> str:
+    """``text`` as a file name: runs of other characters than ``A-Za-z0-9_.-`` become ``-``."""
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", str(text)).strip("-") or "problem"
+
+
+def scalar_info(info: dict[str, Any]) -> dict[str, Any]:
+    """The scalar entries of a trajectory's info (no per-step arrays)."""
+    return {
+        k: v
+        for k, v in info.items()
+        if isinstance(v, (bool, int, float, str, np.generic)) or v is None
+    }
+
+
+@contextlib.contextmanager
+def reported_warnings() -> Iterator[None]:
+    """Turn Python warnings raised inside the block into one stderr line each."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    for w in caught:
+        progress(f"warning: {one_line(w.message)}")

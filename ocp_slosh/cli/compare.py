@@ -1,0 +1,277 @@
+"""``ocp-slosh compare``: the online receding QP and the offline horizon NLP over several
+zetas, with figures, ``report.md``, ``metrics.json`` and the tables printed."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ocp_slosh.report import fmt, markdown_table, metrics_table, write_json, write_markdown
+
+from .common import one_line, prepare_out, progress, safe_name, scalar_info
+from .runs import (
+    offline_failed,
+    offline_options,
+    online_options,
+    run_offline,
+    run_online,
+    start_run,
+)
+
+
+def _label(kind: str, zeta: float, suffix: str = "") -> str:
+    return f"{kind} ζ={zeta:g}{suffix}"
+
+
+def compute_table(zetas: list[float], online: dict[float, Any], offline: dict[float, Any]) -> str:
+    """Markdown: per-step compute time of the online QP per zeta (the paper's Table 1) and
+    the offline solve."""
+    headers = ["ζ [m]", "online step mean [ms]", "online step max [ms]", "online steps"]
+    if offline:
+        headers += ["offline solve [s]", "offline iterations", "offline status"]
+    rows = []
+    for z in zetas:
+        st = 1e3 * np.asarray(online[z].info.get("step_times", [np.nan]), dtype=float)
+        row = [f"{z:g}", fmt(st.mean(), 3), fmt(st.max(), 3), st.size]
+        if offline:
+            info = offline[z].info if z in offline else {}
+            solve = float(info.get("solve_time", np.nan))
+            row += [fmt(solve), info.get("iterations", "-"), info.get("status", "-")]
+        rows.append(row)
+    return markdown_table(headers, rows)
+
+
+def gap_table(
+    zetas: list[float],
+    online: dict[float, Any],
+    offline: dict[float, Any],
+    unconverged: dict[float, str] | None = None,
+) -> str:
+    """Markdown: offline minus online for every scalar metric, one column per zeta.
+
+    ``unconverged`` maps the zetas whose offline plan did not succeed to its status: their
+    columns are marked with a dagger and a note follows the table.
+    """
+    from ocp_slosh.metrics import Metrics
+
+    unconverged = unconverged or {}
+    zs = [z for z in zetas if z in offline]
+    heads = [f"ζ={z:g}" + (" †" if z in unconverged else "") for z in zs]
+    rows = []
+    for attr, label, f in Metrics.FIELDS:
+        signed = f.replace("{:", "{:+")
+        rows.append(
+            [label]
+            + [signed.format(getattr(offline[z], attr) - getattr(online[z], attr)) for z in zs]
+        )
+    table = markdown_table(["offline − online", *heads], rows)
+    if unconverged:
+        which = ", ".join(f"ζ={z:g}: {status}" for z, status in unconverged.items())
+        table += (
+            f"\n\n† the offline plan did not succeed ({which}); the column compares its result."
+        )
+    return table
+
+
+@dataclass
+class Runs:
+    """The runs of one comparison in order, with their metrics; a progress line each."""
+
+    problem: Any
+    runs_dir: Path
+    total: int
+    start: float = field(default_factory=time.perf_counter)
+    trajs: dict[str, Any] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    online: dict[float, Any] = field(default_factory=dict)
+    offline: dict[float, Any] = field(default_factory=dict)
+    online_m: dict[float, Any] = field(default_factory=dict)
+    offline_m: dict[float, Any] = field(default_factory=dict)
+    count: int = 0
+
+    def add(self, label: str, solve: Callable[[], Any]) -> tuple[Any, Any]:
+        """Run ``solve()``, evaluate and save its trajectory, report it; (trajectory, metrics)."""
+        from ocp_slosh.metrics import evaluate
+
+        tic = time.perf_counter()
+        traj = solve()
+        self.count += 1
+        m = evaluate(traj, self.problem)
+        self.trajs[label], self.metrics[label] = traj, m
+        traj.save(self.runs_dir / f"{safe_name(label.replace('ζ=', 'zeta'))}.npz")
+        info = traj.info
+        detail = f"status {info.get('status', '?')}"
+        if "iterations" in info:
+            detail += f", {info['iterations']} iterations"
+        now = time.perf_counter()
+        progress(
+            f"[{self.count}/{self.total}] {label}: {detail}, mean m/m_max "
+            f"{m.mean_manipulability:.3f}, max slosh {m.max_slosh_deg:.2f} deg, "
+            f"{now - tic:.2f} s (elapsed {now - self.start:.1f} s)"
+        )
+        return traj, m
+
+
+def _run_all(args: argparse.Namespace, problem: Any, runs_dir: Path) -> Runs:
+    """Online and (unless --online-only) offline per zeta, then online without tilting at the
+    largest zeta (unless --tilt none)."""
+    zetas = args.zetas
+    do_offline = not args.online_only
+    no_tilt = args.tilt != "none"
+    total = len(zetas) * (2 if do_offline else 1) + (1 if no_tilt else 0)
+    runs = Runs(problem, runs_dir, total)
+    on_opts, off_opts = online_options(args), offline_options(args)
+    progress(
+        f"compare: problem {problem.name}, zetas {', '.join(f'{z:g}' for z in zetas)}, {total} runs"
+    )
+    for z in zetas:
+        online = partial(run_online, problem, z, **on_opts)
+        runs.online[z], runs.online_m[z] = runs.add(_label("online", z), online)
+        if do_offline:
+            offline = partial(run_offline, problem, z, warm_start=runs.online[z], **off_opts)
+            runs.offline[z], runs.offline_m[z] = runs.add(_label("offline", z), offline)
+    if no_tilt:
+        zmax = zetas[-1]
+        upright = partial(run_online, problem, zmax, **{**on_opts, "tilt": False})
+        runs.add(_label("online", zmax, " no tilt"), upright)
+    return runs
+
+
+def _figures(runs: Runs, problem: Any, out: Path) -> dict[str, Path]:
+    """paths.png and manipulability.png (the runs with tilting) and tilt_slosh.png (all)."""
+    from ocp_slosh import plotting
+
+    tilted = {lab: t for lab, t in runs.trajs.items() if not lab.endswith("no tilt")}
+    return {
+        "paths": plotting.plot_paths(tilted, problem, out / "paths.png"),
+        "manipulability": plotting.plot_manipulability(tilted, problem, out / "manipulability.png"),
+        "tilt_slosh": plotting.plot_tilt_and_slosh(
+            runs.trajs,
+            problem,
+            out / "tilt_slosh.png",
+            title=f"Tilt and slosh, problem {problem.name}: with tilting (solid online, dashed "
+            "offline) and without (dotted)",
+        ),
+    }
+
+
+COMPUTE_TEXT = (
+    "Online: wall time of one receding step (one fused CasADi call: kinematics, corridor, "
+    "tilt target and QP) per ζ, the paper's Table 1. Offline: Ipopt solve of the whole "
+    "horizon, warm-started from the online run."
+)
+GAP_TEXT = (
+    "Offline minus online for every metric of `evaluate` (objective and "
+    "manipulability: higher is better; errors, slosh, violations: lower is better)."
+)
+CAPTIONS = {
+    "paths": "Container paths (3D and top view)",
+    "manipulability": "Normalized manipulability over time",
+    "tilt_slosh": "Container tilt and liquid surface angle, with and without tilting",
+}
+
+
+def _report_head(args: argparse.Namespace, problem: Any, elapsed: float) -> list[str]:
+    """Title, problem description and the command with the versions used."""
+    import casadi as ca
+
+    import ocp_slosh as osl
+
+    zetas = ",".join(f"{z:g}" for z in args.zetas)
+    cmd = f"ocp-slosh compare --problem {args.problem} --zetas {zetas}"
+    return [
+        f"# Online vs offline, problem {problem.name}",
+        "",
+        one_line(problem.description) or f"Problem {problem.name}.",
+        "",
+        f"Command: `{cmd}` (ocp-slosh {osl.__version__}, CasADi {ca.__version__}, QP solver "
+        f"{args.solver}, tilt {args.tilt}; {elapsed:.1f} s).",
+        "",
+    ]
+
+
+def report_text(
+    args: argparse.Namespace,
+    problem: Any,
+    trajs: dict[str, Any],
+    tables: dict[str, str],
+    figures: dict[str, Path],
+    elapsed: float,
+) -> str:
+    """report.md: compute time, online/offline gap, all metrics, run statuses, figures."""
+    lines = _report_head(args, problem, elapsed)
+    lines += ["## Compute time", "", COMPUTE_TEXT, "", tables["compute"], ""]
+    if tables["gaps"]:
+        lines += ["## Online/offline gap", "", GAP_TEXT, "", tables["gaps"], ""]
+    lines += ["## All metrics", "", tables["all"], "", "## Runs", ""]
+    for label, traj in trajs.items():
+        info = traj.info
+        msg = one_line(info["message"]) if info.get("message") else ""
+        lines.append(f"- {label}: status `{info.get('status', '?')}`" + (f", {msg}" if msg else ""))
+    lines += ["", "## Figures", ""]
+    for key, path in figures.items():
+        lines += [f"![{CAPTIONS[key]}]({Path(path).name})", ""]
+    return "\n".join(lines)
+
+
+def _print_tables(runs: Runs, tables: dict[str, str], written: list[Any]) -> None:
+    """The compute table and the gap on stdout, then the files written."""
+    print(
+        f"Problem {runs.problem.name}: online receding QP vs offline horizon NLP "
+        f"({runs.total} runs in {time.perf_counter() - runs.start:.1f} s)\n"
+    )
+    print("Per-step compute time (online) and offline solve:\n")
+    print(tables["compute"])
+    if tables["gaps"]:
+        print("\nOnline/offline gap (offline minus online):\n")
+        print(tables["gaps"])
+    print("\nwrote " + ", ".join(str(p) for p in written))
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    """One comparison of ``--problem`` over ``--zetas`` into ``--out``."""
+    out, problem = start_run(args)
+    runs_dir = prepare_out(out / "runs")
+    runs = _run_all(args, problem, runs_dir)
+    figures = _figures(runs, problem, out)
+    unconverged = {
+        z: str(t.info.get("status")) for z, t in runs.offline.items() if offline_failed(t)
+    }
+    gaps = gap_table(args.zetas, runs.online_m, runs.offline_m, unconverged) if runs.offline else ""
+    tables = {
+        "compute": compute_table(args.zetas, runs.online, runs.offline),
+        "gaps": gaps,
+        "all": metrics_table(runs.metrics),
+    }
+    elapsed = time.perf_counter() - runs.start
+    report = write_markdown(
+        out / "report.md", report_text(args, problem, runs.trajs, tables, figures, elapsed)
+    )
+    info = {
+        lab: {"metrics": m.as_dict(), "info": scalar_info(runs.trajs[lab].info)}
+        for lab, m in runs.metrics.items()
+    }
+    metrics = write_json(out / "metrics.json", info)
+    _print_tables(runs, tables, [report, metrics, *figures.values(), f"{runs_dir}/*.npz"])
+    return 0
+
+
+def cmd_compare_problems(args: argparse.Namespace) -> int:
+    """``--problem A,B``: one comparison per problem, each in its own sub-folder of --out."""
+    names = [n.strip() for n in str(args.problem).split(",") if n.strip()]
+    if len(names) <= 1:
+        return cmd_compare(args)
+    status = 0
+    for name in names:
+        sub = argparse.Namespace(
+            **{**vars(args), "problem": name, "out": str(Path(args.out) / safe_name(name))}
+        )
+        status = max(status, cmd_compare(sub))
+    return status

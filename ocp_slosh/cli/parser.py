@@ -1,0 +1,298 @@
+"""The argument parser of ``ocp-slosh``, its argument types, and :func:`main`, which turns
+every error into one stderr line and an exit code."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from typing import Any
+
+from .bench import cmd_bench
+from .common import PROG, one_line
+from .compare import cmd_compare_problems
+from .plan import cmd_plan
+from .problems import cmd_problems
+from .receding import cmd_receding
+
+TILT_CHOICES = ("quasi-static", "none", "dynamic")
+DEFAULT_ZETAS = "0,0.1,0.3,0.5"
+
+
+class UsageError(Exception):
+    """Bad command-line usage (exit code 2)."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line, raised instead of printed with usage."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        """Raise :class:`UsageError` with ``message`` (argparse would print and exit)."""
+        raise UsageError(f"{self.prog}: error: {message} (see --help)")
+
+
+# ---------------------------------------------------------------------------- argument types
+def zeta_value(text: str) -> float:
+    """argparse type: a corridor width zeta >= 0 [m]."""
+    try:
+        z = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"zeta must be a number >= 0 [m], got {text!r}") from None
+    if not math.isfinite(z) or z < 0:
+        raise argparse.ArgumentTypeError(f"zeta must be a finite number >= 0 [m], got {text!r}")
+    return z
+
+
+def zeta_list(text: str) -> list[float]:
+    """argparse type: comma-separated zetas, e.g. ``0,0.1,0.3,0.5`` (sorted, unique)."""
+    items = [s.strip() for s in text.split(",") if s.strip()]
+    if not items:
+        raise argparse.ArgumentTypeError(f"expected comma-separated zetas [m], got {text!r}")
+    return sorted({zeta_value(s) for s in items})
+
+
+def positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
+    return v
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer > 0."""
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v <= 0:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
+    return v
+
+
+# ---------------------------------------------------------------------------- options
+def _add_problem(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--problem",
+        default="A",
+        metavar="A|B|FILE.toml",
+        help="built-in problem name or a problem TOML file (default: A)",
+    )
+
+
+def _add_zetas(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--zetas",
+        type=zeta_list,
+        default=zeta_list(DEFAULT_ZETAS),
+        metavar="Z,Z,..",
+        help=f"comma-separated corridor widths [m] (default: {DEFAULT_ZETAS})",
+    )
+
+
+def _add_solver(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--solver",
+        default="daqp",
+        metavar="PLUGIN",
+        help="CasADi QP plugin of the receding QP: daqp, qpoases, osqp, proxqp, "
+        "qrqp (default: daqp)",
+    )
+
+
+def _add_run_options(p: argparse.ArgumentParser, offline: bool) -> None:
+    p.add_argument(
+        "--gradient",
+        choices=("ad", "fd"),
+        default="ad",
+        help="manipulability gradient of the receding QP: exact (ad) or finite "
+        "differences (fd, the paper's eq. 9) (default: ad)",
+    )
+    p.add_argument(
+        "--tilt",
+        choices=TILT_CHOICES,
+        default="quasi-static",
+        help="tilt law: quasi-static (eq. 1, the paper's), none (stay upright) or "
+        "dynamic (track the predicted liquid surface; online only)",
+    )
+    p.add_argument(
+        "--no-manipulability",
+        action="store_true",
+        help="drop the manipulability term (minimum-norm tracking, the reference)",
+    )
+    p.add_argument(
+        "--free-yaw",
+        action=argparse.BooleanOptionalAction,
+        default=None,
+        help="leave the rotation about the container axis free (default: the problem's option)",
+    )
+    if offline:
+        p.add_argument(
+            "--slosh-model",
+            action="store_true",
+            help="offline NLP: include the liquid pendulum model",
+        )
+
+
+# ---------------------------------------------------------------------------- commands
+_Subparsers = Any  # argparse's _SubParsersAction (private)
+
+RUN_HELP = {
+    "receding": (
+        "roll out the online receding QP, one QP per control step",
+        "Roll out the online receding QP (one QP per control step) and write the "
+        "trajectory (.npz, .csv), its metrics (.json) and a summary figure (.png).",
+    ),
+    "plan": (
+        "plan offline: one Ipopt NLP over the whole horizon",
+        "Plan the whole motion offline (one Ipopt NLP over the horizon, warm-started "
+        "from the online run) and write the trajectory (.npz, .csv), its metrics "
+        "(.json) and a summary figure (.png).",
+    ),
+}
+
+
+def _add_problems_command(sub: _Subparsers) -> None:
+    p = sub.add_parser(
+        "problems",
+        help="list the built-in problems",
+        description="List the built-in problems with their descriptions.",
+    )
+    p.add_argument("-v", "--verbose", action="store_true", help="also show their parameters")
+    p.set_defaults(func=cmd_problems)
+
+
+def _add_run_command(sub: _Subparsers, name: str) -> None:
+    """``receding`` or ``plan`` (offline): one run at one zeta, written into --out."""
+    offline = name == "plan"
+    short, desc = RUN_HELP[name]
+    p = sub.add_parser(name, help=short, description=desc)
+    _add_problem(p)
+    p.add_argument(
+        "--zeta",
+        type=zeta_value,
+        default=0.3,
+        metavar="Z",
+        help="corridor width zeta >= 0 [m] (default: 0.3)",
+    )
+    _add_solver(p)
+    _add_run_options(p, offline)
+    if offline:
+        p.add_argument(
+            "--warm-start",
+            default="online",
+            metavar="online|none|FILE.npz",
+            help="initial guess: the online run (default), none, or a saved trajectory",
+        )
+    p.add_argument(
+        "--out", default="out", metavar="DIR", help="output folder (created; default: out)"
+    )
+    p.add_argument(
+        "--gif",
+        action="store_true",
+        help="also write a GIF of the arm (stick figure) carrying the glass",
+    )
+    p.add_argument(
+        "--csv-rate",
+        type=positive_float,
+        default=None,
+        metavar="HZ",
+        help="resample the CSV export at this rate [Hz] (default: the control grid)",
+    )
+    p.set_defaults(func=cmd_plan if offline else cmd_receding)
+
+
+def _add_compare_command(sub: _Subparsers) -> None:
+    p = sub.add_parser(
+        "compare",
+        help="online vs offline over several zetas: figures and a report",
+        description="Run the online receding QP and the offline horizon NLP (warm-started "
+        "from the online run) for each zeta, plus the online QP without tilting at "
+        "the largest zeta; write paths.png, manipulability.png, tilt_slosh.png, "
+        "report.md (compute time, all metrics, online/offline gap), metrics.json "
+        "and runs/*.npz; print the tables. --problem A,B runs one comparison per "
+        "problem, each in a sub-folder of --out.",
+    )
+    _add_problem(p)
+    _add_zetas(p)
+    _add_solver(p)
+    _add_run_options(p, offline=True)
+    p.add_argument("--online-only", action="store_true", help="skip the offline NLP")
+    p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
+    p.set_defaults(func=cmd_compare_problems)
+
+
+def _add_bench_command(sub: _Subparsers) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="quick timing of the online step and the offline solve",
+        description="Quick timing: median, 99th percentile and max of the online step per "
+        "zeta (several rollouts), and the offline solve time per zeta.",
+    )
+    _add_problem(p)
+    _add_zetas(p)
+    _add_solver(p)
+    p.add_argument(
+        "--repeat", type=positive_int, default=3, metavar="K", help="rollouts per zeta (default: 3)"
+    )
+    p.add_argument("--no-offline", action="store_true", help="skip the offline solve timing")
+    p.set_defaults(func=cmd_bench)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The parser of ``ocp-slosh`` and its commands; each sets ``func`` to its command."""
+    parser = _Parser(
+        prog=PROG,
+        description="Slosh-free liquid transport with a robot arm: online receding QP and "
+        "offline horizon NLP on the same tilt and zeta-corridor constraints.",
+        epilog="Main job: ocp-slosh compare --problem A --zetas 0,0.1,0.3,0.5 --out out/A",
+    )
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    _add_problems_command(sub)
+    _add_run_command(sub, "receding")
+    _add_run_command(sub, "plan")
+    _add_compare_command(sub)
+    _add_bench_command(sub)
+    return parser
+
+
+# ---------------------------------------------------------------------------- entry point
+def run_command(args: argparse.Namespace) -> int:
+    """Run the parsed command; any error is one line on stderr and exit code 1 (130 on
+    Ctrl-C), never a traceback."""
+    try:
+        return int(args.func(args) or 0)
+    except NotImplementedError as err:
+        print(f"{PROG} {args.command}: error: not available: {one_line(err)}", file=sys.stderr)
+    except (ValueError, OSError) as err:
+        print(f"{PROG} {args.command}: error: {one_line(err)}", file=sys.stderr)
+    except KeyboardInterrupt:
+        print(f"{PROG} {args.command}: interrupted", file=sys.stderr)
+        return 130
+    except Exception as err:  # a solver failure, a CasADi error or a bug: one line
+        text = one_line(err)
+        if type(err).__name__ == "SolverError":
+            print(f"{PROG} {args.command}: error: {text}", file=sys.stderr)
+        else:
+            detail = f"{type(err).__name__}: {text}" if text else type(err).__name__
+            print(f"{PROG}: error: {detail}", file=sys.stderr)
+    return 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the command line; return the exit code."""
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as err:
+        print(one_line(err), file=sys.stderr)
+        return 2
+    except SystemExit as exc:  # --help, --version
+        return int(exc.code or 0) if not isinstance(exc.code, str) else 2
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    return run_command(args)

@@ -1,0 +1,59 @@
+"""``ocp-slosh plan``: the offline horizon NLP over the whole motion, written and summarized."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from functools import partial
+from typing import Any
+
+from .common import PROG, progress
+from .runs import (
+    offline_failed,
+    offline_options,
+    online_options,
+    run_and_write,
+    run_offline,
+    run_online,
+    start_run,
+)
+
+
+def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
+    """The initial guess of ``--warm-start``: None, the online run or a saved trajectory."""
+    from ocp_slosh.trajectory import Trajectory
+
+    if args.warm_start == "none":
+        return None
+    if args.warm_start == "online":
+        tic = time.perf_counter()
+        online = run_online(problem, args.zeta, **online_options(args))
+        progress(
+            f"warm start: online receding QP, {time.perf_counter() - tic:.2f} s, "
+            f"status {online.info.get('status')}"
+        )
+        return online
+    traj = Trajectory.load(args.warm_start)
+    try:
+        traj.check_matches(problem)
+    except ValueError as err:
+        raise ValueError(f"--warm-start {args.warm_start!r}: {err}") from None
+    return traj
+
+
+def cmd_plan(args: argparse.Namespace) -> int:
+    """Plan offline at ``--zeta`` and write its files; exit 1 when the plan did not succeed
+    (its result is written all the same)."""
+    out, problem = start_run(args)
+    warm = _warm_start(args, problem)
+    solve = partial(run_offline, problem, args.zeta, warm_start=warm, **offline_options(args))
+    traj = run_and_write("plan", "plan (offline NLP)", problem, out, args, solve)
+    if offline_failed(traj):
+        print(
+            f"{PROG} plan: error: the offline plan did not succeed (status "
+            f"{traj.info.get('status')!r}); its result was written",
+            file=sys.stderr,
+        )
+        return 1
+    return 0

@@ -1,0 +1,211 @@
+"""One run of the online receding QP or the offline horizon NLP: the problem, the options from
+the parsed arguments, the run itself (solver output silenced), its files and its summary."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from ocp_slosh.quiet import quiet_stdout
+from ocp_slosh.report import write_json
+
+from .common import check_solver, one_line, prepare_out, reported_warnings, safe_name, scalar_info
+
+
+def load_problem(spec: str) -> Any:
+    """A built-in problem by name, or a problem TOML file."""
+    from ocp_slosh import problems
+
+    return problems.load(spec)
+
+
+def _tilt_arg(tilt: str) -> bool | str:
+    return {"quasi-static": True, "none": False}.get(tilt, tilt)
+
+
+def online_options(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword options of ``run_receding`` from the parsed arguments."""
+    opts: dict[str, Any] = {
+        "solver": args.solver,
+        "gradient": args.gradient,
+        "manipulability": not args.no_manipulability,
+        "tilt": _tilt_arg(args.tilt),
+    }
+    if args.free_yaw is not None:
+        opts["free_yaw"] = args.free_yaw
+    return opts
+
+
+def offline_options(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword options of ``plan_offline``: only those that differ from its defaults."""
+    opts: dict[str, Any] = {}
+    if args.tilt != "quasi-static":
+        opts["tilt"] = _tilt_arg(args.tilt)
+    if args.no_manipulability:
+        opts["manipulability"] = False
+    if args.free_yaw is not None:
+        opts["free_yaw"] = args.free_yaw
+    if getattr(args, "slosh_model", False):
+        opts["slosh_model"] = True
+    return opts
+
+
+def run_online(problem: Any, zeta: float, **opts: Any) -> Any:
+    """``run_receding`` with the solver banners silenced and warnings reported on stderr."""
+    import ocp_slosh as osl
+
+    with reported_warnings(), quiet_stdout():
+        return osl.run_receding(problem, zeta, **opts)
+
+
+def run_offline(problem: Any, zeta: float, warm_start: Any = None, **opts: Any) -> Any:
+    """``plan_offline`` with the solver output silenced and warnings reported on stderr.
+
+    A failed plan is returned (``on_failure="return"``), so that its status is reported with
+    the rest instead of aborting the command.
+    """
+    import ocp_slosh as osl
+
+    with reported_warnings(), quiet_stdout():
+        return osl.plan_offline(problem, zeta, warm_start=warm_start, on_failure="return", **opts)
+
+
+def offline_failed(traj: Any) -> bool:
+    """True when the offline plan's status is not success (the solver did not converge or the
+    plan does not meet the contract)."""
+    return traj.info.get("success", True) is False
+
+
+def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> str:
+    """The file stem of one run: kind, problem, zeta and the options that differ from the
+    defaults, e.g. ``plan_A_zeta0.1_nomanip``."""
+    tags = [kind, safe_name(problem.name), f"zeta{zeta:g}"]
+    if args.tilt != "quasi-static":
+        tags.append(f"tilt-{args.tilt}")
+    if args.no_manipulability:
+        tags.append("nomanip")
+    if args.free_yaw:
+        tags.append("freeyaw")
+    if getattr(args, "slosh_model", False):
+        tags.append("slosh")
+    return "_".join(tags)
+
+
+def write_run(
+    traj: Any,
+    problem: Any,
+    out: Path,
+    stem: str,
+    command: str,
+    args: argparse.Namespace,
+    extra: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Write ``stem``.npz, .csv, .json (metrics), .png (summary figure) and, with ``--gif``,
+    .gif (animation) into ``out``; return the metrics and the paths."""
+    from ocp_slosh import plotting
+    from ocp_slosh.metrics import evaluate
+
+    metrics = evaluate(traj, problem)
+    files = {ext: out / f"{stem}.{ext}" for ext in ("npz", "csv", "json", "png")}
+    if getattr(args, "gif", False):
+        files["gif"] = out / f"{stem}.gif"
+    traj.save(files["npz"])
+    traj.to_csv(files["csv"], rate=getattr(args, "csv_rate", None))
+    record = {
+        "command": command,
+        "problem": problem.name,
+        "problem_source": args.problem,
+        "zeta": float(traj.info.get("zeta", args.zeta)),
+        "options": {k: v for k, v in vars(args).items() if k not in ("func", "command")},
+        "status": traj.info.get("status"),
+        "message": traj.info.get("message"),
+        "info": scalar_info(traj.info),
+        "metrics": metrics.as_dict(),
+        "files": {k: p.name for k, p in files.items()},
+        **(extra or {}),
+    }
+    write_json(files["json"], record)
+    plotting.plot_summary(traj, problem, files["png"], metrics=metrics)
+    if "gif" in files:
+        from ocp_slosh.animation import animate
+
+        animate(traj, problem, files["gif"])
+    return {"metrics": metrics, **files}
+
+
+def start_run(args: argparse.Namespace) -> tuple[Path, Any]:
+    """Check the QP plugin, prepare ``--out`` and load ``--problem``: (out, problem)."""
+    check_solver(args.solver)
+    out = prepare_out(args.out)
+    return out, load_problem(args.problem)
+
+
+def run_and_write(
+    kind: str,
+    title: str,
+    problem: Any,
+    out: Path,
+    args: argparse.Namespace,
+    solve: Callable[[], Any],
+) -> Any:
+    """Time ``solve()``, write its trajectory's files (:func:`write_run`), print the summary and
+    return the trajectory."""
+    tic = time.perf_counter()
+    traj = solve()
+    elapsed = time.perf_counter() - tic
+    files = write_run(traj, problem, out, run_stem(kind, problem, args.zeta, args), kind, args)
+    print_run_summary(title, problem, traj, files["metrics"], elapsed, files)
+    return traj
+
+
+def print_run_summary(
+    kind: str, problem: Any, traj: Any, metrics: Any, elapsed: float, files: dict[str, Any]
+) -> None:
+    """Print the status, compute time and main metrics of one run and the files written."""
+    info = traj.info
+    head = (
+        f"{kind}: problem {problem.name}, zeta {float(info.get('zeta', 0.0)):g} m, "
+        f"tilt {info.get('tilt', '?')}"
+    )
+    if "solver" in info:
+        head += f", solver {info['solver']}"
+    print(f"{head}, {problem.N} steps, {elapsed:.2f} s")
+    status = f"  status: {info.get('status', '?')}"
+    message = info.get("status_message") or info.get("message")
+    if message:
+        status += f" ({one_line(message)})"
+    if "iterations" in info:
+        status += f", {info['iterations']} iterations"
+    if "solve_time" in info:
+        status += f", solve time {float(info['solve_time']):.2f} s"
+    print(status)
+    c = metrics.compute
+    if "step_time_mean_ms" in c:
+        print(
+            f"  step time: mean {c['step_time_mean_ms']:.3f} ms, max {c['step_time_max_ms']:.3f} ms"
+        )
+    print(
+        f"  mean m/m_max {metrics.mean_manipulability:.3f} (min "
+        f"{metrics.min_manipulability:.3f}), arrival error {metrics.arrival_error_mm:.2f} mm, "
+        f"path deviation {metrics.path_deviation_mm:.1f} mm"
+    )
+    print(
+        f"  max slosh {metrics.max_slosh_deg:.2f} deg (residual "
+        f"{metrics.residual_slosh_deg:.2f} deg), max tilt {metrics.max_tilt_deg:.2f} deg, "
+        + _worst(metrics)
+    )
+    names = ", ".join(str(files[k]) for k in ("npz", "csv", "json", "png", "gif") if k in files)
+    print(f"  wrote {names}")
+
+
+def _worst(metrics: Any) -> str:
+    """The worst family of the shared constraint set, in its unit."""
+    from ocp_slosh.contract import UNITS
+
+    family, value = metrics.worst_family, metrics.worst_violation
+    if not family or not value > 0:
+        return "no constraint violated"
+    return f"worst violation {family} {value:.2e} {UNITS.get(family, '')}".rstrip()
