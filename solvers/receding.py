@@ -147,15 +147,7 @@ class RecedingQP:
             cone_fraction=cone_fraction,
         )
         self.variant, self.solver = variant, solver
-        self.gradient, self.linearize, self.history = (
-            opts["gradient"],
-            opts["linearize"],
-            opts["history"],
-        )
-        self.tilt_acceleration = opts["tilt_acceleration"]
-        self.acceleration_smoothing = opts["acceleration_smoothing"]
-        self.cone_fraction = opts["cone_fraction"]
-        self.manipulability = bool(manipulability)
+        self.history = opts.pop("history")
         self.tilt = tilt_mode(tilt)
         self.constraints = ConstraintSet(
             problem,
@@ -164,8 +156,15 @@ class RecedingQP:
             free_yaw=free_yaw,
             acceleration_bounds=acceleration_bounds,
         )
-        self.free_yaw = self.constraints.free_yaw
         self.acceleration_bounds = self.constraints.acceleration_bounds
+        self.options = StepOptions(
+            manipulability=bool(manipulability),
+            tilt=self.tilt,
+            free_yaw=self.constraints.free_yaw,
+            **opts,
+        )
+        for name, value in asdict(self.options).items():  # ctl.gradient, ctl.free_yaw, ...
+            setattr(self, name, value)
         self._vmax = problem.robot.velocity_limit
         self._lower, self._upper = problem.robot.lower, problem.robot.upper
         # qpOASES prints its licence banner when its QP is created and first called
@@ -186,16 +185,6 @@ class RecedingQP:
     def _build(self) -> None:
         """The step's parts (see :mod:`ocp_slosh.solvers.receding_step`), built once."""
         prob = self.problem
-        self.options = StepOptions(
-            gradient=self.gradient,
-            linearize=self.linearize,
-            manipulability=self.manipulability,
-            tilt=self.tilt,
-            tilt_acceleration=self.tilt_acceleration,
-            free_yaw=self.free_yaw,
-            cone_fraction=self.cone_fraction,
-            acceleration_smoothing=self.acceleration_smoothing,
-        )
         self.layout = StepLayout.for_joints(prob.robot.nq)
         self.n_rows = self.options.n_rows
         pendulum = interval_step_function(prob.dt)  # the liquid model, as simulate_slosh steps it
