@@ -39,7 +39,7 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from machine import loadavg, machine_info, write_results  # noqa: I001 - sibling module of the script
+from common import loadavg, machine_info, write_results  # noqa: I001 - sibling module of the script
 
 from ocp_slosh import problems, run_receding
 from ocp_slosh.problem import Problem

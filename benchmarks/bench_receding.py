@@ -38,7 +38,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 import pinocchio as pin
-from machine import loadavg, machine_info, write_results  # noqa: I001 - sibling module of the script
+from common import loadavg, machine_info, write_results  # noqa: I001 - sibling module of the script
 
 from ocp_slosh import problems
 from ocp_slosh.constraints import ConstraintSet

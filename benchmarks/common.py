@@ -1,0 +1,278 @@
+"""What the benchmark scripts share: the machine and commit they ran on, timing statistics,
+timed rollouts, native stdout capture, result files, and the plain (unfused) baseline of the
+receding step.
+
+Tables and JSON go through the package's :mod:`ocp_slosh.report`; native output is silenced
+with :func:`ocp_slosh.quiet.quiet_stdout` (re-exported here).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import gc
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+import pinocchio as pin
+
+from ocp_slosh.quiet import quiet_stdout  # noqa: F401 - re-exported for the scripts
+from ocp_slosh.report import markdown_table, write_json, write_markdown
+from ocp_slosh.simulate import simulate
+
+REPO = Path(__file__).resolve().parents[1]
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+# ----------------------------------------------------------------------------- machine, git
+def loadavg() -> list[float] | None:
+    """1/5/15-minute load averages, or None where the OS has none."""
+    try:
+        return [round(v, 2) for v in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def load_text(load: Sequence[float] | None) -> str:
+    return "-" if not load else "/".join(f"{v:.2f}" for v in load)
+
+
+def git(*args: str) -> str:
+    """Output of ``git args`` in the repository ("" when git does not answer)."""
+    try:
+        return subprocess.run(
+            ["git", *args], cwd=REPO, capture_output=True, text=True, timeout=10, check=False
+        ).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return ""
+
+
+def git_info() -> dict[str, Any]:
+    """Commit and uncommitted changes of the package sources (others edit them concurrently)."""
+    dirty = git("status", "--porcelain", "--", "ocp_slosh", "solvers", "problems")
+    return {"commit": git("rev-parse", "--short", "HEAD") or None, "dirty": dirty.splitlines()}
+
+
+def machine_info(**extra: Any) -> dict[str, Any]:
+    """CPU model, cores, load, Python and library versions, the commit, plus ``extra``."""
+    cpu = platform.processor() or platform.machine()
+    with contextlib.suppress(OSError), open("/proc/cpuinfo", encoding="utf-8") as fh:
+        cpu = next((ln.split(":", 1)[1].strip() for ln in fh if ln.startswith("model name")), cpu)
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        usable = None
+    return {
+        "cpu": cpu,
+        "logical_cores": os.cpu_count(),
+        "usable_cores": usable,
+        "loadavg_at_start": loadavg(),
+        "platform": platform.platform(),
+        "python": platform.python_version(),
+        "casadi": ca.__version__,
+        "pinocchio": pin.__version__,
+        "numpy": np.__version__,
+        "git": git_info(),
+        **extra,
+    }
+
+
+def machine_text(m: dict[str, Any]) -> str:
+    """One markdown paragraph: the machine, its load at start and end, versions, commit."""
+    g = m.get("git") or {}
+    dirty = g.get("dirty") or []
+    changes = f" (uncommitted changes in {len(dirty)} package file(s))" if dirty else ""
+    extra = f"; C compiler {m['c_compiler']}" if "c_compiler" in m else ""
+    return (
+        f"{m['cpu']}; {m['logical_cores']} logical cores ({m['usable_cores']} usable); load "
+        f"average (1/5/15 min) at start {load_text(m.get('loadavg_at_start'))}, at end "
+        f"{load_text(m.get('loadavg_at_end'))}; Python {m['python']}, CasADi {m['casadi']}, "
+        f"Pinocchio {m['pinocchio']}, numpy {m['numpy']}{extra}; commit "
+        f"{g.get('commit')}{changes}."
+    )
+
+
+# ----------------------------------------------------------------------------- timing
+def summary(samples_ns: Sequence[float] | np.ndarray, scale: float = 1e-3) -> dict[str, float]:
+    """n, median, p90, p99, max and mean of samples (nanoseconds; ``scale`` 1e-3: in us)."""
+    s = np.asarray(samples_ns, dtype=float) * scale
+    if s.size == 0:
+        return dict.fromkeys(("median", "p90", "p99", "max", "mean"), float("nan")) | {"n": 0}
+    return {
+        "n": int(s.size),
+        "median": float(np.median(s)),
+        "p90": float(np.percentile(s, 90)),
+        "p99": float(np.percentile(s, 99)),
+        "max": float(s.max()),
+        "mean": float(s.mean()),
+    }
+
+
+class TimedSteps:
+    """A controller wrapper for :func:`ocp_slosh.simulate.simulate` that records the wall
+    time [ns] of every whole ``step()`` call and counts the steps whose QP did not succeed
+    (``last["success"]``)."""
+
+    def __init__(self, controller: Any) -> None:
+        self.controller = controller
+        self.step_ns: list[int] = []
+        self.failures = 0
+
+    def reset(self) -> None:
+        self.controller.reset()
+
+    def step(self, q: np.ndarray, t: float) -> np.ndarray:
+        t0 = time.perf_counter_ns()
+        u = self.controller.step(q, t)
+        self.step_ns.append(time.perf_counter_ns() - t0)
+        self.failures += not self.last.get("success", True)
+        return u
+
+    @property
+    def last(self) -> dict[str, Any]:
+        return getattr(self.controller, "last", {}) or {}
+
+    def describe(self) -> dict[str, Any]:
+        describe = getattr(self.controller, "describe", None)
+        return describe() if callable(describe) else {}
+
+
+def timed_rollout(controller: Any, problem: Any) -> tuple[Any, TimedSteps]:
+    """One rollout through the project's simulator (ideal plant), every ``step()`` timed."""
+    timed = TimedSteps(controller)
+    gc.collect()
+    return simulate(problem, timed, warn=False), timed
+
+
+def time_call(f: Callable[[], Any], n: int = 2000) -> list[int]:
+    """``n`` timed calls of ``f`` [ns] after up to 200 untimed ones."""
+    for _ in range(min(200, n)):
+        f()
+    out, clock = [], time.perf_counter_ns
+    for _ in range(n):
+        t0 = clock()
+        f()
+        out.append(clock() - t0)
+    return out
+
+
+# ----------------------------------------------------------------------------- native stdout
+@contextlib.contextmanager
+def capture_c_stdout() -> Iterator[list[str]]:
+    """Redirect file descriptor 1 (Ipopt prints there) to a temporary file; the captured text
+    is appended to the yielded list when the block ends."""
+    out: list[str] = []
+    sys.stdout.flush()
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        saved = os.dup(1)
+        os.dup2(tmp.fileno(), 1)
+        try:
+            yield out
+        finally:
+            sys.stdout.flush()
+            with contextlib.suppress(OSError, AttributeError):
+                ctypes.CDLL(None).fflush(None)
+            os.dup2(saved, 1)
+            os.close(saved)
+            tmp.seek(0)
+            out.append(tmp.read().decode(errors="replace"))
+
+
+# ----------------------------------------------------------------------------- results
+def columns_table(columns: Sequence[tuple[str, Callable[[Any], Any]]], rows: Sequence[Any]) -> str:
+    """A markdown table with one column per ``(header, cell of a row)``."""
+    return markdown_table([h for h, _ in columns], [[cell(r) for _, cell in columns] for r in rows])
+
+
+def command_line(script: str, argv: Sequence[str]) -> str:
+    """The command that ran ``script`` with ``argv``, as inline markdown code."""
+    return f"`python benchmarks/{' '.join([script, *argv])}`"
+
+
+def write_results(res: dict[str, Any], text: str, out: Path | None) -> None:
+    """Print the markdown ``text``; with ``out``, also write ``res`` as JSON to ``out`` and
+    ``text`` as markdown beside it (same name, ``.md``)."""
+    print(text)
+    if out:
+        json_path = write_json(out.with_suffix(".json"), res)
+        md_path = write_markdown(out.with_suffix(".md"), text)
+        print(f"\nresults written to {json_path} and {md_path}", file=sys.stderr)
+
+
+# ----------------------------------------------------------------------------- baseline
+class PlainReceding:
+    """The receding step as a plain user would write it without the fused call: a
+    deliberate baseline, not a second implementation.
+
+    Every constant and expression is the project's: per step it calls ``ctl.qp_data`` (the
+    SX Function of the step's QP data, arguments by the names of ``ctl.layout``) with numpy
+    arguments, then ``ctl.qp`` (the conic solver) on its outputs, and keeps the state in
+    Python: the position history, u_{k-1}, the rotation at t_{k-1} and the warm start, with
+    the model's x_{k+1} = p_bar + dt Jv (z_u - u_lin). Its rollout reproduces ``ctl.run()``;
+    the time difference is what the fused single call and the bound buffers buy. Mirrors
+    ``history="commanded"`` and a tilt other than ``"dynamic"`` (the observer is passed on).
+    """
+
+    def __init__(self, ctl: Any) -> None:
+        if ctl.history != "commanded" or ctl.tilt == "dynamic":
+            raise ValueError("the baseline mirrors history='commanded' and a non-dynamic tilt")
+        self.ctl, self.problem = ctl, ctl.problem
+        numbers = ctl.layout.numbers  # the per-step numbers: one row of ctl._step_params
+        self.numbers = {
+            name: slice(sl.start - numbers.start, sl.stop - numbers.start)
+            for name, sl in ctl.layout.slices.items()
+            if numbers.start <= sl.start < numbers.stop
+        }
+        self.qp_ns: list[int] = []
+        self.reset()
+
+    def reset(self) -> None:
+        prob, n, nz = self.problem, self.problem.robot.nq, self.ctl.qp.nnz_in("x0")
+        self.history = np.tile(prob.x0[:, None], (1, 4))  # columns x_{k-3} .. x_k
+        self.u_prev, self.R_prev = np.zeros(n), prob.R0.copy()
+        self.observer = np.concatenate([-prob.R0[:, 2], np.zeros(3)])
+        self.warm = {"x0": np.zeros(nz), "lam_x0": np.zeros(nz), "lam_a0": np.zeros(nz - n)}
+        self.k, self.last = 0, {}
+
+    def _solve(self, q: np.ndarray) -> tuple[dict[str, ca.DM], dict[str, ca.DM]]:
+        """The step's QP data at q and the state, then the QP solved from the warm start."""
+        row = self.ctl._step_params[self.k]
+        state = {"q": q, "u_prev": self.u_prev, "history": self.history, "measured": 0.0}
+        state.update(observer=self.observer, R_prev=self.R_prev)
+        d = self.ctl.qp_data(**state, **{name: row[sl] for name, sl in self.numbers.items()})
+        t0 = time.perf_counter_ns()
+        data = {k.lower(): d[k] for k in ("H", "g", "A", "lba", "uba", "lbx", "ubx")}
+        sol = self.ctl.qp(**data, **self.warm)
+        self.qp_ns.append(time.perf_counter_ns() - t0)
+        self.warm = {"x0": sol["x"], "lam_x0": sol["lam_x"], "lam_a0": sol["lam_a"]}
+        return d, sol
+
+    def step(self, q: np.ndarray, t: float) -> np.ndarray:
+        n, dt = self.problem.robot.nq, self.problem.dt
+        d, sol = self._solve(q)
+        if self.k == 0:  # u_{k-1} unknown: re-linearize once at the first solution
+            self.u_prev = np.asarray(sol["x"]).ravel()[:n]
+            d, sol = self._solve(q)
+        stats = self.ctl.qp.stats()
+        z, lbx, ubx = (np.asarray(v).ravel() for v in (sol["x"], d["lbx"], d["ubx"]))
+        u = np.minimum(np.maximum(z[:n], lbx[:n]), ubx[:n])  # the QP's box, met exactly
+        u_lin = self.u_prev if self.ctl.linearize == "predicted" else 0.0
+        x_next = np.asarray(d["p_bar"]).ravel() + dt * (np.asarray(d["Jv"]) @ (z[:n] - u_lin))
+        if stats["success"]:  # the model's x_{k+1}; after a failed QP the measured x_k, twice
+            self.history = np.column_stack([self.history[:, 1:], x_next])
+        else:
+            x_meas = np.asarray(d["x_meas"]).ravel()
+            self.history = np.column_stack([self.history[:, 1:3], x_meas, x_meas])
+        self.R_prev, self.u_prev, self.k = np.asarray(d["R_k"]), u, self.k + 1
+        self.last = {"status": stats["return_status"], "success": bool(stats["success"])}
+        self.last["slack"] = float(np.abs(z[n:]).max())
+        return u
