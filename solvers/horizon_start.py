@@ -1,0 +1,104 @@
+"""Where the horizon NLP starts: the warm start's joint positions, the pendulum states along
+them, and what the start's own run reports (its objective, the online step times)."""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from ocp_slosh.liquid import interval_step_function, rotation_rate
+from ocp_slosh.problem import Problem
+from ocp_slosh.trajectory import Trajectory
+
+from .horizon_transcription import rest_state
+
+if TYPE_CHECKING:
+    from .horizon import HorizonNLP
+
+
+def initial_guess(
+    nlp: HorizonNLP, warm_start: Trajectory | str | None
+) -> tuple[np.ndarray, str, Any]:
+    """Joint positions (N+1, n) to start ``nlp`` from, a label and the start's trajectory if
+    any (see :meth:`HorizonNLP.solve` for ``warm_start``)."""
+    from .horizon import HorizonNLP  # noqa: PLC0415 - the planner refines its own plan
+    from .receding import RecedingQP  # noqa: PLC0415 - sibling solver
+
+    if nlp.slosh_model and warm_start is None:
+        # refine the quasi-static plan: from the online rollout Ipopt struggles to find
+        # the slosh-free region, from the quasi-static optimum it gets there directly
+        plain = HorizonNLP(
+            nlp.problem,
+            nlp.zeta,
+            tilt=nlp.tilt,
+            manipulability=nlp.manipulability,
+            free_yaw=nlp.free_yaw,
+            acceleration_bounds=nlp.constraints.acceleration_bounds,
+            on_failure="raise",
+        ).solve(None)
+        return plain.q, "quasi-static offline", plain
+    same_set = {
+        "tilt": nlp.tilt,
+        "free_yaw": nlp.free_yaw,
+        "acceleration_bounds": nlp.constraints.acceleration_bounds,
+    }
+    if warm_start is None or warm_start == "online":
+        online = RecedingQP(
+            nlp.problem, nlp.zeta, manipulability=nlp.manipulability, **same_set
+        ).run(warn=False)
+        return online.q, "online", online
+    if isinstance(warm_start, str):
+        if warm_start != "reference":
+            raise ValueError(
+                f"warm_start must be None, 'online', 'reference' or a "
+                f"Trajectory, got {warm_start!r}"
+            )
+        ref = RecedingQP(nlp.problem, 0.0, manipulability=False, **same_set).run(warn=False)
+        return ref.q, "reference", None
+    if isinstance(warm_start, Trajectory):
+        shape = (nlp.problem.N + 1, nlp.problem.robot.nq)
+        if warm_start.q.shape != shape:
+            raise ValueError(f"warm_start.q must have shape {shape}, got {warm_start.q.shape}")
+        if not np.all(np.isfinite(warm_start.q)):
+            raise ValueError("warm_start.q has non-finite entries")
+        return warm_start.q, "trajectory", warm_start
+    raise ValueError(
+        f"warm_start must be None, 'online', 'reference' or a Trajectory, got "
+        f"{type(warm_start).__name__}"
+    )
+
+
+def pendulum_states(problem: Problem, q: np.ndarray) -> np.ndarray:
+    """Pendulum states (N+2, 6) at t_0..t_{N+1} along joint positions ``q`` (N+1, n),
+    with the discretization of the NLP (and of simulate_slosh)."""
+    traj = Trajectory.from_joints(problem.robot, problem.grid.t, q)
+    x = np.vstack([traj.x[:1], traj.x[:1], traj.x, traj.x[-1:], traj.x[-1:]])
+    a = (x[2:] - 2 * x[1:-1] + x[:-2]) / problem.dt**2  # a_{-1} .. a_{N+1}
+    R = np.concatenate([traj.R, traj.R[-1:]])
+    step = interval_step_function(problem.dt)
+    params = problem.container.pendulum_params
+    state = rest_state(problem)
+    out = []
+    for j in range(problem.N + 2):
+        w = rotation_rate(R[j - 1], R[j], problem.dt) if 1 <= j <= problem.N else np.zeros(3)
+        state = np.asarray(step(state, a[j], a[j + 1], w, params)).ravel()
+        out.append(state)
+    return np.array(out)
+
+
+def start_report(start: Trajectory | None) -> dict[str, Any]:
+    """What the start's own run reports for the plan's info: the online objective and step
+    times (an online start), or the online and quasi-static objectives (a quasi-static plan
+    that was itself started online)."""
+    if start is not None and start.info.get("method") == "receding_qp":
+        return {
+            "online_objective": start.info["objective"],
+            "online_step_times": start.info.get("step_times"),
+        }
+    if start is not None and "online_objective" in start.info:
+        return {
+            "online_objective": start.info["online_objective"],
+            "quasi_static_objective": start.info["objective"],
+        }
+    return {}
