@@ -193,9 +193,21 @@ def columns_table(columns: Sequence[tuple[str, Callable[[Any], Any]]], rows: Seq
     return markdown_table([h for h, _ in columns], [[cell(r) for _, cell in columns] for r in rows])
 
 
-def command_line(script: str, argv: Sequence[str]) -> str:
-    """The command that ran ``script`` with ``argv``, as inline markdown code."""
-    return f"`python benchmarks/{' '.join([script, *argv])}`"
+def sections_report(
+    intro: list[str], sections: dict[str, Callable[[dict[str, Any]], list[str]]], res: dict
+) -> str:
+    """``intro`` then, for each key of ``res`` that holds results, its section's lines."""
+    parts = list(intro)
+    for key, section in sections.items():
+        if res.get(key):
+            parts += ["", *section(res)]
+    return "\n".join(parts)
+
+
+def header(title: str, script: str, res: dict[str, Any]) -> list[str]:
+    """A report's first lines: its title with the command that ran it, and the machine."""
+    command = " ".join([f"python benchmarks/{script}", *res["config"].get("argv", [])])
+    return [f"# {title}: `{command}`", "", "## Machine", machine_text(res["machine"])]
 
 
 def write_results(res: dict[str, Any], text: str, out: Path | None) -> None:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-from common import columns_table, command_line, machine_text
+from common import columns_table, header, sections_report
 from receding_sections import TARGET
 
 from ocp_slosh.report import fmt
@@ -34,10 +34,8 @@ def stat_columns(key: str, label: str, stats: tuple[str, ...]) -> list[Column]:
 def _intro(res: dict[str, Any]) -> list[str]:
     cfg = res["config"]
     return [
-        f"# Online receding QP: {command_line('bench_receding.py', cfg['argv'])}",
-        "",
-        "## Machine",
-        machine_text(res["machine"]) + " p99 and max include preemption by other processes.",
+        *header("Online receding QP", "bench_receding.py", res),
+        "p99 and max include preemption by other processes.",
         f"Mode: {cfg['mode']}, {cfg['reps']} timed rollouts of {cfg['steps_per_rollout']} "
         "steps per configuration (after one warm-up), through `ocp_slosh.simulate`; wall "
         f"time of the run {cfg.get('wall_s', 0):.0f} s.",
@@ -174,8 +172,4 @@ SECTIONS = {
 
 
 def report(res: dict[str, Any]) -> str:
-    parts = _intro(res)
-    for key, section in SECTIONS.items():
-        if res.get(key):
-            parts += ["", *section(res)]
-    return "\n".join(parts)
+    return sections_report(_intro(res), SECTIONS, res)

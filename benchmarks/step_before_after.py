@@ -38,12 +38,11 @@ import numpy as np
 from common import (
     REPO,
     RESULTS,
-    command_line,
     git,
+    header,
     load_text,
     loadavg,
     machine_info,
-    machine_text,
     quiet_stdout,
     summary,
     timed_rollout,
@@ -143,10 +142,7 @@ def report(res: dict[str, Any]) -> str:
     rows = [row for r in res["rows"] for row in table_rows(r)]
     return "\n".join(
         [
-            f"# Online step before/after: {command_line('step_before_after.py', cfg['argv'])}",
-            "",
-            "## Machine",
-            machine_text(res["machine"]),
+            *header("Online step before/after", "step_before_after.py", res),
             "",
             "## Step time (us)",
             f"before: `solvers/` of {cfg['before']} ({cfg['before_commit']}); after: "
