@@ -9,10 +9,12 @@ from __future__ import annotations
 
 import sys
 import warnings
-from pathlib import Path
+
+from common import RESULTS
 
 import ocp_slosh as osl
 from ocp_slosh.problems import load
+from ocp_slosh.report import fmt, markdown_table, write_markdown
 
 VARIANTS = {
     "default": {},
@@ -29,37 +31,36 @@ VARIANTS = {
 ZETAS = (0.0, 0.1, 0.3, 0.5)
 
 
+HEADERS = ["problem", "zeta", "variant", "status", "objective", "max tilt error [deg]"]
+HEADERS += ["max slosh [deg]", "residual slosh [deg]", "arrival [mm]"]
+
+
+def row(name: str, zeta: float, label: str, options: dict) -> list[str]:
+    """One rollout of the variant, judged by the shared contract."""
+    problem = load(name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traj = osl.run_receding(problem, zeta, **options)
+    m = osl.evaluate(traj, problem)
+    status = m.status
+    if m.worst_family and m.status != "success":
+        status += f" ({m.worst_violation:.2g} {osl.contract.UNITS[m.worst_family]})"
+    values = (m.max_tilt_error_deg, m.max_slosh_deg, m.residual_slosh_deg, m.arrival_error_mm)
+    return [name, f"{zeta:g}", label, status, f"{m.objective:.4f}", *[fmt(v) for v in values]]
+
+
 def main(problems: tuple[str, ...] = ("A", "B")) -> str:
-    lines = [
-        "| problem | zeta | variant | status | objective | max tilt error [deg] | "
-        "max slosh [deg] | residual slosh [deg] | arrival [mm] |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
+    rows = []
     for name in problems:
-        problem = load(name)
         for zeta in ZETAS:
             for label, options in VARIANTS.items():
-                with warnings.catch_warnings():
-                    warnings.simplefilter("ignore")
-                    traj = osl.run_receding(problem, zeta, **options)
-                m = osl.evaluate(traj, problem)
-                status = m.status
-                if m.worst_family and m.status != "success":
-                    unit = osl.contract.UNITS[m.worst_family]
-                    status += f" ({m.worst_violation:.2g} {unit})"
-                lines.append(
-                    f"| {name} | {zeta:g} | {label} | {status} | {m.objective:.4f} | "
-                    f"{m.max_tilt_error_deg:.2f} | {m.max_slosh_deg:.2f} | "
-                    f"{m.residual_slosh_deg:.2f} | {m.arrival_error_mm:.2f} |"
-                )
-                print(lines[-1], flush=True)
-    return "\n".join(lines)
+                rows.append(row(name, zeta, label, options))
+                print("| " + " | ".join(rows[-1]) + " |", file=sys.stderr, flush=True)
+    return markdown_table(HEADERS, rows)
 
 
 if __name__ == "__main__":
     table = main(tuple(sys.argv[1:]) or ("A", "B"))
-    out = Path(__file__).parent / "results" / "paper_variant.md"
-    out.write_text(
-        "# The paper's QP as written vs the default (contract statuses)\n\n" + table + "\n"
-    )
+    title = "# The paper's QP as written vs the default (contract statuses)"
+    out = write_markdown(RESULTS / "paper_variant.md", f"{title}\n\n{table}")
     print(f"wrote {out}")
