@@ -13,6 +13,8 @@ origin). The free-surface normal is -r; the surface angle is the angle between -
     rddot = P (g_vec - a_p) / l - |rdot|^2 r - 2 zeta omega1 P (rdot - w x r),  P = I - r r^T
 
 with a_p the pivot acceleration [m/s^2] and w the container angular velocity [rad/s] (world).
+The container and its first mode's parameters (l, zeta, omega1) are
+:class:`~ocp_slosh.container.Container`, importable from here too.
 """
 
 from __future__ import annotations
@@ -26,81 +28,9 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-XI_1 = 1.8412  # first zero of J1': first antisymmetric mode of an upright cylinder
+from .container import Container
+
 _CHUNK = 512  # steps per mapaccum call in simulate_slosh
-
-
-def _check_number(owner: str, name: str, value: object, allow_zero: bool = False) -> float:
-    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
-    if ok:
-        v = float(value)
-        ok = math.isfinite(v) and (v > 0 or (allow_zero and v == 0))
-    if not ok:
-        kind = "non-negative" if allow_zero else "positive"
-        raise ValueError(f"{owner}.{name} must be a {kind} finite number, got {value!r}")
-    return float(value)
-
-
-@dataclass(frozen=True)
-class Container:
-    """Upright cylindrical container with liquid.
-
-    Args:
-        radius: inner radius R [m].
-        fill_height: liquid depth h [m].
-        kinematic_viscosity: nu [m^2/s] (water 1e-6).
-        damping_ratio: zeta [-] of the first mode; None -> Mikishev/Abramson formula.
-        g: gravity [m/s^2].
-    """
-
-    radius: float = 0.035
-    fill_height: float = 0.05
-    kinematic_viscosity: float = 1.0e-6
-    damping_ratio: float | None = None
-    g: float = 9.81
-
-    def __post_init__(self) -> None:
-        for name in ("radius", "fill_height", "kinematic_viscosity", "g"):
-            _check_number("Container", name, getattr(self, name))
-        if self.damping_ratio is not None:
-            _check_number("Container", "damping_ratio", self.damping_ratio, allow_zero=True)
-
-    @property
-    def natural_frequency(self) -> float:
-        """omega1 [rad/s]: omega1^2 = (g xi / R) tanh(xi h / R), xi = 1.8412."""
-        R, h = self.radius, self.fill_height
-        return math.sqrt(self.g * XI_1 / R * math.tanh(XI_1 * h / R))
-
-    @property
-    def natural_frequency_hz(self) -> float:
-        """omega1 / (2 pi) [Hz]."""
-        return self.natural_frequency / (2.0 * math.pi)
-
-    @property
-    def pendulum_length(self) -> float:
-        """l = g / omega1^2 [m]."""
-        return self.g / self.natural_frequency**2
-
-    @property
-    def damping(self) -> float:
-        """Damping ratio zeta [-] of the first mode.
-
-        The given ``damping_ratio``, else the empirical formula for a flat-bottomed upright
-        cylinder (Mikishev & Dorozhkin 1961, as given in H. N. Abramson (ed.), "The Dynamic
-        Behavior of Liquids in Moving Containers", NASA SP-106, 1966, ch. 4; there as the
-        logarithmic decrement 4.98 sqrt(nu) ..., divided here by 2 pi), with k = 1.84 h/R:
-        zeta = 0.79 sqrt(nu) R^(-3/4) g^(-1/4) [1 + 0.318/sinh(k) (1 + (1 - h/R)/cosh(k))]
-        """
-        if self.damping_ratio is not None:
-            return float(self.damping_ratio)
-        R, hr = self.radius, self.fill_height / self.radius
-        k = 1.0 + 0.318 / math.sinh(1.84 * hr) * (1.0 + (1.0 - hr) / math.cosh(1.84 * hr))
-        return 0.79 * math.sqrt(self.kinematic_viscosity) * R**-0.75 * self.g**-0.25 * k
-
-    @property
-    def pendulum_params(self) -> np.ndarray:
-        """(l [m], zeta [-], omega1 [rad/s]): the ``params`` input of the pendulum functions."""
-        return np.array([self.pendulum_length, self.damping, self.natural_frequency])
 
 
 def _rhs_expr(state: ca.SX, a_p: ca.SX, w: ca.SX, params: ca.SX) -> ca.SX:
@@ -311,35 +241,11 @@ def simulate_slosh(
     """
     container = Container() if container is None else container
     t, x, R, r0 = _validate(t, x, R, container, hold, rate, r0)
-    l, zeta, om = container.pendulum_params
     d = 0.0 if pivot_offset is None else float(pivot_offset)
     if not math.isfinite(d):
         raise ValueError(f"pivot_offset must be a finite height [m] or None, got {pivot_offset!r}")
-
-    # accelerations at the nodes t_ext = (t[0] - dt0, t..., t[-1] + dt_last), zero at both ends
-    dt = np.diff(t)
-    t_ext = np.concatenate([[t[0] - dt[0]], t, [t[-1] + dt[-1]]])
-    z = R[:, :, 2]
-    pad = np.zeros((1, 3))
-    acc_x = np.vstack([pad, _second_difference(t_ext, np.vstack([x[:1], x, x[-1:]])), pad])
-    acc_z = np.vstack([pad, _second_difference(t_ext, np.vstack([z[:1], z, z[-1:]])), pad])
-    acc_p = acc_x + d * acc_z
-    rotvec, turn = _log_so3(R[1:] @ np.swapaxes(R[:-1], 1, 2))  # (N, 3), world
-    if np.any(turn > 3.0):
-        k = int(np.argmax(turn))
-        raise ValueError(f"R turns by more than 3 rad between samples {k} and {k + 1}: resample")
-    omega = rotvec / dt[:, None]
-
-    # integration grid: integer number of steps per interval, then the hold
-    bounds = t_ext
-    t_end = t[-1] + hold
-    if t_end > bounds[-1] + 1e-12:
-        bounds = np.append(bounds, t_end)
-    grid = [bounds[:1]]
-    for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
-        n = max(1, math.ceil((b1 - b0) * rate - 1e-9))
-        grid.append(b0 + (b1 - b0) * np.arange(1, n + 1) / n)
-    tau = np.concatenate(grid)
+    t_ext, acc_p, omega = _pivot_motion(t, x, R, d)
+    tau = _integration_grid(t_ext, t[-1] + hold, rate)
     h = np.diff(tau)
     mid = tau[:-1] + h / 2
     a_mid = np.stack([np.interp(mid, t_ext, acc_p[:, i]) for i in range(3)], axis=1)
@@ -347,23 +253,9 @@ def simulate_slosh(
     inside = (k >= 0) & (k < t.size - 1)
     w_mid = np.zeros_like(a_mid)
     w_mid[inside] = omega[k[inside]]
-
-    # integrate in chunks of a mapaccum of the RK4 step (zero-length steps pad the last chunk)
-    n_steps = h.size
-    states = np.empty((n_steps + 1, 6))
-    states[0, :3] = -z[0] if r0 is None else r0
-    states[0, 3:] = 0.0
-    F = _step_chunk()
-    params = np.array([l, zeta, om])
-    for start in range(0, n_steps, _CHUNK):
-        stop = min(start + _CHUNK, n_steps)
-        m = stop - start
-        A = np.zeros((3, _CHUNK))
-        W = np.zeros((3, _CHUNK))
-        H = np.zeros((1, _CHUNK))
-        A[:, :m], W[:, :m], H[0, :m] = a_mid[start:stop].T, w_mid[start:stop].T, h[start:stop]
-        out = F(states[start], A, W, params, H).full()
-        states[start + 1 : stop + 1] = out[:, :m].T
+    z = R[:, :, 2]
+    start = np.concatenate([-z[0] if r0 is None else r0, np.zeros(3)])
+    states = _integrate(start, a_mid, w_mid, h, container.pendulum_params)
 
     axis = np.stack([np.interp(tau, t, z[:, i]) for i in range(3)], axis=1)
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
@@ -376,6 +268,59 @@ def simulate_slosh(
         r=r,
         t_arrival=float(t[-1]),
     )
+
+
+def _pivot_motion(
+    t: np.ndarray, x: np.ndarray, R: np.ndarray, pivot_offset: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The nodes t_ext = (t[0] - dt0, t..., t[-1] + dt_last), the pivot's accelerations there
+    (N+3, 3) (zero at both ends) and the container's angular velocity per interval (N, 3)."""
+    dt = np.diff(t)
+    t_ext = np.concatenate([[t[0] - dt[0]], t, [t[-1] + dt[-1]]])
+    z = R[:, :, 2]
+    pad = np.zeros((1, 3))
+    acc_x = np.vstack([pad, _second_difference(t_ext, np.vstack([x[:1], x, x[-1:]])), pad])
+    acc_z = np.vstack([pad, _second_difference(t_ext, np.vstack([z[:1], z, z[-1:]])), pad])
+    acc_p = acc_x + pivot_offset * acc_z
+    rotvec, turn = _log_so3(R[1:] @ np.swapaxes(R[:-1], 1, 2))  # (N, 3), world
+    if np.any(turn > 3.0):
+        k = int(np.argmax(turn))
+        raise ValueError(f"R turns by more than 3 rad between samples {k} and {k + 1}: resample")
+    return t_ext, acc_p, rotvec / dt[:, None]
+
+
+def _integration_grid(t_ext: np.ndarray, t_end: float, rate: float) -> np.ndarray:
+    """Integration times: an integer number of steps per interval of ``t_ext``, then the hold
+    up to ``t_end``."""
+    bounds = t_ext
+    if t_end > bounds[-1] + 1e-12:
+        bounds = np.append(bounds, t_end)
+    grid = [bounds[:1]]
+    for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
+        n = max(1, math.ceil((b1 - b0) * rate - 1e-9))
+        grid.append(b0 + (b1 - b0) * np.arange(1, n + 1) / n)
+    return np.concatenate(grid)
+
+
+def _integrate(
+    start: np.ndarray, a_mid: np.ndarray, w_mid: np.ndarray, h: np.ndarray, params: np.ndarray
+) -> np.ndarray:
+    """States (M, 6) from ``start`` by RK4 steps of lengths ``h`` with the step-midpoint
+    inputs, in chunks of a mapaccum (zero-length steps pad the last chunk)."""
+    n_steps = h.size
+    states = np.empty((n_steps + 1, 6))
+    states[0] = start
+    F = _step_chunk()
+    for first in range(0, n_steps, _CHUNK):
+        stop = min(first + _CHUNK, n_steps)
+        m = stop - first
+        A = np.zeros((3, _CHUNK))
+        W = np.zeros((3, _CHUNK))
+        H = np.zeros((1, _CHUNK))
+        A[:, :m], W[:, :m], H[0, :m] = a_mid[first:stop].T, w_mid[first:stop].T, h[first:stop]
+        out = F(states[first], A, W, params, H).full()
+        states[first + 1 : stop + 1] = out[:, :m].T
+    return states
 
 
 @lru_cache(maxsize=16)

@@ -1,0 +1,85 @@
+"""The upright cylindrical container with its liquid: geometry, liquid, and the parameters of
+the liquid's first sloshing mode (natural frequency, equivalent pendulum length, damping) that
+the equivalent pendulum of :mod:`ocp_slosh.liquid` takes."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+XI_1 = 1.8412  # first zero of J1': first antisymmetric mode of an upright cylinder
+
+
+def _check_number(owner: str, name: str, value: object, allow_zero: bool = False) -> float:
+    ok = isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
+    if ok:
+        v = float(value)
+        ok = math.isfinite(v) and (v > 0 or (allow_zero and v == 0))
+    if not ok:
+        kind = "non-negative" if allow_zero else "positive"
+        raise ValueError(f"{owner}.{name} must be a {kind} finite number, got {value!r}")
+    return float(value)
+
+
+@dataclass(frozen=True)
+class Container:
+    """Upright cylindrical container with liquid.
+
+    Args:
+        radius: inner radius R [m].
+        fill_height: liquid depth h [m].
+        kinematic_viscosity: nu [m^2/s] (water 1e-6).
+        damping_ratio: zeta [-] of the first mode; None -> Mikishev/Abramson formula.
+        g: gravity [m/s^2].
+    """
+
+    radius: float = 0.035
+    fill_height: float = 0.05
+    kinematic_viscosity: float = 1.0e-6
+    damping_ratio: float | None = None
+    g: float = 9.81
+
+    def __post_init__(self) -> None:
+        for name in ("radius", "fill_height", "kinematic_viscosity", "g"):
+            _check_number("Container", name, getattr(self, name))
+        if self.damping_ratio is not None:
+            _check_number("Container", "damping_ratio", self.damping_ratio, allow_zero=True)
+
+    @property
+    def natural_frequency(self) -> float:
+        """omega1 [rad/s]: omega1^2 = (g xi / R) tanh(xi h / R), xi = 1.8412."""
+        R, h = self.radius, self.fill_height
+        return math.sqrt(self.g * XI_1 / R * math.tanh(XI_1 * h / R))
+
+    @property
+    def natural_frequency_hz(self) -> float:
+        """omega1 / (2 pi) [Hz]."""
+        return self.natural_frequency / (2.0 * math.pi)
+
+    @property
+    def pendulum_length(self) -> float:
+        """l = g / omega1^2 [m]."""
+        return self.g / self.natural_frequency**2
+
+    @property
+    def damping(self) -> float:
+        """Damping ratio zeta [-] of the first mode.
+
+        The given ``damping_ratio``, else the empirical formula for a flat-bottomed upright
+        cylinder (Mikishev & Dorozhkin 1961, as given in H. N. Abramson (ed.), "The Dynamic
+        Behavior of Liquids in Moving Containers", NASA SP-106, 1966, ch. 4; there as the
+        logarithmic decrement 4.98 sqrt(nu) ..., divided here by 2 pi), with k = 1.84 h/R:
+        zeta = 0.79 sqrt(nu) R^(-3/4) g^(-1/4) [1 + 0.318/sinh(k) (1 + (1 - h/R)/cosh(k))]
+        """
+        if self.damping_ratio is not None:
+            return float(self.damping_ratio)
+        R, hr = self.radius, self.fill_height / self.radius
+        k = 1.0 + 0.318 / math.sinh(1.84 * hr) * (1.0 + (1.0 - hr) / math.cosh(1.84 * hr))
+        return 0.79 * math.sqrt(self.kinematic_viscosity) * R**-0.75 * self.g**-0.25 * k
+
+    @property
+    def pendulum_params(self) -> np.ndarray:
+        """(l [m], zeta [-], omega1 [rad/s]): the ``params`` input of the pendulum functions."""
+        return np.array([self.pendulum_length, self.damping, self.natural_frequency])
