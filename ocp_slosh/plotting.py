@@ -290,13 +290,10 @@ def plot_summary(
     """One run at a glance: top-view path, manipulability, tilt and surface angle, and joint
     velocities normalized by their limits. ``metrics`` (from :func:`ocp_slosh.metrics.evaluate`)
     is computed when not given; a few of them go into the title."""
-    from .liquid import simulate_slosh
     from .metrics import evaluate
-    from .objective import normalized_manipulability
 
     if metrics is None:
         metrics = evaluate(traj, problem, hold=hold)
-    info = traj.info or {}
     label = _default_label(traj)
     st = {label: {"color": "tab:blue", "linewidth": 1.6}}
     fig = Figure(figsize=(12, 8.5), layout="constrained")
@@ -306,8 +303,18 @@ def plot_summary(
     _draw_top_view(ax, {label: traj}, problem, st)
     ax.set_title("container path, top view (axes not to scale)")
     ax.legend(fontsize="small", loc="best")
+    _summary_manipulability(axs[0, 1], traj, problem, metrics, label)
+    _summary_tilt_and_slosh(axs[1, 0], traj, problem, metrics, hold)
+    _summary_joint_velocities(axs[1, 1], traj, problem)
+    fig.suptitle(_summary_title(traj, problem, metrics, title))
+    return _finish(fig, path)
 
-    ax = axs[0, 1]
+
+def _summary_manipulability(
+    ax: Any, traj: Trajectory, problem: Problem, metrics: Any, label: str
+) -> None:
+    from .objective import normalized_manipulability
+
     ax.plot(traj.t, normalized_manipulability(problem, traj.q), color="tab:blue", label=label)
     ax.set_xlabel("time t [s]")
     ax.set_ylabel("m(q)/m_max [-]")
@@ -318,7 +325,12 @@ def plot_summary(
     )
     ax.grid(True, alpha=0.3)
 
-    ax = axs[1, 0]
+
+def _summary_tilt_and_slosh(
+    ax: Any, traj: Trajectory, problem: Problem, metrics: Any, hold: float
+) -> None:
+    from .liquid import simulate_slosh
+
     slosh = simulate_slosh(traj.t, traj.x, traj.R, problem.container, hold=hold)
     ax.plot(traj.t, tilt_deg(traj), color="tab:green", label="container tilt from vertical")
     ax.plot(slosh.t, slosh.angle_deg, color="tab:red", label="surface angle rel. container")
@@ -333,7 +345,8 @@ def plot_summary(
     ax.legend(fontsize="small", loc="best")
     ax.grid(True, alpha=0.3)
 
-    ax = axs[1, 1]
+
+def _summary_joint_velocities(ax: Any, traj: Trajectory, problem: Problem) -> None:
     ratio = traj.u / problem.robot.velocity_limit
     for i in range(ratio.shape[1]):
         ax.step(traj.t[:-1], ratio[:, i], where="post", linewidth=1.2, label=f"joint {i + 1}")
@@ -347,6 +360,11 @@ def plot_summary(
     ax.legend(fontsize="x-small", ncol=4, loc="lower left")
     ax.grid(True, alpha=0.3)
 
+
+def _summary_title(traj: Trajectory, problem: Problem, metrics: Any, title: str | None) -> str:
+    """The given title, else the run's kind, settings and status; then the arrival error,
+    path deviation and worst constraint family."""
+    info = traj.info or {}
     kind = "online receding QP" if is_online(traj) else "offline horizon NLP"
     zeta = _zeta(traj)
     head = title or (
@@ -358,8 +376,7 @@ def plot_summary(
         if metrics.worst_family and metrics.worst_violation > 0
         else "every constraint family met"
     )
-    fig.suptitle(
+    return (
         f"{head}\narrival error {metrics.arrival_error_mm:.2f} mm, path deviation "
         f"{metrics.path_deviation_mm:.1f} mm, {worst}"
     )
-    return _finish(fig, path)

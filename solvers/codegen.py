@@ -258,7 +258,25 @@ def compile_function(
         )
         return None
     cc = shutil.which(cc) or cc
+    flags = list(flags)
+    includes, link = _include_and_link_flags(source)
+    stem = f"{name}_{_cache_key(source, cc, flags, link)}"
+    folder = _writable_folder(cache_directory(cache_dir))
+    suffix = ".dylib" if sys.platform == "darwin" else ".so"
+    lib_path = folder / f"{stem}{suffix}"
+    if not lib_path.is_file():
+        compile_flags = [*flags, "-fPIC", "-shared", *includes]
+        if not _compile(cc, compile_flags, link, source, folder / stem, suffix, timeout):
+            return None
+    try:
+        return ca.external(name, str(lib_path))
+    except RuntimeError as err:
+        _fail(f"loading {lib_path} failed: {err}")
+        return None
 
+
+def _include_and_link_flags(source: str) -> tuple[list[str], list[str]]:
+    """CasADi's include flags and the link flags for the libraries ``source`` calls."""
     casadi_lib = ca.GlobalOptions.getCasadiPath()
     casadi_inc = ca.GlobalOptions.getCasadiIncludePath()
     libs = _link_libraries(source)
@@ -266,8 +284,11 @@ def compile_function(
     if "highs" in libs:
         includes.append(f"-I{Path(casadi_inc) / 'highs'}")
     link = [f"-L{casadi_lib}", f"-Wl,-rpath,{casadi_lib}", *[f"-l{lib}" for lib in libs], "-lm"]
-    flags = list(flags)
+    return includes, link
 
+
+def _cache_key(source: str, cc: str, flags: list[str], link: list[str]) -> str:
+    """Hash of what the library depends on: source, compiler, flags, CasADi, platform, CPU."""
     key = hashlib.sha256()
     for part in (
         source,
@@ -280,9 +301,11 @@ def compile_function(
     ):
         key.update(part.encode())
         key.update(b"\0")
-    stem = f"{name}_{key.hexdigest()[:20]}"
+    return key.hexdigest()[:20]
 
-    folder = cache_directory(cache_dir)
+
+def _writable_folder(folder: Path) -> Path:
+    """``folder``, created; a per-user temporary folder when it is not writable."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
         probe = folder / f".write-test-{os.getpid()}"
@@ -298,31 +321,38 @@ def compile_function(
         )
         folder = fallback
         folder.mkdir(parents=True, exist_ok=True)
-    suffix = ".dylib" if sys.platform == "darwin" else ".so"
-    lib_path = folder / f"{stem}{suffix}"
+    return folder
 
-    if not lib_path.is_file():
-        c_path = folder / f"{stem}.c"
-        tmp_c = folder / f".{stem}.{os.getpid()}.c"
-        tmp_c.write_text(source, encoding="utf-8")
-        os.replace(tmp_c, c_path)
-        tmp_lib = folder / f".{stem}.{os.getpid()}{suffix}"
-        cmd = [cc, *flags, "-fPIC", "-shared", *includes, str(c_path), "-o", str(tmp_lib), *link]
-        log.info("compile_function: %s", " ".join(cmd))
-        try:
-            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
-        except (OSError, subprocess.SubprocessError) as err:
-            _fail(f"running {cc} failed: {err}")
-            tmp_lib.unlink(missing_ok=True)
-            return None
-        if proc.returncode != 0:
-            tmp_lib.unlink(missing_ok=True)
-            tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
-            _fail(f"{Path(cc).name} failed on {c_path} (exit {proc.returncode}):\n{tail}")
-            return None
-        os.replace(tmp_lib, lib_path)
+
+def _compile(
+    cc: str,
+    flags: list[str],
+    link: list[str],
+    source: str,
+    stem: Path,
+    suffix: str,
+    timeout: float,
+) -> bool:
+    """Write ``source`` to stem.c and compile it to stem + suffix (through temporary files,
+    so a concurrent build never sees half a file); False (with a warning) on failure."""
+    folder, name = stem.parent, stem.name
+    c_path = folder / f"{name}.c"
+    tmp_c = folder / f".{name}.{os.getpid()}.c"
+    tmp_c.write_text(source, encoding="utf-8")
+    os.replace(tmp_c, c_path)
+    tmp_lib = folder / f".{name}.{os.getpid()}{suffix}"
+    cmd = [cc, *flags, str(c_path), "-o", str(tmp_lib), *link]
+    log.info("compile_function: %s", " ".join(cmd))
     try:
-        return ca.external(name, str(lib_path))
-    except RuntimeError as err:
-        _fail(f"loading {lib_path} failed: {err}")
-        return None
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+    except (OSError, subprocess.SubprocessError) as err:
+        _fail(f"running {cc} failed: {err}")
+        tmp_lib.unlink(missing_ok=True)
+        return False
+    if proc.returncode != 0:
+        tmp_lib.unlink(missing_ok=True)
+        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
+        _fail(f"{Path(cc).name} failed on {c_path} (exit {proc.returncode}):\n{tail}")
+        return False
+    os.replace(tmp_lib, folder / f"{name}{suffix}")
+    return True
