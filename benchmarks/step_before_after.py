@@ -100,6 +100,7 @@ def compare(
     fused: dict[str, list[float]] = {v: [] for v in ctls}
     step: dict[str, list[int]] = {v: [] for v in ctls}
     q: dict[str, np.ndarray] = {}
+    medians: dict[str, list[tuple[float, float]]] = {v: [] for v in ctls}  # per rollout
     order = list(ctls)
     for rep in range(reps + 1):  # rollout 0 warms both up, untimed
         for v in order if rep % 2 else order[::-1]:
@@ -108,6 +109,9 @@ def compare(
             if rep:
                 fused[v] += list(traj.info["step_times"] * 1e9)
                 step[v] += timed.step_ns
+                medians[v].append(
+                    (1e6 * np.median(traj.info["step_times"]), 1e-3 * np.median(timed.step_ns))
+                )
         print(f"# {name}: rollout {rep}/{reps} (load {load_text(loadavg())})", file=sys.stderr)
     return {
         "scenario": name,
@@ -117,8 +121,23 @@ def compare(
         "steps": problem.N,
         "fused": {v: summary(fused[v]) for v in ctls},
         "step": {v: summary(step[v]) for v in ctls},
+        "paired": paired(medians),
         "max_dq": float(np.max(np.abs(q["before"] - q["after"]))),
         "load_at_end": loadavg(),
+    }
+
+
+def paired(medians: dict[str, list[tuple[float, float]]]) -> dict[str, dict[str, float]]:
+    """after's median minus before's, per pair of rollouts run next to each other [us]:
+    the median and the 10th and 90th percentiles of those differences."""
+    d = np.asarray(medians["after"]) - np.asarray(medians["before"])
+    return {
+        kind: dict(
+            zip(
+                ("p10", "median", "p90"), np.percentile(d[:, i], [10, 50, 90]).tolist(), strict=True
+            )
+        )
+        for i, kind in enumerate(("fused", "step"))
     }
 
 
@@ -132,7 +151,15 @@ def table_rows(r: dict[str, Any]) -> list[list[str]]:
         for v in ("before", "after")
     ]
     diff = [fmt(r[kind]["after"][stat] - r[kind]["before"][stat], 1) for kind, stat in STATS]
-    return [*rows, [r["scenario"], "after - before", *diff, f"{r['max_dq']:.1e}"]]
+    pair = [
+        f"{fmt(d['median'], 1)} [{fmt(d['p10'], 1)}, {fmt(d['p90'], 1)}]"
+        for d in (r["paired"]["fused"], r["paired"]["step"])
+    ]
+    return [
+        *rows,
+        [r["scenario"], "after - before", *diff, f"{r['max_dq']:.1e}"],
+        [r["scenario"], "after - before, paired", pair[0], "", pair[1], "", ""],
+    ]
 
 
 def report(res: dict[str, Any]) -> str:
@@ -153,7 +180,9 @@ def report(res: dict[str, Any]) -> str:
             f"{cfg['wall_s']:.0f} s.",
             'fused call: `traj.info["step_times"]` (the fused Function\'s evaluation inside '
             "`step()`, two of them at k = 0); step(): the whole call a control loop makes. "
-            "max abs dq: joint positions of the two rollouts [rad].",
+            "max abs dq: joint positions of the two rollouts [rad]. paired: per pair of "
+            "rollouts run next to each other, after's median minus before's; the median of "
+            "those differences [10th, 90th percentile].",
             "",
             markdown_table(headers, rows),
         ]
