@@ -31,7 +31,7 @@ import numpy as np
 
 from .discretization import padded_history
 from .minjerk import scaling
-from .tilt import G, twist_angle
+from .tilt import G, specific_force, twist_angle
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -168,7 +168,7 @@ class ConstraintSet:
         with tilt "none", the start axis. Symbolic-safe (free fall is excluded by ``fmax``)."""
         if self.tilt == "none":
             return ca.DM(self.R0[:, 2]) if not isinstance(a, np.ndarray) else self.R0[:, 2]
-        n = a + np.array([0.0, 0.0, self.g])
+        n = specific_force(a, self.g)
         if isinstance(n, np.ndarray):
             return n / max(np.linalg.norm(n), 1e-9)
         return n / ca.fmax(ca.norm_2(n), 1e-9)
@@ -188,11 +188,12 @@ class ConstraintSet:
 
     # ---------------------------------------------------------------- whole horizon
     def specific_force(self, a: Array) -> Array:
-        """Un-normalized target direction [m/s^2]: a + g e_z, or g times the start axis when
-        tilt is "none"."""
+        """Un-normalized target direction [m/s^2] as a CasADi vector: a + g e_z
+        (:func:`ocp_slosh.tilt.specific_force`), or g times the start axis when tilt is
+        "none"."""
         if self.tilt == "none":
             return self.g * ca.DM(self.R0[:, 2])
-        return a + ca.DM([0.0, 0.0, self.g])
+        return specific_force(a if isinstance(a, (ca.SX, ca.MX)) else ca.DM(a), self.g)
 
     def tilt_cone_rows(self, z: Array, n: Array) -> tuple[Array, Array]:
         """The smooth (inner) form of the tilt cone for axis ``z`` and specific force ``n``:

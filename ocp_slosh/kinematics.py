@@ -56,12 +56,6 @@ def check_supported_joints(model: pin.Model) -> None:
         joint_kind_and_axis(model, joint_id)
 
 
-def _skew(v: ca.SX) -> ca.SX:
-    return ca.vertcat(
-        ca.horzcat(0, -v[2], v[1]), ca.horzcat(v[2], 0, -v[0]), ca.horzcat(-v[1], v[0], 0)
-    )
-
-
 def _axis_rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
     """Rotation by ``angle`` about the unit ``axis`` (Rodrigues)."""
     c, s = ca.cos(angle), ca.sin(angle)
@@ -73,7 +67,7 @@ def _axis_rotation(axis: np.ndarray, angle: ca.SX) -> ca.SX:
         rot[j, j], rot[k, k] = c, c
         rot[k, j], rot[j, k] = sign * s, -sign * s
         return rot
-    K = ca.DM(np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]]))
+    K = ca.skew(ca.DM(axis))
     return ca.SX.eye(3) + s * K + (1 - c) * (K @ K)
 
 

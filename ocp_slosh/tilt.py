@@ -22,8 +22,11 @@ G = 9.81
 Array = Any
 
 
-def specific_force(a: np.ndarray, g: float = G) -> np.ndarray:
-    """n = a + g e_z [m/s^2] for accelerations ``a`` of shape (3,) or (n, 3)."""
+def specific_force(a: Array, g: float = G) -> Array:
+    """n = a + g e_z [m/s^2] for accelerations ``a`` of shape (3,) or (n, 3) (numpy), or for a
+    CasADi 3-vector (SX, MX, DM: the result is of its type)."""
+    if isinstance(a, (ca.SX, ca.MX, ca.DM)):
+        return a + ca.DM([0.0, 0.0, g])
     a = np.asarray(a, dtype=float)
     return a + np.array([0.0, 0.0, g])
 
@@ -55,10 +58,7 @@ def minimal_rotation(a: Array, b: Array) -> Array:
         c = np.cross(a, b)
         K = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
         return np.eye(3) + K + K @ K / (1.0 + a @ b)
-    c = ca.cross(a, b)
-    K = ca.vertcat(
-        ca.horzcat(0, -c[2], c[1]), ca.horzcat(c[2], 0, -c[0]), ca.horzcat(-c[1], c[0], 0)
-    )
+    K = ca.skew(ca.cross(a, b))
     return ca.SX.eye(3) + K + (K @ K) / (1.0 + ca.dot(a, b))
 
 
