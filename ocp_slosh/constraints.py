@@ -173,15 +173,6 @@ class ConstraintSet:
             return n / max(np.linalg.norm(n), 1e-9)
         return n / ca.fmax(ca.norm_2(n), 1e-9)
 
-    def axis_residual(self, z: Array, a: Array) -> Array:
-        """Container axis minus target axis (3,): zero when the tilt law holds exactly."""
-        return z - self.target_axis(a)
-
-    def surface_residual(self, z: Array, r: Array) -> Array:
-        """Container axis minus the liquid surface normal -r of the equivalent pendulum
-        (``tilt="dynamic"``): zero when the liquid is at rest relative to the container."""
-        return z + r
-
     def yaw_residual(self, R: Array) -> Array:
         """Rotation about the container axis relative to the start [rad]."""
         return twist_angle(R, self.R0)

@@ -7,7 +7,7 @@ step-k term m(q_{k+1})/m_max - w_u ||u_k||^2 greedily; the offline NLP maximizes
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -28,8 +28,3 @@ def shared_objective(problem: Problem, q: np.ndarray, u: np.ndarray) -> float:
         np.mean(normalized_manipulability(problem, q[1:]))
         - w_u * np.mean(np.sum(np.asarray(u) ** 2, axis=1))
     )
-
-
-def objective_of(traj: Any, problem: Problem) -> float:
-    """J of a :class:`~ocp_slosh.trajectory.Trajectory`."""
-    return shared_objective(problem, traj.q, traj.u)

@@ -51,7 +51,6 @@ _SCHEMA: dict[str, set[str]] = {
     "robot": {"model", "urdf", "flange", "container_offset"},
     "motion": {"q0", "q0_deg", "displacement", "t_f", "dt"},
     "container": {"radius", "fill_height", "kinematic_viscosity", "damping_ratio", "g"},
-    "options": set(),
 }
 
 
