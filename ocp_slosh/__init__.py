@@ -17,8 +17,12 @@ from .trajectory import Trajectory
 __version__ = "0.1.0"
 
 # In a source checkout problems/ and solvers/ sit beside this folder (an install maps them
-# into the package): let them import as ocp_slosh.problems / ocp_slosh.solvers from there too,
-# so that `python -m pytest` in the checkout does not shadow the installed package's parts.
+# into the package): let them import as ocp_slosh.problems / ocp_slosh.solvers from there too.
+# The test command `python -m pytest` in a checkout needs it with a non-editable install:
+# `python -m` puts the checkout first on sys.path before pytest reads any setting, so this
+# folder shadows the installed package, and no pytest import mode or pythonpath setting
+# removes that entry (`python -P`, Python >= 3.11 only, or the `pytest` script would). An
+# editable install maps both folders itself and works without this.
 _root = _Path(__file__).resolve().parent.parent
 if (_root / "pyproject.toml").is_file() and (_root / "solvers" / "receding.py").is_file():
     __path__.append(str(_root))  # noqa: F821 - the package's own __path__
