@@ -34,7 +34,6 @@ from common import loadavg, machine_info, quiet_stdout, write_results
 from receding_report import report
 from receding_sections import (
     available_plugins,
-    bench_baseline,
     bench_compiled,
     bench_profile,
     bench_vm,
@@ -62,7 +61,9 @@ def run_config(
     label = f"{problem.name} zeta={zeta:g} {solver:8s}"
     for gradient in args.gradients:
         try:
-            row, keep = bench_vm(problem, zeta, solver, gradient, args.reps)
+            row, base, keep = bench_vm(
+                problem, zeta, solver, gradient, args.reps, baseline=not args.no_baseline
+            )
         except Exception as err:  # noqa: BLE001 - report and go on
             progress(f"{label} {gradient}: failed: {err}")
             continue
@@ -70,15 +71,13 @@ def run_config(
         progress(
             f"{label} {gradient}: step {row['step']['median']:.1f} us, fused "
             f"{row['fused']['median']:.1f} us"
+            + (f", baseline step {base['step']['median']:.1f} us" if base else "")
         )
+        if base:
+            res["baseline"].append(base)
         ctl, calls, q = keep["ctl"], keep["calls"], keep["q"]
         if problem.name == args.scenarios[0] and abs(zeta - args.profile_zeta) < 1e-12:
             res["profile"].append(bench_profile(ctl, calls, args.reps, row))
-        if not args.no_baseline:
-            b = {**key, "gradient": gradient, **bench_baseline(ctl, q, args.reps)}
-            b["ratio"] = b["step"]["median"] / row["step"]["median"]
-            res["baseline"].append(b)
-            progress(f"{label} {gradient} baseline: step {b['step']['median']:.1f} us")
         if not args.no_compiled and solver in args.compile_plugins:
             c = bench_compiled(ctl, calls, q, args.reps, args.cache_dir, tuple(args.flags))
             res["compiled"].append({**key, "gradient": gradient, **c})

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -151,6 +152,27 @@ def timed_rollout(controller: Any, problem: Any) -> tuple[Any, TimedSteps]:
     timed = TimedSteps(controller)
     gc.collect()
     return simulate(problem, timed, warn=False), timed
+
+
+def interleaved_rollouts(
+    controllers: dict[str, Any], problem: Any, reps: int
+) -> dict[str, list[tuple[Any, TimedSteps]]]:
+    """``reps`` timed rollouts of each controller, interleaved, the order alternating (on a
+    shared machine the load drifts; running one always first biased a comparison by ~2 us).
+    Returns each controller's (trajectory, timed steps) per rollout; statuses not warned."""
+    out: dict[str, list[tuple[Any, TimedSteps]]] = {name: [] for name in controllers}
+    order = list(controllers)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        for rep in range(reps):
+            for name in order if rep % 2 == 0 else order[::-1]:
+                out[name].append(timed_rollout(controllers[name], problem))
+    return out
+
+
+def step_samples(runs: list[tuple[Any, TimedSteps]]) -> list[int]:
+    """The whole ``step()`` calls of these rollouts [ns], pooled."""
+    return [t for _, timed in runs for t in timed.step_ns]
 
 
 def time_call(f: Callable[[], Any], n: int = 2000) -> list[int]:

@@ -12,7 +12,15 @@ from typing import Any
 
 import casadi as ca
 import numpy as np
-from common import PlainReceding, quiet_stdout, summary, time_call, timed_rollout
+from common import (
+    PlainReceding,
+    interleaved_rollouts,
+    quiet_stdout,
+    step_samples,
+    summary,
+    time_call,
+    timed_rollout,
+)
 
 from ocp_slosh.problem import Problem
 from ocp_slosh.solvers import RecedingQP, codegen
@@ -57,16 +65,6 @@ def reference_rollout(controller: Any, problem: Problem) -> tuple[Any, Any]:
         return timed_rollout(controller, problem)
 
 
-def timed_rollouts(controller: Any, problem: Problem, reps: int) -> list[int]:
-    """The whole ``step()`` calls of ``reps`` rollouts [ns], pooled."""
-    out: list[int] = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for _ in range(reps):
-            out += timed_rollout(controller, problem)[1].step_ns
-    return out
-
-
 def replay(f: Callable[..., Any], calls: Calls, reps: int) -> list[int]:
     """Time ``f(*inputs)`` on recorded inputs, ``reps`` passes."""
     out, clock = [], time.perf_counter_ns
@@ -108,29 +106,39 @@ def replay_buffer(f: ca.Function, calls: Calls, reps: int) -> tuple[list[int], i
 
 # ----------------------------------------------------------------------------- VM
 def bench_vm(
-    problem: Problem, zeta: float, solver: str, gradient: str, reps: int
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """RecedingQP on the VM: step() and the bare fused call (replayed on the recorded inputs).
-    Returns the row and what later sections reuse (the controller, its inputs, its rollout)."""
+    problem: Problem, zeta: float, solver: str, gradient: str, reps: int, baseline: bool
+) -> tuple[dict[str, Any], dict[str, Any] | None, dict[str, Any]]:
+    """RecedingQP on the VM: step() and the bare fused call (replayed on the recorded inputs);
+    with ``baseline``, the plain baseline on the same controller, its rollouts interleaved with
+    RecedingQP's. Returns the row, the baseline's row and what later sections reuse (the
+    controller, its inputs, its rollout)."""
     t0 = time.perf_counter()
     ctl = build_receding(problem, zeta, solver, gradient)
     build_s = time.perf_counter() - t0
     with recorded_inputs(ctl) as calls:
         ref, timed = reference_rollout(ctl, problem)
-    step_ns = timed_rollouts(ctl, problem, reps)
+    controllers: dict[str, Any] = {"vm": ctl}
+    if baseline:
+        controllers["baseline"] = PlainReceding(ctl)
+        plain_ref = reference_rollout(controllers["baseline"], problem)
+        controllers["baseline"].qp_ns.clear()
+    runs = interleaved_rollouts(controllers, problem, reps)
     row = {
         "scenario": problem.name,
         "zeta": zeta,
         "solver": solver,
         "gradient": gradient,
         "build_s": build_s,
-        "step": summary(step_ns),
+        "step": summary(step_samples(runs["vm"])),
         "fused": summary(replay(ctl.fused_step, calls, reps)),
         "qp_failures": timed.failures,
         "slack_max": ref.info["slack_max"],
         "status_last": ref.info["statuses"][-1] if ref.info["statuses"] else "",
     }
-    return row, {"ctl": ctl, "calls": calls, "q": ref.q}
+    base = None
+    if baseline:
+        base = baseline_row(controllers["baseline"], plain_ref, runs["baseline"], ref.q, row)
+    return row, base, {"ctl": ctl, "calls": calls, "q": ref.q}
 
 
 # ----------------------------------------------------------------------------- profile
@@ -188,17 +196,18 @@ def bench_profile(ctl: RecedingQP, calls: Calls, reps: int, vm_row: dict[str, An
 
 
 # ----------------------------------------------------------------------------- baseline
-def bench_baseline(ctl: RecedingQP, vm_q: np.ndarray, reps: int) -> dict[str, Any]:
-    """The plain baseline on ``ctl``'s parts: its step() time, its QP call, its agreement."""
-    problem = ctl.problem
-    plain = PlainReceding(ctl)
-    ref, timed = reference_rollout(plain, problem)
-    plain.qp_ns.clear()
-    step_ns = timed_rollouts(plain, problem, reps)
+def baseline_row(
+    plain: PlainReceding, ref: tuple, runs: list, vm_q: np.ndarray, vm_row: dict[str, Any]
+) -> dict[str, Any]:
+    """The plain baseline's step() time, its QP call, its agreement with RecedingQP."""
+    traj, timed = ref
+    step = summary(step_samples(runs))
     return {
-        "step": summary(step_ns),
+        **{k: vm_row[k] for k in ("scenario", "zeta", "solver", "gradient")},
+        "step": step,
         "qp_call": summary(plain.qp_ns),
-        "max_dq_vs_receding": float(np.max(np.abs(ref.q - vm_q))),
+        "ratio": step["median"] / vm_row["step"]["median"],
+        "max_dq_vs_receding": float(np.max(np.abs(traj.q - vm_q))),
         "qp_failures": timed.failures,
     }
 
@@ -217,7 +226,10 @@ def _output_diff(fused: ca.Function, compiled: ca.Function, calls: Calls) -> tup
             continue
         diff = max(
             [diff]
-            + [float(np.max(np.abs(np.asarray(a) - b))) for a, b in zip(ref, got, strict=True)]
+            + [
+                float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+                for a, b in zip(ref, got, strict=True)
+            ]
         )
     return diff, errors
 
@@ -246,7 +258,7 @@ def bench_compiled(
     ctl.fused_step = compiled  # step() binds it (and rebinds the VM step when restored)
     try:
         first, timed = reference_rollout(ctl, problem)
-        step_ns = timed_rollouts(ctl, problem, reps)
+        step_ns = step_samples(interleaved_rollouts({"compiled": ctl}, problem, reps)["compiled"])
     finally:
         ctl.fused_step = fused
     buf_ns, buf_fail = replay_buffer(compiled, calls, reps)

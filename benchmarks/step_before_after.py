@@ -40,12 +40,13 @@ from common import (
     RESULTS,
     git,
     header,
+    interleaved_rollouts,
     load_text,
     loadavg,
     machine_info,
     quiet_stdout,
+    step_samples,
     summary,
-    timed_rollout,
     write_results,
 )
 
@@ -93,26 +94,21 @@ def versions(before: str, after: str | None) -> dict[str, ModuleType]:
 def compare(
     name: str, mods: dict[str, ModuleType], zeta: float, solver: str, reps: int
 ) -> dict[str, Any]:
-    """Interleaved rollouts of both versions on scenario ``name``, order alternating."""
+    """Both versions on scenario ``name``: one warm-up rollout each, then ``reps`` each,
+    interleaved, the order alternating."""
     problem = problems.load(name)
     with quiet_stdout():
         ctls = {v: m.RecedingQP(problem, zeta, solver=solver) for v, m in mods.items()}
-    fused: dict[str, list[float]] = {v: [] for v in ctls}
-    step: dict[str, list[int]] = {v: [] for v in ctls}
-    q: dict[str, np.ndarray] = {}
-    medians: dict[str, list[tuple[float, float]]] = {v: [] for v in ctls}  # per rollout
-    order = list(ctls)
-    for rep in range(reps + 1):  # rollout 0 warms both up, untimed
-        for v in order if rep % 2 else order[::-1]:
-            traj, timed = timed_rollout(ctls[v], problem)
-            q.setdefault(v, traj.q)
-            if rep:
-                fused[v] += list(traj.info["step_times"] * 1e9)
-                step[v] += timed.step_ns
-                medians[v].append(
-                    (1e6 * np.median(traj.info["step_times"]), 1e-3 * np.median(timed.step_ns))
-                )
-        print(f"# {name}: rollout {rep}/{reps} (load {load_text(loadavg())})", file=sys.stderr)
+    warm_up = interleaved_rollouts(ctls, problem, 1)
+    runs = interleaved_rollouts(ctls, problem, reps)
+    print(f"# {name}: {reps} rollouts each (load {load_text(loadavg())})", file=sys.stderr)
+    fused = {v: [t for traj, _ in runs[v] for t in traj.info["step_times"] * 1e9] for v in ctls}
+    medians = {  # per rollout: the fused call's and step()'s median [us]
+        v: [(1e6 * np.median(tr.info["step_times"]), 1e-3 * np.median(t.step_ns)) for tr, t in r]
+        for v, r in runs.items()
+    }
+    pairs = zip(warm_up["before"] + runs["before"], warm_up["after"] + runs["after"], strict=True)
+    max_dq = max(float(np.max(np.abs(b[0].q - a[0].q))) for b, a in pairs)  # every rollout
     return {
         "scenario": name,
         "zeta": zeta,
@@ -120,9 +116,9 @@ def compare(
         "reps": reps,
         "steps": problem.N,
         "fused": {v: summary(fused[v]) for v in ctls},
-        "step": {v: summary(step[v]) for v in ctls},
+        "step": {v: summary(step_samples(runs[v])) for v in ctls},
         "paired": paired(medians),
-        "max_dq": float(np.max(np.abs(q["before"] - q["after"]))),
+        "max_dq": max_dq,
         "load_at_end": loadavg(),
     }
 
@@ -180,9 +176,9 @@ def report(res: dict[str, Any]) -> str:
             f"{cfg['wall_s']:.0f} s.",
             'fused call: `traj.info["step_times"]` (the fused Function\'s evaluation inside '
             "`step()`, two of them at k = 0); step(): the whole call a control loop makes. "
-            "max abs dq: joint positions of the two rollouts [rad]. paired: per pair of "
-            "rollouts run next to each other, after's median minus before's; the median of "
-            "those differences [10th, 90th percentile].",
+            "max abs dq: joint positions, each rollout against the other version's [rad]. "
+            "paired: per pair of rollouts run next to each other, after's median minus "
+            "before's; the median of those differences [10th, 90th percentile].",
             "",
             markdown_table(headers, rows),
         ]
