@@ -1,0 +1,239 @@
+"""Whole-horizon backends against today's default (HorizonNLP, Ipopt on the CasADi VM), issue 13.
+
+For every task (problem:zeta), horizon length N (same duration, dt = t_f/N) and start (warm:
+the online receding-QP rollout; cold: the paper's reference rollout, zeta 0 and no
+manipulability), every backend is built once (build time reported on its own: it includes
+compiling the per-step C code the first time, later builds load it from the cache) and solved
+``--reps`` times, the backends interleaved and their order alternating, so that the load of
+the shared machine falls on all alike. Reported per row: iterations, median solve time, its
+ratio to HorizonNLP's in the same run, the shared objective, its relative difference and the
+largest |dq| to HorizonNLP's plan, and the contract status. A log-log slope of the solve time
+over N per backend, task and start summarizes the growth.
+
+    python benchmarks/bench_backends.py                      # the full table (minutes)
+    python benchmarks/bench_backends.py --tasks A:0.3 --N 200 --reps 3 --out ''
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+
+import ocp_slosh as osl  # noqa: E402
+from ocp_slosh.problem import Problem  # noqa: E402
+from ocp_slosh.report import markdown_table  # noqa: E402
+
+#: backend name -> (class path, options); "horizon" is today's default and the reference
+BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
+    "horizon": ("HorizonNLP", {}),
+    "horizon-compiled": ("HorizonNLP", {"compiled": True}),
+    "stagewise": ("StagewiseNLP", {}),
+    "stagewise-vm": ("StagewiseNLP", {"compiled": False}),
+    "stagewise-threads": ("StagewiseNLP", {"threads": 2}),
+    "stagewise-convex": ("StagewiseNLP", {"hessian": "convex-objective"}),
+    "fatrop": ("StagewiseNLP", {"solver": "fatrop"}),
+}
+DEFAULT_BACKENDS = ("horizon", "stagewise")
+REFERENCE = "horizon"
+
+
+def problem_with_n(base: Problem, N: int) -> Problem:
+    """``base`` with N control intervals over the same duration (robot, start, goal, options
+    unchanged)."""
+    if N == base.N:
+        return base
+    return Problem(
+        base.robot,
+        base.q0,
+        base.displacement,
+        t_f=base.t_f,
+        dt=base.t_f / N,
+        container=base.container,
+        options=base.options,
+        name=base.name,
+        description=base.description,
+    )
+
+
+def build(backend: str, problem: Problem, zeta: float) -> tuple[Any, float]:
+    """The backend's planner and its build time [s]."""
+    import ocp_slosh.solvers as solvers  # noqa: PLC0415 - lazy package attribute
+
+    from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: PLC0415
+
+    cls_name, options = BACKENDS[backend]
+    cls = StagewiseNLP if cls_name == "StagewiseNLP" else getattr(solvers, cls_name)
+    tic = time.perf_counter()
+    planner = cls(problem, zeta, **options, **({"on_failure": "return"} if cls_name == "HorizonNLP" else {}))
+    return planner, time.perf_counter() - tic
+
+
+def starts(problem: Problem, zeta: float, which: list[str]) -> dict[str, osl.Trajectory]:
+    """The start trajectories: warm (online rollout) and cold (the reference rollout)."""
+    from ocp_slosh.solvers import RecedingQP  # noqa: PLC0415
+
+    out = {}
+    if "warm" in which:
+        out["warm"] = RecedingQP(problem, zeta).run(warn=False)
+    if "cold" in which:
+        out["cold"] = RecedingQP(problem, 0.0, manipulability=False).run(warn=False)
+    return out
+
+
+def solve_interleaved(
+    planners: dict[str, Any], start: osl.Trajectory, reps: dict[str, int]
+) -> tuple[dict[str, Any], dict[str, list[float]], list[float] | None]:
+    """Solve every planner ``reps[name]`` times from ``start``, order alternating; the last
+    trajectory and all solve times per planner, and the load average after."""
+    times: dict[str, list[float]] = {k: [] for k in planners}
+    last: dict[str, Any] = {}
+    for rep in range(max(reps.values())):
+        order = list(planners) if rep % 2 == 0 else list(planners)[::-1]
+        for name in order:
+            if rep >= reps[name]:
+                continue
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                traj = planners[name].solve(start, warn=False)
+            times[name].append(float(traj.info["solve_time"]))
+            last[name] = traj
+    return last, times, loadavg()
+
+
+def row_of(name: str, traj: Any, times: list[float], ref: Any, ref_time: float) -> dict[str, Any]:
+    info = traj.info
+    t = float(np.median(times))
+    J, J_ref = float(info["objective"]), float(ref.info["objective"])
+    return {
+        "backend": name,
+        "iterations": int(info.get("iterations", -1)),
+        "solve_time": t,
+        "solve_times": times,
+        "ratio": t / ref_time,
+        "objective": J,
+        "objective_rel_diff": abs(J - J_ref) / abs(J_ref),
+        "dq_max": float(np.abs(traj.q - ref.q).max()),
+        "status": info["status"],
+        "solver_status": info.get("solver_status"),
+    }
+
+
+def run_case(task: str, zeta: float, N: int, args: argparse.Namespace) -> list[dict[str, Any]]:
+    """All backends on one task at one N, warm and cold."""
+    problem = problem_with_n(osl.problems.load(task), N)
+    planners, build_times = {}, {}
+    for name in args.backends:
+        if name == "fatrop" and N > args.fatrop_max_n:
+            continue
+        planners[name], build_times[name] = build(name, problem, zeta)
+    rows = []
+    for start_name, start in starts(problem, zeta, args.starts).items():
+        reps = {k: (args.reps if N <= args.reference_full_n or k != REFERENCE else 1) for k in planners}
+        last, times, load = solve_interleaved(planners, start, reps)
+        ref, ref_time = last[REFERENCE], float(np.median(times[REFERENCE]))
+        for name in planners:
+            row = row_of(name, last[name], times[name], ref, ref_time)
+            row.update(task=task, zeta=zeta, N=N, start=start_name, build_time=build_times[name],
+                       loadavg_after=load)
+            rows.append(row)
+            print(_line(row), file=sys.stderr, flush=True)
+    return rows
+
+
+def _line(r: dict[str, Any]) -> str:
+    return (
+        f"{r['task']} zeta={r['zeta']} N={r['N']} {r['start']:4s} {r['backend']:18s} "
+        f"it {r['iterations']:4d} {r['solve_time']:8.3f} s x{r['ratio']:.3f} "
+        f"J {r['objective']:.8f} dJ {r['objective_rel_diff']:.1e} dq {r['dq_max']:.1e} "
+        f"{r['status']} build {r['build_time']:.2f} s load {r['loadavg_after']}"
+    )
+
+
+def slopes(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Log-log slope of the median solve time over N, per (task, start, backend)."""
+    out = []
+    keys = sorted({(r["task"], r["zeta"], r["start"], r["backend"]) for r in rows})
+    for task, zeta, start, backend in keys:
+        sel = [r for r in rows if (r["task"], r["zeta"], r["start"], r["backend"]) == (task, zeta, start, backend)]
+        if len(sel) < 2:
+            continue
+        n = np.log([r["N"] for r in sel])
+        t = np.log([r["solve_time"] for r in sel])
+        out.append({"task": task, "zeta": zeta, "start": start, "backend": backend,
+                    "slope": float(np.polyfit(n, t, 1)[0]), "N": [r["N"] for r in sel]})
+    return out
+
+
+def report(res: dict[str, Any]) -> str:
+    rows, lines = res["rows"], header("Whole-horizon backends (issue 13)", "bench_backends.py", res)
+    cols = ["task", "N", "start", "backend", "iterations", "solve [s]", "x horizon", "objective",
+            "rel dJ", "max dq", "status", "build [s]", "load after"]
+    table = [
+        [f"{r['task']} z={r['zeta']}", r["N"], r["start"], r["backend"], r["iterations"],
+         f"{r['solve_time']:.3f}", f"{r['ratio']:.3f}", f"{r['objective']:.8f}",
+         f"{r['objective_rel_diff']:.1e}", f"{r['dq_max']:.1e}", r["status"],
+         f"{r['build_time']:.2f}", "/".join(f"{v:.2f}" for v in (r["loadavg_after"] or []))]
+        for r in rows
+    ]
+    lines += ["", "## Solves", "", "Solve time: median of the repetitions (HorizonNLP once at "
+              f"N > {res['config']['reference_full_n']}); `x horizon`: ratio to HorizonNLP's "
+              "median in the same run; rel dJ, max dq: against HorizonNLP's plan.", "",
+              markdown_table(cols, table), "", "## Growth with N (log-log slope of solve time)", ""]
+    lines.append(markdown_table(
+        ["task", "start", "backend", "slope", "N"],
+        [[f"{s['task']} z={s['zeta']}", s["start"], s["backend"], f"{s['slope']:.2f}",
+          ",".join(map(str, s["N"]))] for s in res["slopes"]],
+    ))
+    return "\n".join(lines)
+
+
+def parse(argv: list[str]) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--tasks", default="A:0.3,B:0.1", help="problem:zeta pairs")
+    p.add_argument("--N", default="100,200,400,1000,2000", help="horizon lengths")
+    p.add_argument("--starts", default="warm,cold")
+    p.add_argument("--backends", default=",".join(DEFAULT_BACKENDS),
+                   help=f"comma-separated, from {', '.join(BACKENDS)}")
+    p.add_argument("--reps", type=int, default=3)
+    p.add_argument("--reference-full-n", type=int, default=400,
+                   help="above this N HorizonNLP is solved once per start (it takes long)")
+    p.add_argument("--fatrop-max-n", type=int, default=200)
+    p.add_argument("--out", default=str(RESULTS / "backends"), help="'' for no files")
+    args = p.parse_args(argv)
+    args.tasks = [(t.split(":")[0], float(t.split(":")[1])) for t in args.tasks.split(",")]
+    args.N = [int(v) for v in args.N.split(",")]
+    args.starts = args.starts.split(",")
+    args.backends = args.backends.split(",")
+    unknown = set(args.backends) - set(BACKENDS)
+    if unknown or REFERENCE not in args.backends:
+        p.error(f"backends must include {REFERENCE!r} and come from {list(BACKENDS)}")
+    return args
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = sys.argv[1:] if argv is None else argv
+    args = parse(argv)
+    res: dict[str, Any] = {"machine": machine_info(), "config": {
+        "argv": argv, "tasks": args.tasks, "N": args.N, "starts": args.starts,
+        "backends": args.backends, "reps": args.reps, "reference_full_n": args.reference_full_n}}
+    rows = []
+    for task, zeta in args.tasks:
+        for N in args.N:
+            rows += run_case(task, zeta, N, args)
+    res["machine"]["loadavg_at_end"] = loadavg()
+    res["rows"], res["slopes"] = rows, slopes(rows)
+    write_results(res, report(res), Path(args.out) if args.out else None)
+
+
+if __name__ == "__main__":
+    main()
