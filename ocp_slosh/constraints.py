@@ -119,6 +119,29 @@ class ConstraintSet:
         self.n_stages = self.grid.N + 2
         self.steps = [self._step_data(k) for k in range(self.n_stages)]
 
+    @classmethod
+    def for_solver(
+        cls,
+        problem: Problem,
+        zeta: float,
+        tilt: bool | str = True,
+        free_yaw: bool | None = None,
+        acceleration_bounds: bool | None = None,
+        offline: bool = False,
+    ) -> ConstraintSet:
+        """The set a solver imposes, with its arguments checked: ``problem`` must be a
+        :class:`~ocp_slosh.problem.Problem`; an ``offline`` solver has no ``tilt="dynamic"``
+        (the online observer's law; offline the pendulum is a model of the NLP instead)."""
+        from .problem import Problem  # noqa: PLC0415 - the core's problem type, at run time
+
+        if not isinstance(problem, Problem):
+            raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
+        if offline and tilt_mode(tilt) == "dynamic":
+            raise NotImplementedError(
+                "tilt='dynamic' is an online option; offline use slosh_model=True"
+            )
+        return cls(problem, zeta, tilt, free_yaw=free_yaw, acceleration_bounds=acceleration_bounds)
+
     # ---------------------------------------------------------------- per-step numbers
     def _step_data(self, k: int) -> StepData:
         grid, dt = self.grid, self.grid.dt

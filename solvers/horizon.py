@@ -18,7 +18,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
+from ocp_slosh.constraints import ConstraintSet
 from ocp_slosh.contract import Verdict, warn_unless_success
 from ocp_slosh.metrics import verdict
 from ocp_slosh.objective import shared_objective
@@ -110,21 +110,11 @@ class HorizonNLP:
         max_wall_time, tol = _checked_solver_arguments(
             problem, hessian, on_failure, max_iter, max_wall_time, tol, print_level, ipopt_options
         )
-        self.problem = problem
-        self.zeta = check_zeta(zeta)
-        self.tilt = tilt_mode(tilt)
-        self.manipulability = bool(manipulability)
-        if self.tilt == "dynamic":
-            raise NotImplementedError(
-                "tilt='dynamic' is an online option; offline use slosh_model=True"
-            )
-        self.constraints = ConstraintSet(
-            problem,
-            self.zeta,
-            tilt=self.tilt,
-            free_yaw=free_yaw,
-            acceleration_bounds=acceleration_bounds,
+        self.constraints = ConstraintSet.for_solver(
+            problem, zeta, tilt, free_yaw, acceleration_bounds, offline=True
         )
+        self.problem, self.zeta, self.tilt = problem, self.constraints.zeta, self.constraints.tilt
+        self.manipulability = bool(manipulability)
         self.free_yaw = self.constraints.free_yaw
         self.hessian = hessian
         self.slosh_model = bool(slosh_model)

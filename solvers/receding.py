@@ -47,7 +47,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
+from ocp_slosh.constraints import ConstraintSet
 from ocp_slosh.liquid import interval_step_function
 from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
@@ -132,10 +132,10 @@ class RecedingQP:
         cone_fraction: float | None = None,
         compiled: bool = False,
     ) -> None:
-        if not isinstance(problem, Problem):
-            raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
-        self.problem = problem
-        self.zeta = check_zeta(zeta)
+        self.constraints = ConstraintSet.for_solver(
+            problem, zeta, tilt, free_yaw, acceleration_bounds
+        )
+        self.problem, self.zeta, self.tilt = problem, self.constraints.zeta, self.constraints.tilt
         self._plugin_options = plugin_options(solver, solver_options)
         opts = variant_options(
             variant,
@@ -148,14 +148,6 @@ class RecedingQP:
         )
         self.variant, self.solver = variant, solver
         self.history = opts.pop("history")
-        self.tilt = tilt_mode(tilt)
-        self.constraints = ConstraintSet(
-            problem,
-            self.zeta,
-            tilt=self.tilt,
-            free_yaw=free_yaw,
-            acceleration_bounds=acceleration_bounds,
-        )
         self.acceleration_bounds = self.constraints.acceleration_bounds
         self.options = StepOptions(
             manipulability=bool(manipulability),
