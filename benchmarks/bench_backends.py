@@ -41,7 +41,7 @@ BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
     "stagewise-vm": ("StagewiseNLP", {"compiled": False}),
     "stagewise-threads": ("StagewiseNLP", {"threads": 2}),
     "stagewise-convex": ("StagewiseNLP", {"hessian": "convex-objective"}),
-    "fatrop": ("StagewiseNLP", {"solver": "fatrop"}),
+    "fatrop": ("StagewiseNLP", {"solver": "fatrop", "max_iter": 300}),
 }
 DEFAULT_BACKENDS = ("horizon", "stagewise")
 REFERENCE = "horizon"
@@ -68,13 +68,14 @@ def problem_with_n(base: Problem, N: int) -> Problem:
 def build(backend: str, problem: Problem, zeta: float) -> tuple[Any, float]:
     """The backend's planner and its build time [s]."""
     import ocp_slosh.solvers as solvers  # noqa: PLC0415 - lazy package attribute
-
     from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: PLC0415
 
     cls_name, options = BACKENDS[backend]
     cls = StagewiseNLP if cls_name == "StagewiseNLP" else getattr(solvers, cls_name)
     tic = time.perf_counter()
-    planner = cls(problem, zeta, **options, **({"on_failure": "return"} if cls_name == "HorizonNLP" else {}))
+    planner = cls(
+        problem, zeta, **options, **({"on_failure": "return"} if cls_name == "HorizonNLP" else {})
+    )
     return planner, time.perf_counter() - tic
 
 
@@ -138,13 +139,21 @@ def run_case(task: str, zeta: float, N: int, args: argparse.Namespace) -> list[d
         planners[name], build_times[name] = build(name, problem, zeta)
     rows = []
     for start_name, start in starts(problem, zeta, args.starts).items():
-        reps = {k: (args.reps if N <= args.reference_full_n or k != REFERENCE else 1) for k in planners}
+        reps = {
+            k: (args.reps if N <= args.reference_full_n or k != REFERENCE else 1) for k in planners
+        }
         last, times, load = solve_interleaved(planners, start, reps)
         ref, ref_time = last[REFERENCE], float(np.median(times[REFERENCE]))
         for name in planners:
             row = row_of(name, last[name], times[name], ref, ref_time)
-            row.update(task=task, zeta=zeta, N=N, start=start_name, build_time=build_times[name],
-                       loadavg_after=load)
+            row.update(
+                task=task,
+                zeta=zeta,
+                N=N,
+                start=start_name,
+                build_time=build_times[name],
+                loadavg_after=load,
+            )
             rows.append(row)
             print(_line(row), file=sys.stderr, flush=True)
     return rows
@@ -164,36 +173,91 @@ def slopes(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     out = []
     keys = sorted({(r["task"], r["zeta"], r["start"], r["backend"]) for r in rows})
     for task, zeta, start, backend in keys:
-        sel = [r for r in rows if (r["task"], r["zeta"], r["start"], r["backend"]) == (task, zeta, start, backend)]
+        sel = [
+            r
+            for r in rows
+            if (r["task"], r["zeta"], r["start"], r["backend"]) == (task, zeta, start, backend)
+        ]
         if len(sel) < 2:
             continue
         n = np.log([r["N"] for r in sel])
         t = np.log([r["solve_time"] for r in sel])
-        out.append({"task": task, "zeta": zeta, "start": start, "backend": backend,
-                    "slope": float(np.polyfit(n, t, 1)[0]), "N": [r["N"] for r in sel]})
+        out.append(
+            {
+                "task": task,
+                "zeta": zeta,
+                "start": start,
+                "backend": backend,
+                "slope": float(np.polyfit(n, t, 1)[0]),
+                "N": [r["N"] for r in sel],
+            }
+        )
     return out
 
 
 def report(res: dict[str, Any]) -> str:
     rows, lines = res["rows"], header("Whole-horizon backends (issue 13)", "bench_backends.py", res)
-    cols = ["task", "N", "start", "backend", "iterations", "solve [s]", "x horizon", "objective",
-            "rel dJ", "max dq", "status", "build [s]", "load after"]
+    cols = [
+        "task",
+        "N",
+        "start",
+        "backend",
+        "iterations",
+        "solve [s]",
+        "x horizon",
+        "objective",
+        "rel dJ",
+        "max dq",
+        "status",
+        "build [s]",
+        "load after",
+    ]
     table = [
-        [f"{r['task']} z={r['zeta']}", r["N"], r["start"], r["backend"], r["iterations"],
-         f"{r['solve_time']:.3f}", f"{r['ratio']:.3f}", f"{r['objective']:.8f}",
-         f"{r['objective_rel_diff']:.1e}", f"{r['dq_max']:.1e}", r["status"],
-         f"{r['build_time']:.2f}", "/".join(f"{v:.2f}" for v in (r["loadavg_after"] or []))]
+        [
+            f"{r['task']} z={r['zeta']}",
+            r["N"],
+            r["start"],
+            r["backend"],
+            r["iterations"],
+            f"{r['solve_time']:.3f}",
+            f"{r['ratio']:.3f}",
+            f"{r['objective']:.8f}",
+            f"{r['objective_rel_diff']:.1e}",
+            f"{r['dq_max']:.1e}",
+            r["status"],
+            f"{r['build_time']:.2f}",
+            "/".join(f"{v:.2f}" for v in (r["loadavg_after"] or [])),
+        ]
         for r in rows
     ]
-    lines += ["", "## Solves", "", "Solve time: median of the repetitions (HorizonNLP once at "
-              f"N > {res['config']['reference_full_n']}); `x horizon`: ratio to HorizonNLP's "
-              "median in the same run; rel dJ, max dq: against HorizonNLP's plan.", "",
-              markdown_table(cols, table), "", "## Growth with N (log-log slope of solve time)", ""]
-    lines.append(markdown_table(
-        ["task", "start", "backend", "slope", "N"],
-        [[f"{s['task']} z={s['zeta']}", s["start"], s["backend"], f"{s['slope']:.2f}",
-          ",".join(map(str, s["N"]))] for s in res["slopes"]],
-    ))
+    lines += [
+        "",
+        "## Solves",
+        "",
+        "Solve time: median of the repetitions (HorizonNLP once at "
+        f"N > {res['config']['reference_full_n']}); `x horizon`: ratio to HorizonNLP's "
+        "median in the same run; rel dJ, max dq: against HorizonNLP's plan.",
+        "",
+        markdown_table(cols, table),
+        "",
+        "## Growth with N (log-log slope of solve time)",
+        "",
+    ]
+    lines.append(
+        markdown_table(
+            ["task", "start", "backend", "slope", "N"],
+            [
+                [
+                    f"{s['task']} z={s['zeta']}",
+                    s["start"],
+                    s["backend"],
+                    f"{s['slope']:.2f}",
+                    ",".join(map(str, s["N"])),
+                ]
+                for s in res["slopes"]
+            ],
+        )
+    )
     return "\n".join(lines)
 
 
@@ -202,11 +266,18 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--tasks", default="A:0.3,B:0.1", help="problem:zeta pairs")
     p.add_argument("--N", default="100,200,400,1000,2000", help="horizon lengths")
     p.add_argument("--starts", default="warm,cold")
-    p.add_argument("--backends", default=",".join(DEFAULT_BACKENDS),
-                   help=f"comma-separated, from {', '.join(BACKENDS)}")
+    p.add_argument(
+        "--backends",
+        default=",".join(DEFAULT_BACKENDS),
+        help=f"comma-separated, from {', '.join(BACKENDS)}",
+    )
     p.add_argument("--reps", type=int, default=3)
-    p.add_argument("--reference-full-n", type=int, default=400,
-                   help="above this N HorizonNLP is solved once per start (it takes long)")
+    p.add_argument(
+        "--reference-full-n",
+        type=int,
+        default=400,
+        help="above this N HorizonNLP is solved once per start (it takes long)",
+    )
     p.add_argument("--fatrop-max-n", type=int, default=200)
     p.add_argument("--out", default=str(RESULTS / "backends"), help="'' for no files")
     args = p.parse_args(argv)
@@ -223,9 +294,18 @@ def parse(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     args = parse(argv)
-    res: dict[str, Any] = {"machine": machine_info(), "config": {
-        "argv": argv, "tasks": args.tasks, "N": args.N, "starts": args.starts,
-        "backends": args.backends, "reps": args.reps, "reference_full_n": args.reference_full_n}}
+    res: dict[str, Any] = {
+        "machine": machine_info(),
+        "config": {
+            "argv": argv,
+            "tasks": args.tasks,
+            "N": args.N,
+            "starts": args.starts,
+            "backends": args.backends,
+            "reps": args.reps,
+            "reference_full_n": args.reference_full_n,
+        },
+    }
     rows = []
     for task, zeta in args.tasks:
         for N in args.N:

@@ -16,14 +16,28 @@ Ipopt converges to the same KKT point. What differs is how the derivatives are c
   (``sparsity_cast``), so the CasADi graph has a handful of nodes for any N and nothing is
   code-generated per N.
 
-Ipopt gets these as ``grad_f``, ``jac_g`` and ``hess_lag``. ``hessian="convex-objective"``
-leaves the manipulability's curvature out of the Hessian (the rows' curvature stays): a
-cheaper model that still converges to the same KKT point, measured in
-``benchmarks/bench_backends.py``.
+Ipopt gets these as ``grad_f``, ``jac_g`` and ``hess_lag``; its options are HorizonNLP's
+(adaptive barrier with the probing oracle, tol 1e-8, constraint tolerance tol/100), so it
+takes the same (or nearly the same) iterations to the same point (A zeta=0.3 and B
+zeta=0.1, N=100..2000, warm and cold: see benchmarks/results/backends.md).
+Measured on this 2-core machine (issue 13):
+
+* the derivatives cost ~1/15 of HorizonNLP's (A, N=200, one solve of 24 iterations: Hessian
+  0.87 s -> 0.05 s, constraint Jacobian 0.35 s -> 0.02 s); what is left is
+  Ipopt with MUMPS on the KKT system (65-75 % of a solve), which grows faster than N (fronts
+  of the 5-step window), so the speed-up is ~3x at N=100..1000 and ~2x at N=2000;
+* first build of a (problem, dt): ~13 s, mostly compiling the local Hessian (650 kB of C);
+  later builds load the cached libraries (0.3-0.9 s);
+* ``threads=2`` (mapped Functions in threads): no gain, MUMPS already runs 2 OpenMP threads;
+* ``hessian="convex-objective"`` (no curvature of the manipulability, the rows' curvature
+  kept): does not converge in 500 iterations on A zeta=0.3 N=200 (J within 9e-9 but
+  Ipopt's tolerance is not reached): kept only to measure it;
+* MUMPS without scaling (``mumps_permuting_scaling=0, mumps_scaling=0``): 20-35 % less time
+  at N=200 but 45 instead of 28 iterations at N=1000: not used.
 
 ``solver="fatrop"`` builds the stage-wise transcription of :mod:`.stagewise_fatrop` (states
-(q_k, q_{k-1}, q_{k-2}, q_{k-3}), controls u_k, linear dynamics) for fatrop; measured in
-issue 13, it does not converge on the benchmark tasks (see that module).
+(q_k, q_{k-1}, q_{k-2}, q_{k-3}), controls u_k, linear dynamics) for fatrop; it does not
+converge on the benchmark tasks (see that module).
 """
 
 from __future__ import annotations
@@ -100,12 +114,19 @@ class StagewiseNLP:
         if self.tilt == "dynamic":
             raise NotImplementedError("tilt='dynamic' is an online option")
         self.constraints = ConstraintSet(
-            problem, self.zeta, self.tilt, free_yaw=free_yaw, acceleration_bounds=acceleration_bounds
+            problem,
+            self.zeta,
+            self.tilt,
+            free_yaw=free_yaw,
+            acceleration_bounds=acceleration_bounds,
         )
         self.free_yaw = self.constraints.free_yaw
         self.compiled, self.threads, self.cache_dir = bool(compiled), threads, cache_dir
         self.tol = positive(tol, "tol")
-        self.limits = {"max_iter": int(max_iter), "max_wall_time": positive(max_wall_time, "max_wall_time")}
+        self.limits = {
+            "max_iter": int(max_iter),
+            "max_wall_time": positive(max_wall_time, "max_wall_time"),
+        }
         self.print_level = int(print_level)
         self.solver_options = dict(solver_options or {})
         tic = time.perf_counter()
@@ -130,7 +151,9 @@ class StagewiseNLP:
         self.scale = scale
         self.keep = (np.isfinite(lo) | np.isfinite(hi)) & (scale[:, None] > 0)  # (ROWS, K)
         self.K = cs.n_stages
-        self.slots = np.array([[min(max(k + j - 2, 0), N) for j in range(5)] for k in range(self.K)])
+        self.slots = np.array(
+            [[min(max(k + j - 2, 0), N) for j in range(5)] for k in range(self.K)]
+        )
         ks, rs = np.nonzero(self.keep.T)  # stage by stage
         self.row_of = np.full((self.K, ROWS), -1)
         self.row_of[ks, rs] = np.arange(len(ks))
@@ -149,7 +172,9 @@ class StagewiseNLP:
         y = ca.vec(Y)
         w1, w2 = ca.SX.sym("w1", 4), ca.SX.sym("w2", 4)
         pos = [kin.fk(Y[:, i])[0] for i in range(5)]
-        g = cs.stage_function(_FORM)(ca.horzcat(*pos), kin.fk(Y[:, 2])[1], w1, w2) * ca.DM(self.scale)
+        g = cs.stage_function(_FORM)(ca.horzcat(*pos), kin.fk(Y[:, 2])[1], w1, w2) * ca.DM(
+            self.scale
+        )
         lam, w_obj = ca.SX.sym("lam", ROWS), ca.SX.sym("w_obj")
         ell = ca.dot(lam, g) - w_obj * kin.manipulability(Y[:, 2])
         H = ca.triu(ca.hessian(ell, y)[0])
@@ -173,7 +198,9 @@ class StagewiseNLP:
 
         for key in ("rows", "jac", "hess", "manip"):
             tic = time.perf_counter()
-            f = compile_function(funs[key], f"{funs[key].name()}_{self.problem.robot.nq}", self.cache_dir)
+            f = compile_function(
+                funs[key], f"{funs[key].name()}_{self.problem.robot.nq}", self.cache_dir
+            )
             self.compile_time += time.perf_counter() - tic
             if f is not None:
                 out[key] = f
@@ -185,7 +212,7 @@ class StagewiseNLP:
     # ------------------------------------------------------------------ the NLP for Ipopt
     def _build_ipopt(self) -> None:
         prob = self.problem
-        n, N, dt, K = prob.robot.nq, prob.N, prob.dt, self.K
+        n, N, K = prob.robot.nq, prob.N, self.K
         plain = self.local_functions()  # the VM versions: nlp f and g (differentiable)
         funs = self._compiled(plain)
         Jsp, Hsp = (funs["_sparsity"].sparsity_out(i) for i in range(2))
@@ -224,8 +251,11 @@ class StagewiseNLP:
         options["grad_f"] = ca.Function("grad_f", [x, p], [f, grad], ["x", "p"], ["f", "grad_f_x"])
         options["jac_g"] = ca.Function("jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
         options["hess_lag"] = ca.Function(
-            "hess_lag", [x, p, lam_f, lam_g], [hess],
-            ["x", "p", "lam_f", "lam_g"], ["triu_hess_gamma_x_x"],
+            "hess_lag",
+            [x, p, lam_f, lam_g],
+            [hess],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
         )
         f_vm = -w_m * ca.sum2(plain["manip"].map(N)(ca.reshape(x, n, N))[0]) + w_u * ca.sumsqr(U)
         nlp = {"x": x, "f": f_vm, "g": ca.vertcat(g_rows, U)}
@@ -308,8 +338,11 @@ class StagewiseNLP:
         Trajectory."""
         from .receding import RecedingQP  # noqa: PLC0415 - sibling solver
 
-        same = {"tilt": self.tilt, "free_yaw": self.free_yaw,
-                "acceleration_bounds": self.constraints.acceleration_bounds}
+        same = {
+            "tilt": self.tilt,
+            "free_yaw": self.free_yaw,
+            "acceleration_bounds": self.constraints.acceleration_bounds,
+        }
         if warm_start is None or warm_start == "online":
             return RecedingQP(self.problem, self.zeta, **same).run(warn=False).q, "online"
         if warm_start == "reference":
@@ -320,7 +353,9 @@ class StagewiseNLP:
             if warm_start.q.shape != shape or not np.all(np.isfinite(warm_start.q)):
                 raise ValueError(f"warm_start.q must be finite with shape {shape}")
             return warm_start.q, "trajectory"
-        raise ValueError(f"warm_start must be None, 'online', 'reference' or a Trajectory, got {warm_start!r}")
+        raise ValueError(
+            f"warm_start must be None, 'online', 'reference' or a Trajectory, got {warm_start!r}"
+        )
 
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve from ``warm_start`` (see :meth:`initial_guess`); the status is the verdict of
@@ -330,8 +365,9 @@ class StagewiseNLP:
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
         tic = time.perf_counter()
         if self.solver == "ipopt":
-            sol = self._solver(x0=q_init[1:].ravel(), lbx=self._lbx, ubx=self._ubx,
-                               lbg=self._lbg, ubg=self._ubg)
+            sol = self._solver(
+                x0=q_init[1:].ravel(), lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg
+            )
             stats = self._solver.stats()
             q = np.vstack([prob.q0, np.asarray(sol["x"]).reshape(prob.N, prob.robot.nq)])
         else:

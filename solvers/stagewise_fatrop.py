@@ -49,7 +49,11 @@ class FatropTranscription:
         win = ca.vertcat(q[3], q[2], q[1], q[0], q[0] + dt * U)[:, 1:]  # q_{k-3}..q_{k+1}
         G_mid = rows_fun.map(N - 1)(win, w1[:, : N - 1], w2[:, : N - 1])
         lo, hi = self._row_bounds()
-        g, lbg, ubg = [gap[:, 0], V[:nx] - np.tile(prob.q0, 4)], [np.zeros(2 * nx)], [np.zeros(2 * nx)]
+        g, lbg, ubg = (
+            [gap[:, 0], V[:nx] - np.tile(prob.q0, 4)],
+            [np.zeros(2 * nx)],
+            [np.zeros(2 * nx)],
+        )
         keep = np.vstack([np.ones((nx, N - 1), bool), pl.keep[:, : N - 1]])
         sel = np.flatnonzero(keep.T.ravel())
         g.append(ca.vec(ca.vertcat(gap[:, 1:], G_mid))[sel.tolist()])
@@ -58,9 +62,11 @@ class FatropTranscription:
         lbg.append(lo_mid)
         ubg.append(hi_mid)
         qN = [xN[i * n : (i + 1) * n] for i in range(4)]
-        for j, w in ((N - 1, [qN[3], qN[2], qN[1], qN[0], qN[0]]),
-                     (N, [qN[2], qN[1], qN[0], qN[0], qN[0]]),
-                     (N + 1, [qN[1], qN[0], qN[0], qN[0], qN[0]])):
+        for j, w in (
+            (N - 1, [qN[3], qN[2], qN[1], qN[0], qN[0]]),
+            (N, [qN[2], qN[1], qN[0], qN[0], qN[0]]),
+            (N + 1, [qN[1], qN[0], qN[0], qN[0], qN[0]]),
+        ):
             kj = np.flatnonzero(pl.keep[:, j])
             g.append(rows_fun(ca.vertcat(*w), w1[:, j], w2[:, j])[kj.tolist()])
             lbg.append(lo[kj, j])
@@ -71,18 +77,29 @@ class FatropTranscription:
         self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
         free = np.full(3 * n, np.inf)
         vmax = prob.robot.velocity_limit
-        self._lbx = np.r_[np.tile(np.r_[prob.robot.lower, -free, -vmax], N), prob.robot.lower, -free]
+        self._lbx = np.r_[
+            np.tile(np.r_[prob.robot.lower, -free, -vmax], N), prob.robot.lower, -free
+        ]
         self._ubx = np.r_[np.tile(np.r_[prob.robot.upper, free, vmax], N), prob.robot.upper, free]
         options = {
             "structure_detection": "auto",
             "equality": (self._lbg == self._ubg).tolist(),
             "expand": True,
             "print_time": False,
-            "fatrop": {"print_level": pl.print_level, "tol": pl.tol, "mu_init": 1e-2,
-                       "max_iter": pl.limits["max_iter"], **pl.solver_options},
+            "fatrop": {
+                "print_level": pl.print_level,
+                "tol": pl.tol,
+                "mu_init": 1e-2,
+                "max_iter": pl.limits["max_iter"],
+                **pl.solver_options,
+            },
         }
         self.nlp = {"x": V, "f": f, "g": ca.vertcat(*g)}
-        self.ng = [2 * nx - nx] + [int(c) for c in pl.keep[:, : N - 1].sum(axis=0)] + [int(pl.keep[:, N - 1 :].sum())]
+        self.ng = (
+            [2 * nx - nx]
+            + [int(c) for c in pl.keep[:, : N - 1].sum(axis=0)]
+            + [int(pl.keep[:, N - 1 :].sum())]
+        )
         self._solver = ca.nlpsol("stagewise_fatrop", "fatrop", self.nlp, options)
         pl.n_variables, pl.n_constraints = int(V.numel()), len(self._lbg)
 
@@ -105,8 +122,9 @@ class FatropTranscription:
         return np.concatenate(parts)
 
     def solve(self, q_init: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
-        sol = self._solver(x0=self.initial(q_init), lbx=self._lbx, ubx=self._ubx,
-                           lbg=self._lbg, ubg=self._ubg)
+        sol = self._solver(
+            x0=self.initial(q_init), lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg
+        )
         v = np.asarray(sol["x"]).ravel()
         s = self.nx + self.nu
         q = np.array([v[k * s : k * s + self.n] for k in range(self.N + 1)])
