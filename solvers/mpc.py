@@ -1,0 +1,329 @@
+"""Receding-horizon NMPC (issue 14): the shared objective and constraint set over the next H
+control steps, re-solved every step from the measured joints by real-time iterations.
+
+At step k the window holds u_k .. u_{k+H-1} (on the node basis of
+:class:`~ocp_slosh.solvers.mpc_model.Schedule`); the past positions x_{k-3} .. x_k are fixed
+(what this controller commanded, as ``RecedingQP(history="commanded")``), the joints start
+from the measured q_k. The window's rows are the shared stage rows (the offline NLP's smooth
+form) of stages k-1 .. k+H, with the put-down stage once the window reaches t_f; the
+horizon shrinks to t_f (the steps after it are frozen at u = 0, so the graph is built once,
+for one size). Objective: the shared one restricted to the window (the sum of m(q_j)/m_max
+minus w_u ||u_j||^2).
+
+``mode="rti"``: one QP per step, linearized at the shifted previous plan (real-time
+iteration); ``"iterations"``: ``iterations`` QPs per step, each at the previous one's
+solution. Everything (QP data, the QP solves, the command's clipping, the planned position
+after the command) is one CasADi Function: a control step is one call.
+
+Safety: the command is finite and inside the joint box of :meth:`RecedingQP.safe_command`
+(velocity limits; a joint past its limit returns at no more than them). A QP that fails
+(non-finite or the solver's failure) or overruns ``budget`` seconds gives the command of the
+shifted previous plan, clipped to that box, with status ``fallback``; the plan and the
+history then advance with that command.
+
+``init``: the plan the first step is linearized at. ``"rest"`` (default): u = 0 (the glass
+at rest), the MPC on its own; ``"greedy"``: a rollout of :class:`RecedingQP` computed in
+``reset()``; ``"offline"``: the offline plan (:func:`~ocp_slosh.solvers.plan_offline`) in
+``reset()``, a whole-horizon solve before the motion, not a control step. Its time is
+``last_reset_time`` and ``info["reset_time"]`` of a run, reported beside the step times.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ocp_slosh.constraints import ConstraintSet, check_zeta
+from ocp_slosh.options import check_options
+from ocp_slosh.problem import Problem
+from ocp_slosh.trajectory import Trajectory
+
+from .buffered import BufferedCall
+from .mpc_model import FAMILIES, N_ROWS, Schedule, fused_function, qp_function
+from .receding import RecedingQP, plugin_options
+
+MODES = ("rti", "iterations")
+INITS = ("rest", "greedy", "offline")
+
+
+class MPC:
+    """Receding-horizon NMPC controller with RecedingQP's interface.
+
+    Args:
+        problem: the transport problem.
+        zeta: corridor width parameter [m] (>= 0).
+        horizon: control steps in the window (H).
+        fine: the first ``fine`` steps have a node and rows each; then every ``block`` steps.
+        block: node and row spacing after the fine part [steps].
+        mode: ``"rti"`` (one QP per step) or ``"iterations"`` (``iterations`` QPs).
+        iterations: QPs per step in mode ``"iterations"``.
+        rho: proximal weight [1/(rad/s)^2] on the change of the nodes per QP.
+        solver: CasADi conic plugin (dense: ``"daqp"``, ``"qpoases"``, ...).
+        solver_options: extra plugin options.
+        budget: a step longer than this [s] is an overrun (fallback command); None: no limit.
+        init: ``"rest"``, ``"greedy"`` or ``"offline"`` (see the module docstring).
+        slosh_model: the liquid observer in the window (not implemented yet).
+        compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`).
+    """
+
+    def __init__(
+        self,
+        problem: Problem,
+        zeta: float = 0.0,
+        horizon: int = 20,
+        fine: int = 5,
+        block: int = 5,
+        mode: str = "rti",
+        iterations: int = 2,
+        rho: float = 3e-2,
+        solver: str = "daqp",
+        solver_options: dict[str, Any] | None = None,
+        budget: float | None = None,
+        init: str = "rest",
+        slosh_model: bool = False,
+        compiled: bool = False,
+    ) -> None:
+        if not isinstance(problem, Problem):
+            raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
+        if mode not in MODES:
+            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+        if init not in INITS:
+            raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        if slosh_model:
+            raise NotImplementedError("MPC(slosh_model=True): not implemented yet (issue 14)")
+        if not (isinstance(horizon, int) and horizon >= 2):
+            raise ValueError(f"horizon must be a whole number >= 2, got {horizon!r}")
+        self.problem, self.zeta = problem, check_zeta(zeta)
+        self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)
+        self.iterations = int(iterations) if mode == "iterations" else 1
+        self.budget = None if budget is None else float(budget)
+        self.slosh_model = False
+        self.constraints = ConstraintSet(problem, self.zeta)
+        self.schedule = Schedule.make(horizon, fine, block)
+        self._safe = RecedingQP.safe_command.__get__(self)  # the same joint box
+        self._vmax, self._lower, self._upper = (
+            problem.robot.velocity_limit,
+            problem.robot.lower,
+            problem.robot.upper,
+        )
+        self._tables()
+        tic = time.perf_counter()
+        self.qp_data = qp_function(problem, self.constraints, self.schedule, self.rho)
+        opts = plugin_options(solver, solver_options)
+        self.step_function = fused_function(
+            problem, self.qp_data, self.schedule, solver, opts, self.iterations
+        )
+        self.compiled = False
+        if compiled:
+            self._compile()
+        self.build_time = time.perf_counter() - tic
+        self._call = BufferedCall(self.step_function)
+        self.last_reset_time = 0.0
+        self.reset()
+
+    def _compile(self) -> None:
+        from .codegen import codegen_supported, compile_function  # noqa: PLC0415
+
+        if codegen_supported(self.solver):
+            fc = compile_function(self.step_function)
+            if fc is not None:
+                self._vm_function, self.step_function, self.compiled = self.step_function, fc, True
+
+    # ------------------------------------------------------------------ per-step numbers
+    def _tables(self) -> None:
+        """Row bounds and replan weights of every stage 0..N+1 (beyond: the put-down's)."""
+        lo, hi = self.constraints.bounds_for("smooth")
+        self._lo, self._hi = lo, hi
+        self._W1, self._W2 = self.constraints.stage_parameters
+
+    def numbers(self, k: int) -> dict[str, np.ndarray]:
+        """The window's numbers at step k: stage weights, masked row bounds, sample weights,
+        the mask of the steps before t_f and the nodes' bounds."""
+        sch, N = self.schedule, self.problem.N
+        H, stages = sch.horizon, np.array(sch.stages)
+        j = np.minimum(k - 1 + stages, N + 1)  # past t_f: the rest after arrival
+        valid = k - 1 + stages >= 0
+        jj = np.maximum(j, 0)
+        W1, W2 = self._W1[:, jj] * valid, self._W2[:, jj] * valid
+        lo, hi = self._lo[:, jj].copy(), self._hi[:, jj].copy()
+        off = np.zeros((N_ROWS, len(stages)), dtype=bool)
+        off[:, ~valid] = True
+        off[[0, 1, 2, *FAMILIES["tilt"], 10], 0] = True  # stage k-1: only its acceleration
+        off[10, stages == 1] = True  # stage k's yaw: R_k is measured
+        if k + H < N:  # positions past the window are unknown
+            off[3:6, stages >= H] = True
+            off[:10, stages >= H + 1] = True
+        lo[off], hi[off] = -np.inf, np.inf
+        mask = (k + np.arange(H) < N).astype(float)
+        nodes = np.array(sch.nodes)
+        vub = np.tile(self._vmax[:, None], (1, len(nodes))) * (k + nodes < N)
+        return {
+            "W1": W1,
+            "W2": W2,
+            "weights": sch.sample_weights(N - k),
+            "mask": mask,
+            "lo": lo.ravel(order="F"),
+            "hi": hi.ravel(order="F"),
+            "vub": vub.ravel(order="F"),
+        }
+
+    # ------------------------------------------------------------------ control loop
+    def reset(self) -> None:
+        """Start a new motion: at rest at the problem's start pose; the first plan from
+        ``init`` (its compute time in ``last_reset_time``)."""
+        prob, sch = self.problem, self.schedule
+        n = prob.robot.nq
+        self._history = np.tile(prob.x0[:, None], (1, 4))
+        self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
+        tic = time.perf_counter()
+        self._reference = None
+        if self.init != "rest":
+            self._reference = self._initial_plan()
+        self.last_reset_time = time.perf_counter() - tic if self.init != "rest" else 0.0
+        if self._reference is not None:
+            self._plan = self._reference_window(0)
+        self._next_k = 0
+        self.last: dict[str, Any] = {}
+
+    def _initial_plan(self) -> np.ndarray:
+        """Joint velocities (N, n) of the ``init`` plan."""
+        if self.init == "greedy":
+            traj = RecedingQP(self.problem, self.zeta).run(warn=False)
+        else:
+            from .horizon import plan_offline  # noqa: PLC0415
+
+            traj = plan_offline(self.problem, self.zeta)
+        return np.asarray(traj.u)
+
+    def _reference_window(self, k: int) -> np.ndarray:
+        H, N = self.schedule.horizon, self.problem.N
+        idx = np.minimum(k + np.arange(H), N - 1)
+        return self._reference[idx].T * (k + np.arange(H) < N)
+
+    def step(self, q: np.ndarray, t: float) -> np.ndarray:
+        """Joint velocity command [rad/s] for the measured joints ``q`` at ``t`` = k dt."""
+        prob = self.problem
+        q = prob.robot.check_q(q)
+        k = RecedingQP._step_index(self, t)
+        if k >= prob.N:
+            self.last = {"k": k, "status": "done", "success": True, "fallback": False}
+            return np.zeros(prob.robot.nq)
+        if k != self._next_k:
+            raise ValueError(f"step(t={t}) out of sequence: expected t = {self._next_k * prob.dt}")
+        guess = self._guess(k)
+        tic = time.perf_counter()
+        out, ok, status = self._solve(q, k, guess)
+        elapsed = time.perf_counter() - tic
+        overrun = self.budget is not None and elapsed > self.budget
+        fallback = not ok or overrun
+        if fallback:
+            why = f"overrun {1e3 * elapsed:.2f} ms" if ok else status
+            status = f"fallback: shifted previous plan ({why})"
+            u = self._safe(q, guess[:, 0])
+            self._plan = guess
+            x_next = prob.robot.fk(q + prob.dt * u)[0]
+            slack = 0.0
+        else:
+            u = out["u"].copy()
+            self._plan = out["U"].reshape(prob.robot.nq, -1, order="F").copy()
+            x_next, slack = out["x_next"].copy(), float(out["slack"].max())
+        self._history = np.column_stack([self._history[:, 1:], x_next])
+        self._next_k = k + 1
+        self.last = {
+            "k": k,
+            "status": status,
+            "success": not fallback,
+            "fallback": fallback,
+            "slack": slack,
+            "solve_time": elapsed,
+            "iterations": self.iterations,
+        }
+        return u
+
+    def _guess(self, k: int) -> np.ndarray:
+        """The plan to linearize at: the previous plan shifted by one step (or the reference
+        plan of ``init``, when there is one), the last step repeated."""
+        if self._reference is not None:
+            return self._reference_window(k)
+        if k == 0:
+            return self._plan
+        return np.column_stack([self._plan[:, 1:], self._plan[:, -1:]])
+
+    def _solve(self, q: np.ndarray, k: int, guess: np.ndarray) -> tuple[dict, bool, str]:
+        """One evaluation of the fused step: outputs by name, success, status."""
+        d = self.numbers(k)
+        sch, n = self.schedule, self.problem.robot.nq
+        nodes = np.array(sch.nodes)
+        v_bar = guess[:, nodes]
+        box = self._safe(q, -self._vmax), self._safe(q, self._vmax)
+        nsm = len(sch.samples)
+        qlo = np.tile(np.minimum(self._lower, q), nsm)
+        qhi = np.tile(np.maximum(self._upper, q), nsm)
+        vub = d["vub"]
+        vlb = -vub
+        vlb[:n], vub[:n] = box[0], box[1]  # u_k: the command's joint box
+        args = [
+            q,
+            self._history,
+            d["W1"],
+            d["W2"],
+            d["weights"],
+            d["mask"],
+            v_bar,
+            d["lo"],
+            d["hi"],
+            qlo,
+            qhi,
+            vlb,
+            vub,
+            np.concatenate(box),
+        ]
+        for a, v in zip(self._call.args, args, strict=True):
+            a[:] = np.asarray(v, dtype=float).ravel(order="F")
+        self._call.raw_evaluate()
+        ok, status = self._call.outcome()
+        out = dict(zip(self.step_function.name_out(), self._call.out, strict=True))
+        finite = all(np.isfinite(v).all() for v in out.values())
+        return out, ok and finite, status if finite else f"non-finite QP solution ({status})"
+
+    # ------------------------------------------------------------------ rollout
+    def describe(self) -> dict[str, Any]:
+        """The options this controller solves with (recorded in ``traj.info``)."""
+        sch = self.schedule
+        return {
+            "method": "mpc",
+            "solver": self.solver,
+            "zeta": self.zeta,
+            "tilt": "quasi-static",
+            "free_yaw": self.constraints.free_yaw,
+            "acceleration_bounds": self.constraints.acceleration_bounds,
+            "horizon": sch.horizon,
+            "fine": sch.fine,
+            "block": sch.block,
+            "mode": self.mode,
+            "iterations": self.iterations,
+            "rho": self.rho,
+            "budget": self.budget,
+            "init": self.init,
+            "slosh_model": self.slosh_model,
+            "compiled": self.compiled,
+            "build_time": self.build_time,
+        }
+
+    def run(self, q0: np.ndarray | None = None, **closed_loop: Any) -> Trajectory:
+        """Roll out the whole motion through :func:`ocp_slosh.simulate.simulate`;
+        ``info["reset_time"]`` is the pre-motion compute of ``init``."""
+        from ocp_slosh.simulate import simulate  # noqa: PLC0415 - core service
+
+        traj = simulate(self.problem, self, q0=q0, **closed_loop)
+        traj.info["reset_time"] = self.last_reset_time
+        return traj
+
+
+def run_mpc(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
+    """Roll out the MPC on ``problem`` (see :class:`MPC` for options)."""
+    closed = {k: options.pop(k) for k in ("noise", "latency", "seed", "warn") if k in options}
+    check_options(MPC, options, "run_mpc")
+    return MPC(problem, zeta, **options).run(**closed)

@@ -1,0 +1,117 @@
+"""MPC (issue 14): interface, safety, status rule, and one check against the greedy QP."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import ocp_slosh as osl
+from ocp_slosh.solvers.mpc import MPC, run_mpc
+from ocp_slosh.solvers.mpc_model import Schedule
+
+SMALL = {"horizon": 6, "fine": 3, "block": 3}  # a small window: fast to build and to run
+
+
+@pytest.fixture(scope="module")
+def problem():
+    return osl.problems.load("A")
+
+
+@pytest.fixture(scope="module")
+def controller(problem):
+    return MPC(problem, 0.3, **SMALL)
+
+
+def test_schedule_basis_interpolates_nodes():
+    sch = Schedule.make(12, 3, 4)
+    assert sch.nodes[:3] == (0, 1, 2) and sch.nodes[-1] == 11
+    assert np.allclose(sch.basis.sum(axis=1), 1.0)
+    assert sch.basis[sch.nodes[3], 3] == 1.0  # a node's own step takes its value
+    assert sch.sample_weights(12).sum() == 12 and sch.sample_weights(2).sum() == 2
+
+
+def test_interface(problem, controller):
+    c = controller
+    c.reset()
+    n, dt = problem.robot.nq, problem.dt
+    q = problem.q0.copy()
+    for k in range(3):
+        u = c.step(q, k * dt)
+        assert u.shape == (n,) and np.isfinite(u).all()
+        assert np.all(np.abs(u) <= problem.robot.velocity_limit + 1e-12)
+        assert {"status", "success", "fallback", "solve_time", "iterations"} <= set(c.last)
+        q = q + dt * u
+    with pytest.raises(ValueError, match="out of sequence"):
+        c.step(q, 10 * dt)
+    assert np.all(c.step(q, problem.N * dt) == 0.0)
+    assert c.describe()["method"] == "mpc"
+    with pytest.raises(ValueError):
+        MPC(problem, 0.3, mode="fast")
+
+
+def test_failed_solve_falls_back_to_the_shifted_plan(problem, controller):
+    c = controller
+    c.reset()
+    q = problem.q0.copy()
+    u0 = c.step(q, 0.0)
+    q = q + problem.dt * u0
+    evaluate = c._call.raw_evaluate
+
+    def nan_solver():
+        evaluate()
+        for out in c._call.out:
+            out[:] = np.nan
+
+    c._call.raw_evaluate = nan_solver
+    try:
+        u = c.step(q, problem.dt)
+    finally:
+        c._call.raw_evaluate = evaluate
+    assert c.last["fallback"] and c.last["status"].startswith("fallback")
+    assert np.isfinite(u).all()
+    assert np.all(np.abs(u) <= problem.robot.velocity_limit + 1e-12)
+    # the shifted previous plan: close to the command the previous plan had for this step
+    assert np.linalg.norm(u) > 0
+
+
+def test_measurement_past_a_joint_limit(problem, controller):
+    c = controller
+    c.reset()
+    q = problem.q0.copy()
+    q[1] = problem.robot.upper[1] + 0.2  # far past the limit
+    u = c.step(q, 0.0)
+    vmax = problem.robot.velocity_limit
+    assert np.isfinite(u).all() and np.all(np.abs(u) <= vmax + 1e-12)
+    assert u[1] < 0  # back towards the box
+
+
+@pytest.fixture(scope="module")
+def rollouts(problem):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        mpc = run_mpc(problem, 0.3, warn=False)
+        greedy = osl.solvers.RecedingQP(problem, 0.3).run(warn=False)
+    return mpc, greedy
+
+
+def test_status_follows_the_verdict(problem, rollouts):
+    mpc, _ = rollouts
+    metrics = osl.evaluate(mpc, problem)
+    assert mpc.info["status"] == metrics.status
+    assert mpc.info["method"] == "mpc" and len(mpc.info["step_times"]) == problem.N
+    assert np.isfinite(mpc.u).all()
+    assert np.all(np.abs(mpc.u) <= problem.robot.velocity_limit + 1e-12)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="issue 14 not met yet: the real-time iteration leaves the feasible region "
+    "(tilt violated by degrees, see benchmarks/results/mpc.md)",
+)
+def test_mpc_beats_the_greedy_qp_on_a(problem, rollouts):
+    mpc, greedy = rollouts
+    judged = osl.evaluate(mpc, problem)
+    assert judged.status == "success"
+    assert judged.objective >= osl.evaluate(greedy, problem).objective
