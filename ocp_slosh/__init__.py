@@ -10,6 +10,7 @@ from pathlib import Path as _Path
 from . import contract, liquid, minjerk
 from .constraints import ConstraintSet, constraint_violations
 from .liquid import Container
+from .liquid_model import LiquidModel
 from .problem import Problem
 from .robot import Robot
 from .trajectory import Trajectory
@@ -55,6 +56,7 @@ def __getattr__(name: str):  # lazy: solvers and problems depend on the core, no
 __all__ = [
     "ConstraintSet",
     "Container",
+    "LiquidModel",
     "contract",
     "simulate",
     "Problem",

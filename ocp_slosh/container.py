@@ -10,6 +10,7 @@ from dataclasses import dataclass
 import numpy as np
 
 XI_1 = 1.8412  # first zero of J1': first antisymmetric mode of an upright cylinder
+DEFAULT_FREEBOARD = 0.04  # [m] rim above the liquid at rest when no height is given
 
 
 def _check_number(owner: str, name: str, value: object, allow_zero: bool = False) -> float:
@@ -33,6 +34,10 @@ class Container:
         kinematic_viscosity: nu [m^2/s] (water 1e-6).
         damping_ratio: zeta [-] of the first mode; None -> Mikishev/Abramson formula.
         g: gravity [m/s^2].
+        height: inner height of the container from its bottom to the rim [m]; the freeboard
+            height - fill_height is what the wall elevation may use before the liquid spills.
+            None (default): the rim ``DEFAULT_FREEBOARD`` (40 mm) above the liquid, i.e. 0.09 m
+            for the default glass.
     """
 
     radius: float = 0.035
@@ -40,12 +45,26 @@ class Container:
     kinematic_viscosity: float = 1.0e-6
     damping_ratio: float | None = None
     g: float = 9.81
+    height: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("radius", "fill_height", "kinematic_viscosity", "g"):
             _check_number("Container", name, getattr(self, name))
         if self.damping_ratio is not None:
             _check_number("Container", "damping_ratio", self.damping_ratio, allow_zero=True)
+        if self.height is None:
+            object.__setattr__(self, "height", self.fill_height + DEFAULT_FREEBOARD)
+        _check_number("Container", "height", self.height)
+        if self.height <= self.fill_height:
+            raise ValueError(
+                f"Container.height must exceed fill_height = {self.fill_height!r} m (the liquid "
+                f"must fit below the rim), got {self.height!r}"
+            )
+
+    @property
+    def freeboard(self) -> float:
+        """Rim height above the free surface at rest [m]: height - fill_height."""
+        return self.height - self.fill_height
 
     @property
     def natural_frequency(self) -> float:

@@ -143,6 +143,11 @@ class SloshResult:
         """Max wall wave height [mm] after t_arrival."""
         return self._max(self.wave_height_mm, True)
 
+    @property
+    def max_wall_elevation_mm(self) -> float:
+        """Max wall wave height [mm] over the motion and the hold (for the spill margin)."""
+        return float(np.max(np.abs(self.wave_height_mm)))
+
 
 def _log_so3(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Rotation vectors (n, 3) and angles (n,) of rotation matrices M (n, 3, 3), angles < pi."""
@@ -215,6 +220,7 @@ def simulate_slosh(
     *,
     r0: np.ndarray | None = None,
     pivot_offset: float | None = None,
+    params: np.ndarray | None = None,
 ) -> SloshResult:
     """Simulate the first sloshing mode along a sampled container trajectory.
 
@@ -229,6 +235,8 @@ def simulate_slosh(
         r0: initial pendulum direction (3,) (world); default -z_c(t[0]); rdot starts at 0.
         pivot_offset: pivot height on the axis above the container origin [m] (negative:
             below); default 0 (pivot at the free-surface centre).
+        params: (l [m], zeta [-], omega1 [rad/s]) instead of the container's own (a
+            deliberately wrong model: see :class:`ocp_slosh.liquid_model.LiquidModel`).
 
     Kinematics: the container is at rest before t[0] and after t[-1]. Accelerations of the
     origin and of the axis are three-point second differences at the samples, piecewise linear
@@ -255,7 +263,8 @@ def simulate_slosh(
     w_mid[inside] = omega[k[inside]]
     z = R[:, :, 2]
     start = np.concatenate([-z[0] if r0 is None else r0, np.zeros(3)])
-    states = _integrate(start, a_mid, w_mid, h, container.pendulum_params)
+    p = container.pendulum_params if params is None else np.asarray(params, dtype=float)
+    states = _integrate(start, a_mid, w_mid, h, p)
 
     axis = np.stack([np.interp(tau, t, z[:, i]) for i in range(3)], axis=1)
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)

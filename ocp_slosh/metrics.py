@@ -11,6 +11,7 @@ from .constraints import constraint_violations, solved_with
 from .contract import Verdict, judge
 from .discretization import acceleration
 from .liquid import SloshResult, simulate_slosh
+from .liquid_model import LiquidModel
 from .minjerk import rest_to_rest
 from .objective import normalized_manipulability, shared_objective
 from .tilt import axis_error
@@ -43,6 +44,9 @@ class Metrics:
     violations: dict[str, float] = field(default_factory=dict)  # per family, in its unit
     objective: float = float("nan")  # the shared objective (higher is better)
     compute: dict[str, Any] = field(default_factory=dict)
+    spill_margin_mm: float = float("nan")  # freeboard minus the max wall elevation (< 0: spills)
+    spills: bool = False  # the wall elevation reaches the rim
+    liquid: str = "pendulum"  # the liquid model of the slosh metrics (LiquidModel.describe)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-friendly dict."""
@@ -62,6 +66,7 @@ class Metrics:
         ("residual_slosh_deg", "residual slosh [deg]", "{:.2f}"),
         ("max_wave_mm", "max wave [mm]", "{:.2f}"),
         ("residual_wave_mm", "residual wave [mm]", "{:.2f}"),
+        ("spill_margin_mm", "spill margin [mm]", "{:.1f}"),
         ("joint_position_margin", "joint position margin [rad]", "{:.3f}"),
         ("joint_velocity_margin", "joint velocity margin", "{:.3f}"),
     )
@@ -115,11 +120,21 @@ def verdict(
 
 
 def evaluate(
-    traj: Trajectory, problem: Problem, zeta: float | None = None, hold: float = 1.0
+    traj: Trajectory,
+    problem: Problem,
+    zeta: float | None = None,
+    hold: float = 1.0,
+    liquid: LiquidModel | str | None = None,
 ) -> Metrics:
     """All metrics of ``traj`` on ``problem``, judged against the constraint set it was solved
-    with (``traj.info``: zeta, tilt, free_yaw, acceleration_bounds; ``zeta`` overrides)."""
+    with (``traj.info``: zeta, tilt, free_yaw, acceleration_bounds; ``zeta`` overrides).
+
+    ``liquid``: the model of the slosh metrics and the spill margin (a
+    :class:`~ocp_slosh.liquid_model.LiquidModel`, "pendulum" (default) or "modes": the
+    multimodal reference). The status is always judged with the problem's own pendulum (the
+    law the solvers impose)."""
     check_trajectory(traj, problem)
+    model = _liquid_model(liquid)
     info = traj.info or {}
     robot = problem.robot
     m = normalized_manipulability(problem, traj.q)
@@ -133,6 +148,10 @@ def evaluate(
     tilt = np.degrees(np.arccos(np.clip(axis[:, 2], -1.0, 1.0)))
     slosh = simulate_slosh(traj.t, x, traj.R, problem.container, hold=hold)
     violations = contract_violations(traj, problem, slosh, zeta=zeta)
+    if model != LiquidModel():
+        slosh = model.simulate(traj.t, x, traj.R, problem.container, hold)
+    freeboard_mm = 1e3 * model.container_for(problem.container).freeboard
+    spill_margin = freeboard_mm - slosh.max_wall_elevation_mm
     arrival_mm = 1e3 * float(np.linalg.norm(x[-1] - xf))
     judged = judge(violations, arrival_mm, *failures_of(info))
     margin_q = float(np.min(np.minimum(traj.q - robot.lower, robot.upper - traj.q)))
@@ -177,7 +196,22 @@ def evaluate(
         violations=violations,
         objective=shared_objective(problem, traj.q, traj.u),
         compute=compute,
+        spill_margin_mm=spill_margin,
+        spills=bool(spill_margin < 0),
+        liquid=model.describe(),
     )
+
+
+def _liquid_model(liquid: LiquidModel | str | None) -> LiquidModel:
+    if liquid is None:
+        return LiquidModel()
+    if isinstance(liquid, str):
+        return LiquidModel(kind=liquid)
+    if not isinstance(liquid, LiquidModel):
+        raise ValueError(
+            f"liquid must be None, 'pendulum', 'modes' or an ocp_slosh.LiquidModel, got {liquid!r}"
+        )
+    return liquid
 
 
 def metrics_table(rows: dict[str, Metrics]) -> str:
