@@ -119,7 +119,7 @@ class MPC:
         if compiled:
             self._compile()
         self.build_time = time.perf_counter() - tic
-        self._call = BufferedCall(self.step_function)
+        self._call = BufferedCall(self.step_function, vm=getattr(self, "_vm_function", None))
         self.last_reset_time = 0.0
         self.reset()
 

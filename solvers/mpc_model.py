@@ -192,7 +192,8 @@ def fused_function(
     n, dt = problem.robot.nq, problem.dt
     nS, nb, nsm = len(sch.stages), len(sch.nodes), len(sch.samples)
     nv, nf, nr = n * nb, len(FAMILIES), N_ROWS * nS
-    ins = [ca.MX.sym(name, qp_data.sparsity_in(i)) for i, name in enumerate(qp_data.name_in())]
+    flat = [ca.MX.sym(nm, qp_data.nnz_in(i)) for i, nm in enumerate(qp_data.name_in())]
+    ins = [ca.reshape(f, qp_data.size_in(i)) for i, f in enumerate(flat)]  # vectors in
     lo, hi = ca.MX.sym("lo", nr), ca.MX.sym("hi", nr)
     qlo, qhi = ca.MX.sym("qlo", n * nsm), ca.MX.sym("qhi", n * nsm)
     vlb, vub = ca.MX.sym("vlb", nv), ca.MX.sym("vub", nv)
@@ -226,7 +227,7 @@ def fused_function(
     x_next = problem.robot.kinematics.fk(ins[0] + dt * u)[0]
     return ca.Function(
         "mpc_step",
-        [*ins, lo, hi, qlo, qhi, vlb, vub, box],
+        [*flat, lo, hi, qlo, qhi, vlb, vub, box],
         [v, u, x_next, U, slack],
         [*qp_data.name_in(), "lo", "hi", "qlo", "qhi", "vlb", "vub", "box"],
         ["v_new", "u", "x_next", "U", "slack"],
