@@ -99,6 +99,22 @@ class Container:
         return 0.79 * math.sqrt(self.kinematic_viscosity) * R**-0.75 * self.g**-0.25 * k
 
     @property
+    def first_mode_lever(self) -> float:
+        """L_1 = (2R/xi) tanh(xi h/(2R)) [m]: the lever arm of the first mode's forcing by the
+        container's angular acceleration (Stokes-Zhukovsky potential of the rotating cylinder,
+        projected on the mode; see :mod:`ocp_slosh.liquid_modes`)."""
+        R, h = self.radius, self.fill_height
+        return 2.0 * R / XI_1 * math.tanh(XI_1 * h / (2.0 * R))
+
+    @property
+    def pivot_offset(self) -> float:
+        """Height of the equivalent pendulum's pivot above the free-surface centre [m]:
+        l - L_1 (negative: below; -13.7 mm for the default glass). Pivoted there, the pendulum's
+        response to the container's tilting equals the first mode's (linear potential flow);
+        pivoted at the surface centre it would not feel rotation about that point at all."""
+        return self.pendulum_length - self.first_mode_lever
+
+    @property
     def pendulum_params(self) -> np.ndarray:
         """(l [m], zeta [-], omega1 [rad/s]): the ``params`` input of the pendulum functions."""
         return np.array([self.pendulum_length, self.damping, self.natural_frequency])

@@ -3,12 +3,16 @@
 Units SI, world frame with z up, gravity g_vec = (0, 0, -g). The container origin is the centre
 of the free surface at rest; the container axis is z_c = R[:, 2]. The pendulum state is the unit
 vector r (3,) from the pivot to the bob (world axes) and its rate rdot (3,); at rest r = -z_c.
-By default the pivot sits at the container origin (the centre of the free surface), so the
-rod follows the specific force felt there and linear theory gives e'' + w1^2 e = -theta_c''
-for the surface angle e relative to a container tilted by theta_c (the classical analog's
-hinge lies a few mm above the surface, R/(xi sinh(xi h/R)) = 2.8 mm for the default glass);
-``simulate_slosh(pivot_offset=...)`` moves it (``pivot_offset=l`` puts the bob at the
-origin). The free-surface normal is -r; the surface angle is the angle between -r and z_c.
+The pivot sits on the container axis at ``Container.pivot_offset`` = l - L_1 above the
+free-surface centre (13.7 mm below it for the default glass), where the pendulum's response to
+tilting equals the first sloshing mode's of linear potential flow (L_1 = (2R/xi) tanh(xi h/2R),
+the lever of the rotational forcing; see :mod:`ocp_slosh.liquid_modes`, which checks it). A
+pendulum pivoted at the surface centre (``pivot_offset=0``, this module's default until
+issue 15) does not feel rotation about that point and under-predicts the slosh that tilting
+excites (the slosh-aware plan of A: 1.5 deg by the reference against 0.3 deg by such a
+pendulum). Linear theory: e'' + w1^2 e = (d/l - 1) theta_c'' for the surface angle e relative
+to a container tilted by theta_c with its pivot at height d. The free-surface normal is -r;
+the surface angle is the angle between -r and z_c.
 
     rddot = P (g_vec - a_p) / l - |rdot|^2 r - 2 zeta omega1 P (rdot - w x r),  P = I - r r^T
 
@@ -234,7 +238,8 @@ def simulate_slosh(
             of length h <= 1/rate.
         r0: initial pendulum direction (3,) (world); default -z_c(t[0]); rdot starts at 0.
         pivot_offset: pivot height on the axis above the container origin [m] (negative:
-            below); default 0 (pivot at the free-surface centre).
+            below); default ``container.pivot_offset`` (the first mode's hinge); 0: the
+            free-surface centre.
         params: (l [m], zeta [-], omega1 [rad/s]) instead of the container's own (a
             deliberately wrong model: see :class:`ocp_slosh.liquid_model.LiquidModel`).
 
@@ -249,7 +254,7 @@ def simulate_slosh(
     """
     container = Container() if container is None else container
     t, x, R, r0 = _validate(t, x, R, container, hold, rate, r0)
-    d = 0.0 if pivot_offset is None else float(pivot_offset)
+    d = container.pivot_offset if pivot_offset is None else float(pivot_offset)
     if not math.isfinite(d):
         raise ValueError(f"pivot_offset must be a finite height [m] or None, got {pivot_offset!r}")
     t_ext, acc_p, omega = _pivot_motion(t, x, R, d)

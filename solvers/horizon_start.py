@@ -73,7 +73,8 @@ def pendulum_states(problem: Problem, q: np.ndarray) -> np.ndarray:
     """Pendulum states (N+2, 6) at t_0..t_{N+1} along joint positions ``q`` (N+1, n),
     with the discretization of the NLP (and of simulate_slosh)."""
     traj = Trajectory.from_joints(problem.robot, problem.grid.t, q)
-    x = np.vstack([traj.x[:1], traj.x[:1], traj.x, traj.x[-1:], traj.x[-1:]])
+    pivot = traj.x + problem.container.pivot_offset * traj.R[:, :, 2]
+    x = np.vstack([pivot[:1], pivot[:1], pivot, pivot[-1:], pivot[-1:]])
     a = (x[2:] - 2 * x[1:-1] + x[:-2]) / problem.dt**2  # a_{-1} .. a_{N+1}
     R = np.concatenate([traj.R, traj.R[-1:]])
     step = interval_step_function(problem.dt)

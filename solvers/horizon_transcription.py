@@ -175,7 +175,8 @@ def slosh_pieces(problem: Problem) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
     y = ca.SX.sym("y", 4 * n + 12)
     flag = ca.SX.sym("flag")
     qs = [y[i * n : (i + 1) * n] for i in range(4)]
-    pos = [kin.fk(qi)[0] for qi in qs]
+    d = problem.container.pivot_offset  # the pendulum's pivot on the container axis
+    pos = [kin.fk(qi)[0] + d * kin.fk(qi)[1][:, 2] for qi in qs]  # pivot positions
     R_prev, R_new = kin.fk(qs[1])[1], kin.fk(qs[2])[1]
     z_of_y = ca.vertcat(
         y[4 * n :],  # s_{j-1}, s_j

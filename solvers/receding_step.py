@@ -113,7 +113,9 @@ def tilt_force(
     w_prev = rotation_rate(s.R_prev, m.R_k, dt)
     if opts.tilt == "dynamic":
         # the equivalent pendulum runs as an observer: from t_{k-1} over two intervals,
-        # driven by the corridor's centre, it predicts the surface normal at t_{k+1}
+        # driven by the corridor's centre, it predicts the surface normal at t_{k+1}; it is
+        # pivoted at the surface centre (the history holds container origins, not pivots),
+        # so it does not see the slosh that tilting itself excites (Container.pivot_offset)
         liquid = ca.DM(cs.problem.container.pendulum_params)
         a_k_centre = (cs.velocity_centre(s.w1, hist_k) - 2 * x_k + x_km1) / dt**2
         s_k = pendulum(s.observer, a_prev, a_k_centre, w_prev, liquid)

@@ -277,7 +277,7 @@ def test_tilt_law_leaves_jerk_step_slosh(offset_over_l: float) -> None:
     not the peak |e| (which adds the offset: about +10 % here). After arrival the start and
     end jerk steps (and the snap) superpose with phases set by omega T, so the residual is not
     A but |1 - d/l| omega |int theta_c(t) exp(i omega t) dt| (Fourier transform of the tilt).
-    d = l (the module default, bob at the container origin) makes the tilt law exactly
+    d = l (the bob at the container origin) makes the tilt law exactly
     slosh-free in continuous time: the bob then moves with the origin x(t), and z_c parallel
     to a + g e_z is the rod direction that goes with it.
     """
@@ -310,7 +310,7 @@ def test_tilt_law_leaves_jerk_step_slosh(offset_over_l: float) -> None:
     )
 
 
-@pytest.mark.parametrize("offset_over_l", [None, 0.5])
+@pytest.mark.parametrize("offset_over_l", [0.0, 0.5])
 def test_tilting_beats_upright_transport(offset_over_l: float | None) -> None:
     c = Container(damping_ratio=0.0)
     d = None if offset_over_l is None else offset_over_l * c.pendulum_length

@@ -148,7 +148,10 @@ def _i1_ratio(mu: float, r: np.ndarray, R: float) -> np.ndarray:
 
 def test_rotation_about_the_surface_centre_matches_the_pendulum_at_the_analog_hinge() -> None:
     """Tilting excites the first mode as a pendulum pivoted l - L_1 above the surface (below
-    it: L_1 > l); the pendulum pivoted at the surface centre misses it."""
+    it: L_1 > l), the default pivot; the pendulum pivoted at the surface centre misses it."""
+    assert Container().pivot_offset == pytest.approx(
+        Container().pendulum_length - ModeSet.of(Container()).lever[0], rel=1e-4
+    )
     c = Container()
     lever, length = ModeSet.of(c).lever[0], c.pendulum_length
     t = np.linspace(0.0, 0.8, 161)
@@ -158,12 +161,33 @@ def test_rotation_about_the_surface_centre_matches_the_pendulum_at_the_analog_hi
     x = np.stack([0.02 * _rest_to_rest(t, 0.8), 0 * t, 0 * t], axis=1)
     ref = simulate_modes(t, x, rot, c)
     first = np.degrees(np.arctan(ref.first_mode_mm / 1e3 / c.radius / ModeSet.of(c).weight[0]))
-    hinge = simulate_slosh(t, x, rot, c, pivot_offset=length - lever)
-    surface = simulate_slosh(t, x, rot, c)
+    hinge = simulate_slosh(t, x, rot, c)  # the default pivot
+    assert np.allclose(
+        hinge.angle_deg,
+        simulate_slosh(t, x, rot, c, pivot_offset=length - lever).angle_deg,
+        atol=1e-3,
+    )
+    surface = simulate_slosh(t, x, rot, c, pivot_offset=0.0)
     err_hinge = np.max(np.abs(first - np.interp(ref.t, hinge.t, hinge.angle_deg)))
     err_surface = np.max(np.abs(first - np.interp(ref.t, surface.t, surface.angle_deg)))
     assert err_hinge < 0.02 * first.max()
     assert err_surface > 5 * err_hinge
+
+
+def test_tilting_cuts_the_peak_but_not_the_residual_by_the_reference() -> None:
+    """Min-jerk transport of 0.5 m in 2 s, undamped: tilting with the acceleration (eq. 1)
+    against carrying the glass upright, scored by the multimodal reference."""
+    t = np.linspace(0.0, 2.0, 201)
+    s = _rest_to_rest(t, 2.0)
+    a = 0.5 / 4.0 * (60 * (t / 2) - 180 * (t / 2) ** 2 + 120 * (t / 2) ** 3)
+    x = np.stack([0 * t, 0.5 * s, 0 * t], axis=1)
+    tilt = np.arctan2(a, G)
+    tilted = np.array([pin.exp3(np.array([-th, 0.0, 0.0])) for th in tilt])
+    upright = np.tile(np.eye(3), (t.size, 1, 1))
+    c = Container(damping_ratio=0.0)
+    ref_t, ref_u = simulate_modes(t, x, tilted, c), simulate_modes(t, x, upright, c)
+    assert ref_t.max_angle_motion_deg <= 0.35 * ref_u.max_angle_motion_deg
+    assert ref_t.max_angle_residual_deg > ref_u.max_angle_residual_deg
 
 
 def test_container_parameters_are_checked() -> None:
