@@ -17,6 +17,7 @@ and work on numpy arrays and CasADi symbols alike.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any
@@ -117,3 +118,17 @@ def acceleration(x: np.ndarray, dt: float) -> np.ndarray:
     """Central-difference accelerations a_k at every sample, rest before/after: (N+1, 3)."""
     xp = np.vstack([x[:1], x, x[-1:]])
     return (xp[2:] - 2 * xp[1:-1] + xp[:-2]) / dt**2
+
+
+def integration_grid(nodes: np.ndarray, t_end: float, rate: float) -> np.ndarray:
+    """Integration times [s] for the liquid models: an integer number of equal steps of at
+    most 1/``rate`` per interval of ``nodes`` (increasing times), then the hold up to
+    ``t_end``."""
+    bounds = np.asarray(nodes, dtype=float)
+    if t_end > bounds[-1] + 1e-12:
+        bounds = np.append(bounds, t_end)
+    pieces = [bounds[:1]]
+    for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
+        n = max(1, math.ceil((b1 - b0) * rate - 1e-9))
+        pieces.append(b0 + (b1 - b0) * np.arange(1, n + 1) / n)
+    return np.concatenate(pieces)

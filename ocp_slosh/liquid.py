@@ -33,6 +33,8 @@ import casadi as ca
 import numpy as np
 
 from .container import Container
+from .discretization import integration_grid
+from .slosh_summary import SloshSummary
 
 _CHUNK = 512  # steps per mapaccum call in simulate_slosh
 
@@ -109,7 +111,7 @@ def surface_angle(r: np.ndarray, z_axis: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class SloshResult:
+class SloshResult(SloshSummary):
     """Simulated slosh, sampled at the integration rate (M samples).
 
     t (M,) [s]; angle_deg (M,) surface angle relative to the container [deg]; wave_height_mm (M,)
@@ -123,34 +125,10 @@ class SloshResult:
     r: np.ndarray
     t_arrival: float
 
-    def _max(self, values: np.ndarray, residual: bool) -> float:
-        mask = self.t > self.t_arrival if residual else self.t <= self.t_arrival
-        return float(np.max(np.abs(values[mask]))) if np.any(mask) else 0.0
-
     @property
-    def max_angle_motion_deg(self) -> float:
-        """Max surface angle [deg] up to t_arrival."""
-        return self._max(self.angle_deg, False)
-
-    @property
-    def max_angle_residual_deg(self) -> float:
-        """Max surface angle [deg] after t_arrival."""
-        return self._max(self.angle_deg, True)
-
-    @property
-    def max_wave_motion_mm(self) -> float:
-        """Max wall wave height [mm] up to t_arrival."""
-        return self._max(self.wave_height_mm, False)
-
-    @property
-    def max_wave_residual_mm(self) -> float:
-        """Max wall wave height [mm] after t_arrival."""
-        return self._max(self.wave_height_mm, True)
-
-    @property
-    def max_wall_elevation_mm(self) -> float:
-        """Max wall wave height [mm] over the motion and the hold (for the spill margin)."""
-        return float(np.max(np.abs(self.wave_height_mm)))
+    def wall_mm(self) -> np.ndarray:
+        """Wall elevation samples [mm] (``wave_height_mm``)."""
+        return self.wave_height_mm
 
 
 def _log_so3(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -258,7 +236,7 @@ def simulate_slosh(
     if not math.isfinite(d):
         raise ValueError(f"pivot_offset must be a finite height [m] or None, got {pivot_offset!r}")
     t_ext, acc_p, omega = _pivot_motion(t, x, R, d)
-    tau = _integration_grid(t_ext, t[-1] + hold, rate)
+    tau = integration_grid(t_ext, t[-1] + hold, rate)
     h = np.diff(tau)
     mid = tau[:-1] + h / 2
     a_mid = np.stack([np.interp(mid, t_ext, acc_p[:, i]) for i in range(3)], axis=1)
@@ -301,19 +279,6 @@ def _pivot_motion(
         k = int(np.argmax(turn))
         raise ValueError(f"R turns by more than 3 rad between samples {k} and {k + 1}: resample")
     return t_ext, acc_p, rotvec / dt[:, None]
-
-
-def _integration_grid(t_ext: np.ndarray, t_end: float, rate: float) -> np.ndarray:
-    """Integration times: an integer number of steps per interval of ``t_ext``, then the hold
-    up to ``t_end``."""
-    bounds = t_ext
-    if t_end > bounds[-1] + 1e-12:
-        bounds = np.append(bounds, t_end)
-    grid = [bounds[:1]]
-    for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
-        n = max(1, math.ceil((b1 - b0) * rate - 1e-9))
-        grid.append(b0 + (b1 - b0) * np.arange(1, n + 1) / n)
-    return np.concatenate(grid)
 
 
 def _integrate(

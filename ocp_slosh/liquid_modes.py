@@ -43,6 +43,8 @@ import numpy as np
 import pinocchio as pin
 
 from .container import Container
+from .discretization import integration_grid
+from .slosh_summary import SloshSummary
 
 #: zeros of J1' (first antisymmetric modes of an upright cylinder)
 XI = (1.841184, 5.331443, 8.536316, 11.706005, 14.863589, 18.015528)
@@ -89,7 +91,7 @@ class ModeSet:
 
 
 @dataclass
-class ModalSloshResult:
+class ModalSloshResult(SloshSummary):
     """Sloshing of the multimodal reference, sampled at the integration rate (M samples).
 
     t (M,) [s]; wall_elevation_mm (M,) the largest elevation at the wall relative to the
@@ -105,34 +107,10 @@ class ModalSloshResult:
     modes_mm: np.ndarray
     t_arrival: float
 
-    def _max(self, values: np.ndarray, residual: bool) -> float:
-        mask = self.t > self.t_arrival if residual else self.t <= self.t_arrival
-        return float(np.max(np.abs(values[mask]))) if np.any(mask) else 0.0
-
     @property
-    def max_angle_motion_deg(self) -> float:
-        """Max surface angle [deg] up to t_arrival."""
-        return self._max(self.angle_deg, False)
-
-    @property
-    def max_angle_residual_deg(self) -> float:
-        """Max surface angle [deg] after t_arrival."""
-        return self._max(self.angle_deg, True)
-
-    @property
-    def max_wave_motion_mm(self) -> float:
-        """Max wall elevation [mm] up to t_arrival."""
-        return self._max(self.wall_elevation_mm, False)
-
-    @property
-    def max_wave_residual_mm(self) -> float:
-        """Max wall elevation [mm] after t_arrival."""
-        return self._max(self.wall_elevation_mm, True)
-
-    @property
-    def max_wall_elevation_mm(self) -> float:
-        """Max wall elevation [mm] over the motion and the hold (for the spill margin)."""
-        return float(np.max(self.wall_elevation_mm))
+    def wall_mm(self) -> np.ndarray:
+        """Wall elevation samples [mm] (``wall_elevation_mm``)."""
+        return self.wall_elevation_mm
 
 
 def container_motion(
@@ -197,7 +175,7 @@ def simulate_modes(
     f_xy, rot_xy, f_z, _ = container_motion(t, x, R, container.g)
     Rr = container.radius
     K = ms.omega**2 * Rr * ms.weight  # per unit of f_xy / f_z (f_z cancels in omega^2 / f_z)
-    tau = _grid(t, t[-1] + hold, rate)
+    tau = integration_grid(np.concatenate([[t[0] - (t[1] - t[0])], t]), t[-1] + hold, rate)
     force = np.stack([np.interp(tau, t, f_xy[:, i], left=0.0, right=0.0) for i in range(2)], 1)
     k = np.clip(np.searchsorted(t, tau, side="right") - 1, 0, len(t) - 2)
     inside = (tau >= t[0]) & (tau < t[-1])
@@ -246,19 +224,6 @@ def _integrate(
         V = V + h / 6 * (v1 + 2 * v2 + 2 * v3 + v4)
         out[j + 1] = A
     return out
-
-
-def _grid(t: np.ndarray, t_end: float, rate: float) -> np.ndarray:
-    """Integration times from one interval before t[0] (at rest) to ``t_end``: an integer
-    number of steps per sample interval, then the hold."""
-    bounds = np.concatenate([[t[0] - (t[1] - t[0])], t])
-    if t_end > bounds[-1] + 1e-12:
-        bounds = np.append(bounds, t_end)
-    pieces = [bounds[:1]]
-    for b0, b1 in zip(bounds[:-1], bounds[1:], strict=True):
-        n = max(1, math.ceil((b1 - b0) * rate - 1e-9))
-        pieces.append(b0 + (b1 - b0) * np.arange(1, n + 1) / n)
-    return np.concatenate(pieces)
 
 
 def _checked(
