@@ -17,6 +17,7 @@ over N per backend, task and start summarizes the growth.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 import time
 import warnings
@@ -31,7 +32,7 @@ from common import RESULTS, header, loadavg, machine_info, write_results  # noqa
 
 import ocp_slosh as osl  # noqa: E402
 from ocp_slosh.problem import Problem  # noqa: E402
-from ocp_slosh.report import markdown_table  # noqa: E402
+from ocp_slosh.report import markdown_table, write_json  # noqa: E402
 
 #: backend name -> (class path, options); "horizon" is today's default and the reference
 BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -280,6 +281,7 @@ def parse(argv: list[str]) -> argparse.Namespace:
     )
     p.add_argument("--fatrop-max-n", type=int, default=200)
     p.add_argument("--out", default=str(RESULTS / "backends"), help="'' for no files")
+    p.add_argument("--from-json", default="", help="only rewrite the report of a results JSON")
     args = p.parse_args(argv)
     args.tasks = [(t.split(":")[0], float(t.split(":")[1])) for t in args.tasks.split(",")]
     args.N = [int(v) for v in args.N.split(",")]
@@ -294,6 +296,11 @@ def parse(argv: list[str]) -> argparse.Namespace:
 def main(argv: list[str] | None = None) -> None:
     argv = sys.argv[1:] if argv is None else argv
     args = parse(argv)
+    if args.from_json:
+        res = json.loads(Path(args.from_json).read_text())
+        res["slopes"] = slopes(res["rows"])
+        write_results(res, report(res), Path(args.out) if args.out else None)
+        return
     res: dict[str, Any] = {
         "machine": machine_info(),
         "config": {
@@ -306,13 +313,18 @@ def main(argv: list[str] | None = None) -> None:
             "reference_full_n": args.reference_full_n,
         },
     }
-    rows = []
+    rows: list[dict[str, Any]] = []
+    res["rows"] = rows
+    out = Path(args.out) if args.out else None
     for task, zeta in args.tasks:
         for N in args.N:
             rows += run_case(task, zeta, N, args)
+            if out:  # partial results survive an interrupted run
+                res["slopes"] = slopes(rows)
+                write_json(out.with_suffix(".json"), res)
     res["machine"]["loadavg_at_end"] = loadavg()
-    res["rows"], res["slopes"] = rows, slopes(rows)
-    write_results(res, report(res), Path(args.out) if args.out else None)
+    res["slopes"] = slopes(rows)
+    write_results(res, report(res), out)
 
 
 if __name__ == "__main__":
