@@ -81,6 +81,9 @@ class HorizonNLP:
         residual_bound_deg: residual slosh amplitude bound after arrival [deg].
         slosh_hessian: ``"exact"`` (default) or ``"gauss-newton"`` (leaves out the curvature
             of the pendulum's interval map: 3x cheaper iterations, slower convergence).
+        frequency_uncertainty: relative half-width u of the band of first-mode frequencies
+            the plan must tolerate (with ``slosh_model``): three pendulums at (1 - u, 1, 1 + u)
+            times the nominal frequency, each with the slosh bounds; 0: the nominal only.
         compiled: generate C code for the exact Hessian and compile it (when a C compiler is
             present; the CasADi VM otherwise). The first build compiles for several
             seconds, later builds load it from the cache.
@@ -106,6 +109,7 @@ class HorizonNLP:
         residual_bound_deg: float = 0.15,
         slosh_hessian: str = "exact",
         compiled: bool = False,
+        frequency_uncertainty: float = 0.0,
     ) -> None:
         max_wall_time, tol = _checked_solver_arguments(
             problem, hessian, on_failure, max_iter, max_wall_time, tol, print_level, ipopt_options
@@ -127,6 +131,9 @@ class HorizonNLP:
         self.slosh_hessian = slosh_hessian
         self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
         self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
+        self.frequency_uncertainty = _checked_uncertainty(frequency_uncertainty, self.slosh_model)
+        u = self.frequency_uncertainty
+        self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
         self.on_failure = on_failure
         self._options = _ipopt_options(hessian, max_iter, max_wall_time, print_level, tol)
         self._options.update(_prefixed(ipopt_options))
@@ -142,6 +149,7 @@ class HorizonNLP:
             self.constraints,
             manipulability=self.manipulability,
             slosh_bounds_deg=slosh_bounds if self.slosh_model else None,
+            frequency_scales=self.frequency_scales,
         )
         options = dict(self._options)
         if self.hessian == "exact":
@@ -177,8 +185,8 @@ class HorizonNLP:
         q_init, label, start_traj = self.initial_guess(warm_start)
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
         x0 = [q_init[1:].ravel()]
-        if self.slosh_model:
-            x0.append(self.pendulum_states(q_init).ravel())  # vec(S): s_0, s_1, ..
+        for scale in self.frequency_scales if self.slosh_model else ():
+            x0.append(horizon_start.pendulum_states(prob, q_init, scale).ravel())  # vec(S)
         tic = time.perf_counter()
         sol = self._solver(x0=np.concatenate(x0), lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
         elapsed = time.perf_counter() - tic
@@ -188,8 +196,12 @@ class HorizonNLP:
         traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
         traj.info = info = self._solve_info(traj, q_init, label, elapsed)
         if self.slosh_model:
+            nominal = n_q + 6 * (prob.N + 2) * self.frequency_scales.index(1.0)
             info["slosh_model"] = True
-            info["pendulum_states"] = x_opt[n_q:].reshape(prob.N + 2, 6)
+            info["frequency_uncertainty"] = self.frequency_uncertainty
+            info["pendulum_states"] = x_opt[nominal : nominal + 6 * (prob.N + 2)].reshape(
+                prob.N + 2, 6
+            )
         info.update(horizon_start.start_report(start_traj))
         if np.all(np.isfinite(q)):
             judged = verdict(traj, prob)
@@ -295,6 +307,15 @@ def _prefixed(ipopt_options: dict[str, Any] | None) -> dict[str, Any]:
         (k if k.startswith("ipopt.") or k in _CASADI_NLPSOL_KEYS else f"ipopt.{k}"): v
         for k, v in (ipopt_options or {}).items()
     }
+
+
+def _checked_uncertainty(value: object, slosh_model: bool) -> float:
+    u = positive(value, "frequency_uncertainty", allow_zero=True)
+    if u >= 0.5:
+        raise ValueError(f"frequency_uncertainty must lie in [0, 0.5), got {value!r}")
+    if u > 0 and not slosh_model:
+        raise ValueError("frequency_uncertainty needs slosh_model=True (it widens the liquid)")
+    return u
 
 
 def plan_offline(

@@ -35,16 +35,22 @@ def hessian_of_lagrangian(tr: HorizonTranscription, slosh_hessian: str = "exact"
     prob = tr.problem
     n, N = prob.robot.nq, prob.N
     nq_var = n * N
-    n_x = nq_var + (6 * (N + 2) if tr.slosh_model else 0)
+    n_pend = len(tr.frequency_scales) if tr.slosh_model else 0
+    n_x = nq_var + 6 * (N + 2) * n_pend
     x = ca.MX.sym("x", n_x)
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", int(tr.g.numel()))
     q_all = ca.horzcat(ca.DM(prob.q0), ca.reshape(x[:nq_var], n, N))  # q_0 .. q_N
     q_offset = [-1] + [(j - 1) * n for j in range(1, N + 1)]  # q_0 is not a variable
     terms = [_stage_blocks(tr, q_all, q_offset, lam_f, lam_g)]
-    if tr.slosh_model:
-        s_all = ca.horzcat(ca.DM(rest_state(prob)), ca.reshape(x[nq_var:], 6, N + 2))
-        terms.append(_slosh_blocks(tr, q_all, s_all, q_offset, lam_g, slosh_hessian))
+    for i, scale in enumerate(tr.frequency_scales[:n_pend]):
+        start = nq_var + 6 * (N + 2) * i  # this pendulum's states in x
+        states = ca.reshape(x[start : start + 6 * (N + 2)], 6, N + 2)
+        s_all = ca.horzcat(ca.DM(rest_state(prob)), states)
+        rows = tr.n_base + SLOSH_ROWS * (N + 2) * i  # its rows in g
+        terms.append(
+            _slosh_blocks(tr, q_all, s_all, q_offset, lam_g, slosh_hessian, scale, start, rows)
+        )
     H = ca.MX(n_x, n_x)
     for blocks, offsets, sizes in terms:
         H = H + _scatter(blocks, offsets, sizes, n_x)
@@ -108,25 +114,30 @@ def _slosh_blocks(
     q_offset: list[int],
     lam_g: ca.MX,
     slosh_hessian: str,
+    scale: float,
+    first_state: int,
+    first_row: int,
 ) -> _Blocks:
-    """The liquid model's rows, per interval."""
+    """One pendulum's rows (frequency times ``scale``; its states from ``first_state`` in x,
+    its rows from ``first_row`` in g), per interval."""
     n, N = tr.problem.robot.nq, tr.problem.N
-    nq_var = n * N
-    H_sl = _slosh_interval_hessian(tr, slosh_hessian)
+    H_sl = _slosh_interval_hessian(tr, slosh_hessian, scale)
     Y_sl, flags = slosh_inputs(N, q_all, s_all)
-    lam_sl = ca.reshape(lam_g[tr.n_base :], SLOSH_ROWS, N + 2)
+    lam_sl = ca.reshape(lam_g[first_row : first_row + SLOSH_ROWS * (N + 2)], SLOSH_ROWS, N + 2)
     blocks_sl = H_sl.map(N + 2)(Y_sl, lam_sl, flags)
-    s_offset = [-1] + [nq_var + 6 * (j - 1) for j in range(1, N + 3)]
+    s_offset = [-1] + [first_state + 6 * (j - 1) for j in range(1, N + 3)]
     offsets_sl = [
         [q_offset[i] for i in sl[:4]] + [s_offset[sl[4]], s_offset[sl[5]]] for sl in slosh_slots(N)
     ]
     return blocks_sl, offsets_sl, [n] * 4 + [6, 6]
 
 
-def _slosh_interval_hessian(tr: HorizonTranscription, slosh_hessian: str) -> ca.Function:
+def _slosh_interval_hessian(
+    tr: HorizonTranscription, slosh_hessian: str, scale: float = 1.0
+) -> ca.Function:
     """Hessian of lam' rows(y) by the chain rule through z: J_z' H_z J_z + sum_i g_i
     hess(z_i): the pendulum's curvature is taken in 24 variables instead of 40."""
-    y, flag, z_of_y, z, rows = slosh_pieces(tr.problem)
+    y, flag, z_of_y, z, rows = slosh_pieces(tr.problem, scale)
     lam = ca.SX.sym("lam", SLOSH_ROWS)
     H_z, g_z = ca.hessian(ca.dot(lam, rows), z)
     if slosh_hessian == "gauss-newton":  # curvature of the surface/energy row only

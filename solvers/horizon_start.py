@@ -11,7 +11,7 @@ from ocp_slosh.liquid import interval_step_function, rotation_rate
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 
-from .horizon_transcription import rest_state
+from .horizon_transcription import pendulum_params, rest_state
 
 if TYPE_CHECKING:
     from .horizon import HorizonNLP
@@ -69,16 +69,17 @@ def initial_guess(
     )
 
 
-def pendulum_states(problem: Problem, q: np.ndarray) -> np.ndarray:
+def pendulum_states(problem: Problem, q: np.ndarray, scale: float = 1.0) -> np.ndarray:
     """Pendulum states (N+2, 6) at t_0..t_{N+1} along joint positions ``q`` (N+1, n),
-    with the discretization of the NLP (and of simulate_slosh)."""
+    with the discretization of the NLP (and of simulate_slosh); the first mode's frequency
+    times ``scale``."""
     traj = Trajectory.from_joints(problem.robot, problem.grid.t, q)
     pivot = traj.x + problem.container.pivot_offset * traj.R[:, :, 2]
     x = np.vstack([pivot[:1], pivot[:1], pivot, pivot[-1:], pivot[-1:]])
     a = (x[2:] - 2 * x[1:-1] + x[:-2]) / problem.dt**2  # a_{-1} .. a_{N+1}
     R = np.concatenate([traj.R, traj.R[-1:]])
     step = interval_step_function(problem.dt)
-    params = problem.container.pendulum_params
+    params = pendulum_params(problem, scale)
     state = rest_state(problem)
     out = []
     for j in range(problem.N + 2):

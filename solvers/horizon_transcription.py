@@ -47,7 +47,9 @@ class HorizonTranscription:
     are scaled, ``n_base`` counts the rows before the liquid model's.
 
     ``slosh_bounds_deg``: None, or the liquid model with its bounds (surface angle during the
-    motion, residual slosh amplitude after arrival) [deg].
+    motion, residual slosh amplitude after arrival) [deg]. ``frequency_scales``: one pendulum
+    per scale of the first mode's frequency, each with its states and the same bounds (a plan
+    robust to a wrong frequency); (1.0,): the nominal glass only.
     """
 
     def __init__(
@@ -56,8 +58,10 @@ class HorizonTranscription:
         constraints: ConstraintSet,
         manipulability: bool = True,
         slosh_bounds_deg: tuple[float, float] | None = None,
+        frequency_scales: tuple[float, ...] = (1.0,),
     ) -> None:
         self.problem, self.constraints = problem, constraints
+        self.frequency_scales = tuple(float(f) for f in frequency_scales)
         self.manipulability = manipulability
         self.slosh_model = slosh_bounds_deg is not None
         self.slosh_bounds_deg = slosh_bounds_deg
@@ -74,13 +78,13 @@ class HorizonTranscription:
         variables = [ca.vec(Q)]
         lbx, ubx = [np.tile(problem.robot.lower, N)], [np.tile(problem.robot.upper, N)]
         self.n_base = int(sum(v.numel() for v in g_parts))
-        if self.slosh_model:
-            S = ca.MX.sym("S", 6, N + 2)  # pendulum states at t_0 .. t_{N+1}
+        for scale in self.frequency_scales if self.slosh_model else ():
+            S = ca.MX.sym("S", 6, N + 2)  # this pendulum's states at t_0 .. t_{N+1}
             variables.append(ca.vec(S))
             lbx.append(np.full(6 * (N + 2), -np.inf))
             ubx.append(np.full(6 * (N + 2), np.inf))
             s_all = ca.horzcat(ca.DM(rest_state(problem)), S)
-            g_sl, lo_sl, hi_sl = self._slosh_rows(q_all, s_all)
+            g_sl, lo_sl, hi_sl = self._slosh_rows(q_all, s_all, scale)
             g_parts.append(g_sl)
             lbg.append(lo_sl)
             ubg.append(hi_sl)
@@ -131,10 +135,12 @@ class HorizonTranscription:
         return self.problem.options["regularization"] if self.manipulability else 1.0
 
     # ------------------------------------------------------------------ liquid model
-    def _slosh_rows(self, q_all: ca.MX, s_all: ca.MX) -> tuple[ca.MX, np.ndarray, np.ndarray]:
+    def _slosh_rows(
+        self, q_all: ca.MX, s_all: ca.MX, scale: float = 1.0
+    ) -> tuple[ca.MX, np.ndarray, np.ndarray]:
         """Pendulum dynamics (equalities), surface-angle bound, residual-energy bound."""
         N = self.problem.N
-        y, flag, z_of_y, z, rows_of_z = slosh_pieces(self.problem)
+        y, flag, z_of_y, z, rows_of_z = slosh_pieces(self.problem, scale)
         f = ca.Function("slosh_rows", [y, flag], [ca.substitute(rows_of_z, z, z_of_y)])
         Y, flags = slosh_inputs(N, q_all, s_all)
         G = f.map(N + 2)(Y, flags)
@@ -160,8 +166,17 @@ def slosh_slots(N: int) -> np.ndarray:
     )
 
 
-def slosh_pieces(problem: Problem) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
-    """Local rows of one interval j of the liquid model, through an intermediate z.
+def pendulum_params(problem: Problem, scale: float = 1.0) -> np.ndarray:
+    """(l, zeta, omega) of the problem's glass with its first mode's frequency times ``scale``
+    (gravity unchanged: l = g / omega^2)."""
+    c = problem.container
+    omega = scale * c.natural_frequency
+    return np.array([c.g / omega**2, c.damping, omega])
+
+
+def slosh_pieces(problem: Problem, scale: float = 1.0) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
+    """Local rows of one interval j of the liquid model, through an intermediate z (the
+    pendulum's frequency times ``scale``).
 
     The rows are an SX function of (y = [q_{j-2}, q_{j-1}, q_j, q_{j+1}, s_{j-1}, s_j], flag):
     s_j - Phi(s_{j-1}, a_{j-1}, a_j, w) (6), then, for j <= N (flag 1), 1 + r_j . z_j (the
@@ -186,13 +201,11 @@ def slosh_pieces(problem: Problem) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
         R_new[:, 2],
     )
     z = ca.SX.sym("z", 24)
-    liquid = problem.container
-    phi = interval_step_function(dt)(
-        z[0:6], z[12:15], z[15:18], z[18:21], ca.DM(liquid.pendulum_params)
-    )
+    params = pendulum_params(problem, scale)
+    phi = interval_step_function(dt)(z[0:6], z[12:15], z[15:18], z[18:21], ca.DM(params))
     r, rdot = z[6:9], z[9:12]
     surface = 1 + ca.dot(r, z[21:24])
-    energy = ca.sumsqr(rdot) / (2 * liquid.natural_frequency**2) + 1 + r[2]
+    energy = ca.sumsqr(rdot) / (2 * params[2] ** 2) + 1 + r[2]
     rows = ca.vertcat(z[6:12] - phi, flag * surface + (1 - flag) * energy)
     return y, flag, z_of_y, z, rows
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -85,3 +86,32 @@ def test_slosh_aware_offline_cuts_motion_and_residual_slosh(problem_a: osl.Probl
     states = aware.info["pendulum_states"]  # t_0 .. t_{N+1}
     idx = [int(np.argmin(np.abs(sim.t - j * problem_a.dt))) for j in range(len(states))]
     assert np.max(np.abs(sim.r[idx] - states[:, :3])) < 1e-6
+
+
+def test_structured_hessian_with_several_pendulums_equals_casadis(problem_a):
+    """The assembled Hessian of the Lagrangian of the robust slosh-aware NLP (three pendulums,
+    frequency x0.8 / 1 / 1.2) against CasADi's own AD Hessian of the same expressions, at a
+    random point."""
+    from ocp_slosh.constraints import ConstraintSet
+    from ocp_slosh.solvers.horizon_hessian import hessian_of_lagrangian
+    from ocp_slosh.solvers.horizon_transcription import HorizonTranscription
+
+    short = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 0.1, 0.0], t_f=0.3, dt=0.03)
+    cs = ConstraintSet(short, 0.1)
+    tr = HorizonTranscription(
+        short, cs, slosh_bounds_deg=(0.3, 0.15), frequency_scales=(0.8, 1, 1.2)
+    )
+    n_x, n_g = int(tr.x.numel()), int(tr.g.numel())
+    assert n_x == short.robot.nq * short.N + 3 * 6 * (short.N + 2)
+    H = hessian_of_lagrangian(tr, "exact")
+    lam_f, lam_g = ca.MX.sym("lf"), ca.MX.sym("lg", n_g)
+    lagrangian = lam_f * (-tr.objective) + ca.dot(lam_g, tr.g)
+    reference = ca.Function("ref", [tr.x, lam_f, lam_g], [ca.triu(ca.hessian(lagrangian, tr.x)[0])])
+    rng = np.random.default_rng(3)
+    nq = short.robot.nq * short.N
+    q = np.tile(short.q0, short.N) + 0.05 * rng.normal(size=nq)
+    x = np.concatenate([q, 0.1 * rng.normal(size=n_x - nq)])
+    lg = rng.normal(size=n_g)
+    ours = np.asarray(H(x, [], 0.7, lg)).astype(float)
+    theirs = np.asarray(reference(x, 0.7, lg)).astype(float)
+    assert np.max(np.abs(ours - theirs)) <= 1e-8 * max(1.0, np.max(np.abs(theirs)))
