@@ -28,12 +28,12 @@ from typing import Any
 import numpy as np
 
 import ocp_slosh as osl
-from ocp_slosh.report import fmt, markdown_table, write_json, write_markdown
+from ocp_slosh.report import fmt, write_json, write_markdown
 from ocp_slosh.solvers.mpc import MPC
 from ocp_slosh.solvers.receding import RecedingQP
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, machine_info, machine_text  # noqa: E402
+from common import RESULTS, columns_table, machine_info, machine_text  # noqa: E402
 
 #: MPC configurations of part 1: label -> options
 CONFIGS = {
@@ -148,105 +148,46 @@ def timing(name: str, zeta: float, specs: list[tuple], compiled: bool) -> list[d
     return rows
 
 
+QUALITY = [
+    ("method", lambda r: r["method"]),
+    ("objective", lambda r: fmt(r["objective"], 4)),
+    ("gap recovered %", lambda r: fmt(r["recovered_pct"], 0)),
+    ("status", lambda r: r["status"]),
+    ("worst family", lambda r: f"{r['worst_family']} {r['worst_violation']:.3g}"),
+    ("arrival mm", lambda r: fmt(r["arrival_mm"], 3)),
+    ("fallbacks", lambda r: r["fallback_steps"]),
+    *[(f"step {s} ms", lambda r, s=s: fmt(r.get(s), 2)) for s in ("p50", "p99", "max")],
+    ("reset s", lambda r: fmt(r["reset_s"], 2)),
+]
+NOISE = [
+    ("problem", lambda r: r["problem"]),
+    ("method", lambda r: r["method"]),
+    ("arrival mm", lambda r: fmt(r["arrival_mm"], 3)),
+    ("status", lambda r: r["status"]),
+    ("worst", lambda r: r["worst_family"]),
+    ("fallbacks", lambda r: r["fallback_steps"]),
+]
+TIMING = [
+    *[(k, lambda r, k=k: r[k]) for k in ("problem", "horizon", "fine", "block", "mode")],
+    ("compiled", lambda r: r["compiled"]),
+    *[(f"mpc {s}", lambda r, s=s: fmt(r["mpc"][s], 2)) for s in ("p50", "p99", "max")],
+    *[(f"greedy {s}", lambda r, s=s: fmt(r["greedy"][s], 3)) for s in ("p50", "p99", "max")],
+    ("load 1 min", lambda r: fmt(r["load"][0], 2)),
+]
+
+
 def report(res: dict[str, Any]) -> str:
-    lines = [
-        "# MPC (issue 14): acceptance points and per-step time",
-        "",
-        machine_text(res["machine"]),
-        "",
-    ]
+    """The markdown report: quality per problem and zeta, noise and latency, step times."""
+    lines = ["# MPC (issue 14): acceptance points and per-step time", ""]
+    lines += [machine_text(res["machine"]), ""]
     q = res["quality"]
     for name, zeta in sorted({(r["problem"], r["zeta"]) for r in q}):
-        lines += [f"## {name}, zeta = {zeta}", ""]
-        body = [
-            [
-                r["method"],
-                fmt(r["objective"], 4),
-                fmt(r["recovered_pct"], 0),
-                r["status"],
-                f"{r['worst_family']} {r['worst_violation']:.3g}",
-                fmt(r["arrival_mm"], 3),
-                r["fallback_steps"],
-                fmt(r.get("p50"), 2),
-                fmt(r.get("p99"), 2),
-                fmt(r.get("max"), 2),
-                fmt(r["reset_s"], 2),
-            ]
-            for r in q
-            if (r["problem"], r["zeta"]) == (name, zeta)
-        ]
-        lines += [
-            markdown_table(
-                [
-                    "method",
-                    "objective",
-                    "gap recovered %",
-                    "status",
-                    "worst family",
-                    "arrival mm",
-                    "fallbacks",
-                    "step p50 ms",
-                    "p99 ms",
-                    "max ms",
-                    "reset s",
-                ],
-                body,
-            ),
-            "",
-        ]
+        rows = [r for r in q if (r["problem"], r["zeta"]) == (name, zeta)]
+        lines += [f"## {name}, zeta = {zeta}", "", columns_table(QUALITY, rows), ""]
     lines += ["## Noise 1e-3 rad, latency 1 step (zeta = 0.3)", ""]
-    lines += [
-        markdown_table(
-            ["problem", "method", "arrival mm", "status", "worst", "fallbacks"],
-            [
-                [
-                    r["problem"],
-                    r["method"],
-                    fmt(r["arrival_mm"], 3),
-                    r["status"],
-                    r["worst_family"],
-                    r["fallback_steps"],
-                ]
-                for r in res["noise"]
-            ],
-        ),
-        "",
-    ]
+    lines += [columns_table(NOISE, res["noise"]), ""]
     lines += ["## Per-step time [ms], each MPC rollout beside a greedy rollout", ""]
-    lines += [
-        markdown_table(
-            [
-                "problem",
-                "H",
-                "fine",
-                "block",
-                "mode",
-                "compiled",
-                "mpc p50",
-                "p99",
-                "max",
-                "greedy p50",
-                "p99",
-                "max",
-                "load 1 min",
-            ],
-            [
-                [
-                    r["problem"],
-                    r["horizon"],
-                    r["fine"],
-                    r["block"],
-                    r["mode"],
-                    r["compiled"],
-                    *(fmt(r["mpc"][s], 2) for s in ("p50", "p99", "max")),
-                    *(fmt(r["greedy"][s], 3) for s in ("p50", "p99", "max")),
-                    fmt(r["load"][0], 2),
-                ]
-                for r in res["timing"]
-            ],
-        ),
-        "",
-    ]
+    lines += [columns_table(TIMING, res["timing"]), ""]
     return "\n".join(lines)
 
 

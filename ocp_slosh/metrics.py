@@ -156,26 +156,7 @@ def evaluate(
     judged = judge(violations, arrival_mm, *failures_of(info))
     margin_q = float(np.min(np.minimum(traj.q - robot.lower, robot.upper - traj.q)))
     margin_u = float(np.min(1 - np.abs(traj.u) / robot.velocity_limit)) if len(traj.u) else 1.0
-    compute = {
-        k: info[k]
-        for k in (
-            "method",
-            "solver",
-            "status",
-            "solver_status",
-            "iterations",
-            "solve_time",
-            "qp_failures",
-            "fallback_steps",
-            "slack_max",
-        )
-        if k in info
-    }
-    if "step_times" in info and len(info["step_times"]):
-        st = np.asarray(info["step_times"], dtype=float)
-        compute.update(
-            step_time_mean_ms=1e3 * float(st.mean()), step_time_max_ms=1e3 * float(st.max())
-        )
+    compute = _compute_stats(info)
     return Metrics(
         mean_manipulability=float(m.mean()),
         min_manipulability=float(m.min()),
@@ -200,6 +181,31 @@ def evaluate(
         spills=bool(spill_margin < 0),
         liquid=model.describe(),
     )
+
+
+def _compute_stats(info: dict[str, Any]) -> dict[str, Any]:
+    """The solver's own figures from ``traj.info``: method, statuses, iterations, times."""
+    compute = {
+        k: info[k]
+        for k in (
+            "method",
+            "solver",
+            "status",
+            "solver_status",
+            "iterations",
+            "solve_time",
+            "qp_failures",
+            "fallback_steps",
+            "slack_max",
+        )
+        if k in info
+    }
+    if "step_times" in info and len(info["step_times"]):
+        st = np.asarray(info["step_times"], dtype=float)
+        compute.update(
+            step_time_mean_ms=1e3 * float(st.mean()), step_time_max_ms=1e3 * float(st.max())
+        )
+    return compute
 
 
 def _liquid_model(liquid: LiquidModel | str | None) -> LiquidModel:

@@ -1,6 +1,16 @@
-"""Solvers of ocp-slosh: the online receding QP and the offline horizon NLP."""
+"""Solvers of ocp-slosh: the online receding QP, the offline horizon NLP (reference, Ipopt)
+and its fast stage-wise backend, the experimental receding-horizon MPC (``solvers.mpc``)."""
 
 from .horizon import HorizonNLP, SolverError, plan_offline
 from .receding import QP_PLUGINS, RecedingQP, run_receding
+from .stagewise import StagewiseNLP
 
-__all__ = ["QP_PLUGINS", "HorizonNLP", "RecedingQP", "SolverError", "plan_offline", "run_receding"]
+__all__ = [
+    "QP_PLUGINS",
+    "HorizonNLP",
+    "RecedingQP",
+    "SolverError",
+    "StagewiseNLP",
+    "plan_offline",
+    "run_receding",
+]

@@ -57,6 +57,9 @@ from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import positive
 
+from . import horizon_start
+from .sparse_assembly import assemble, nonzeros
+
 #: scale of the smooth stage rows: velocity [m/s], acceleration * dt [m/s] (0: left out at
 #: zeta = 0, where the velocity rows imply them), tilt (axis x specific force)/g, yaw [rad]
 ROW_SCALE = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0])
@@ -121,6 +124,7 @@ class StagewiseNLP:
             acceleration_bounds=acceleration_bounds,
         )
         self.free_yaw = self.constraints.free_yaw
+        self.manipulability, self.slosh_model = True, False  # the shared objective, no liquid
         self.compiled, self.threads, self.cache_dir = bool(compiled), threads, cache_dir
         self.tol = positive(tol, "tol")
         self.limits = {
@@ -183,8 +187,8 @@ class StagewiseNLP:
         m = kin.manipulability(q)
         return {
             "rows": ca.Function("sw_rows", [y, w1, w2], [g]),
-            "jac": ca.Function("sw_jac", [y, w1, w2], [g, _nonzeros(Jg)]),
-            "hess": ca.Function("sw_hess", [y, lam, w_obj, w1, w2], [_nonzeros(H)]),
+            "jac": ca.Function("sw_jac", [y, w1, w2], [g, nonzeros(Jg)]),
+            "hess": ca.Function("sw_hess", [y, lam, w_obj, w1, w2], [nonzeros(H)]),
             "manip": ca.Function("sw_manip", [q], [m, ca.gradient(m, q)]),
             "_sparsity": ca.Function("sw_sp", [y, lam, w_obj, w1, w2], [Jg, H]),
         }
@@ -312,7 +316,7 @@ class StagewiseNLP:
         ok = (rows >= 0) & (cols >= 0)
         Dr, Dc = (np.array(a) for a in D.sparsity().get_triplet())
         const = (self.n_rows + Dr, Dc, np.array(D.nonzeros()))
-        return _assemble(n_g, n_x, rows[ok], cols[ok], src[ok], self.K * len(lr), const)
+        return assemble(n_g, n_x, rows[ok], cols[ok], src[ok], self.K * len(lr), const)
 
     def _hessian_assembly(self, Hsp: ca.Sparsity, D: ca.DM, n_x: int, w: float):
         la, lb = (np.array(a) for a in Hsp.get_triplet())
@@ -329,39 +333,20 @@ class StagewiseNLP:
         reg = ca.triu(w * (D.T @ D))
         reg_r, reg_c = (np.array(a) for a in reg.sparsity().get_triplet())
         const = (reg_r, reg_c, np.array(reg.nonzeros()))
-        return _assemble(n_x, n_x, rr, cc, ss, self.K * len(la), const)
+        return assemble(n_x, n_x, rr, cc, ss, self.K * len(la), const)
 
     # ------------------------------------------------------------------ solve
-    def initial_guess(self, warm_start: Trajectory | str | None) -> tuple[np.ndarray, str]:
-        """Joint positions (N+1, n) to start from and a label: None / "online" (the receding
-        QP's rollout), "reference" (the paper's reference rollout: a cold start) or a
-        Trajectory."""
-        from .receding import RecedingQP  # noqa: PLC0415 - sibling solver
-
-        same = {
-            "tilt": self.tilt,
-            "free_yaw": self.free_yaw,
-            "acceleration_bounds": self.constraints.acceleration_bounds,
-        }
-        if warm_start is None or warm_start == "online":
-            return RecedingQP(self.problem, self.zeta, **same).run(warn=False).q, "online"
-        if warm_start == "reference":
-            ref = RecedingQP(self.problem, 0.0, manipulability=False, **same).run(warn=False)
-            return ref.q, "reference"
-        if isinstance(warm_start, Trajectory):
-            shape = (self.problem.N + 1, self.problem.robot.nq)
-            if warm_start.q.shape != shape or not np.all(np.isfinite(warm_start.q)):
-                raise ValueError(f"warm_start.q must be finite with shape {shape}")
-            return warm_start.q, "trajectory"
-        raise ValueError(
-            f"warm_start must be None, 'online', 'reference' or a Trajectory, got {warm_start!r}"
-        )
+    def initial_guess(self, warm_start: Trajectory | str | None) -> tuple[np.ndarray, str, Any]:
+        """Joint positions (N+1, n) to start from, a label and the start's trajectory: None /
+        "online" (the receding QP's rollout), "reference" (the paper's reference rollout: a
+        cold start) or a Trajectory; as for :class:`~ocp_slosh.solvers.HorizonNLP`."""
+        return horizon_start.initial_guess(self, warm_start)
 
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve from ``warm_start`` (see :meth:`initial_guess`); the status is the verdict of
         :mod:`ocp_slosh.contract` on the exact set, the solver's own in ``solver_status``."""
         prob = self.problem
-        q_init, label = self.initial_guess(warm_start)
+        q_init, label, _ = self.initial_guess(warm_start)
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
         tic = time.perf_counter()
         if self.solver == "ipopt":
@@ -399,31 +384,3 @@ class StagewiseNLP:
         if warn:
             warn_unless_success(verdict(traj, prob), "StagewiseNLP")
         return traj
-
-
-def _nonzeros(M: ca.SX) -> ca.SX:
-    """The structural nonzeros of ``M`` (column-major) as a dense column."""
-    return ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)
-
-
-def _assemble(nr: int, nc: int, rows, cols, src, n_src: int, const):
-    """Global sparsity (CasADi column-major nonzero order), the 0/1 matrix A mapping the
-    stacked local nonzeros (length ``n_src``) to the global nonzeros, and the constant part
-    b (triplets ``const`` = (rows, cols, values)) on the same nonzeros."""
-    cr, cc, cv = (np.asarray(a) for a in const)
-    allr, allc = np.r_[rows, cr].astype(np.int64), np.r_[cols, cc].astype(np.int64)
-    key = allc * nr + allr  # column-major position
-    uniq, inv = np.unique(key, return_inverse=True)
-    sp = ca.Sparsity.triplet(nr, nc, (uniq % nr).tolist(), (uniq // nr).tolist())
-    m = len(rows)
-    b = np.zeros(len(uniq))
-    np.add.at(b, inv[m:], cv)
-    return sp, _selection(inv[:m], np.asarray(src, dtype=np.int64), len(uniq), n_src), b
-
-
-def _selection(target: np.ndarray, src: np.ndarray, nr: int, nc: int) -> ca.DM:
-    """The sparse (nr, nc) DM with A[target_i, src_i] += 1."""
-    key, counts = np.unique(src * nr + target, return_counts=True)  # sorted column-major
-    col, row = key // nr, key % nr
-    colind = np.searchsorted(col, np.arange(nc + 1))
-    return ca.DM(ca.Sparsity(nr, nc, colind.tolist(), row.tolist()), counts.astype(float))
