@@ -29,6 +29,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+from offline_sections import horizon_problem  # noqa: E402
 
 import ocp_slosh as osl  # noqa: E402
 from ocp_slosh.problem import Problem  # noqa: E402
@@ -49,21 +50,8 @@ REFERENCE = "horizon"
 
 
 def problem_with_n(base: Problem, N: int) -> Problem:
-    """``base`` with N control intervals over the same duration (robot, start, goal, options
-    unchanged)."""
-    if N == base.N:
-        return base
-    return Problem(
-        base.robot,
-        base.q0,
-        base.displacement,
-        t_f=base.t_f,
-        dt=base.t_f / N,
-        container=base.container,
-        options=base.options,
-        name=base.name,
-        description=base.description,
-    )
+    """``base`` with N control intervals over the same duration."""
+    return horizon_problem(base, base.t_f / N)
 
 
 def build(backend: str, problem: Problem, zeta: float) -> tuple[Any, float]:

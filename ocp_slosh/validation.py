@@ -66,3 +66,9 @@ def positive(value: object, name: str, allow_zero: bool = False) -> float:
     if not np.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
         raise ValueError(f"{name} must be a finite number {bound}, got {short_repr(value)}")
     return v
+
+
+def one_of(name: str, value: object, choices: tuple[object, ...]) -> None:
+    """Raise a ValueError naming ``name`` and ``value`` unless ``value`` is in ``choices``."""
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {choices}, got {value!r}")

@@ -39,6 +39,7 @@ from ocp_slosh.constraints import ConstraintSet, check_zeta
 from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
+from ocp_slosh.validation import one_of
 
 from .buffered import BufferedCall
 from .mpc_model import FAMILIES, N_ROWS, Schedule, fused_function, qp_function
@@ -87,10 +88,8 @@ class MPC:
     ) -> None:
         if not isinstance(problem, Problem):
             raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
-        if mode not in MODES:
-            raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-        if init not in INITS:
-            raise ValueError(f"init must be one of {INITS}, got {init!r}")
+        one_of("mode", mode, MODES)
+        one_of("init", init, INITS)
         if slosh_model:
             raise NotImplementedError("MPC(slosh_model=True): not implemented yet (issue 14)")
         if not (isinstance(horizon, int) and horizon >= 2):

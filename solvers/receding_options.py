@@ -7,7 +7,7 @@ from typing import Any
 
 import casadi as ca
 
-from ocp_slosh.validation import positive
+from ocp_slosh.validation import one_of, positive
 
 #: QP plugins known to work here, with the options that make them exact enough
 QP_PLUGINS: dict[str, dict[str, Any]] = {
@@ -47,11 +47,6 @@ VARIANTS = ("default", "paper")
 SHARED_DEFAULTS: dict[str, Any] = {"tilt_acceleration": "predicted", "cone_fraction": 0.0}
 
 
-def _choice(name: str, value: object, choices: tuple[str, ...]) -> None:
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {choices}, got {value!r}")
-
-
 def plugin_options(solver: str, solver_options: dict[str, Any] | None) -> dict[str, Any]:
     """The conic plugin's options: the known-good ones, the user's, no error on failure
     (failures are read from the solver's stats and reported in the step's status)."""
@@ -72,10 +67,10 @@ def variant_options(variant: str, **given: Any) -> dict[str, Any]:
         raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
     base = PAPER_VARIANT if variant == "paper" else DEFAULT_VARIANT
     opts = {**SHARED_DEFAULTS, **base, **{k: v for k, v in given.items() if v is not None}}
-    _choice("gradient", opts["gradient"], ("ad", "fd"))
-    _choice("linearize", opts["linearize"], ("predicted", "measured"))
-    _choice("history", opts["history"], ("commanded", "measured"))
-    _choice("tilt_acceleration", opts["tilt_acceleration"], ("predicted", "commanded"))
+    one_of("gradient", opts["gradient"], ("ad", "fd"))
+    one_of("linearize", opts["linearize"], ("predicted", "measured"))
+    one_of("history", opts["history"], ("commanded", "measured"))
+    one_of("tilt_acceleration", opts["tilt_acceleration"], ("predicted", "commanded"))
     opts["acceleration_smoothing"] = positive(
         opts["acceleration_smoothing"], "acceleration_smoothing", allow_zero=True
     )

@@ -55,7 +55,7 @@ from ocp_slosh.metrics import verdict
 from ocp_slosh.objective import shared_objective
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import positive
+from ocp_slosh.validation import one_of, positive
 
 from . import horizon_start
 from .sparse_assembly import assemble, nonzeros
@@ -105,10 +105,8 @@ class StagewiseNLP:
     ) -> None:
         if not isinstance(problem, Problem):
             raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
-        if solver not in SOLVERS:
-            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-        if hessian not in HESSIANS:
-            raise ValueError(f"hessian must be one of {HESSIANS}, got {hessian!r}")
+        one_of("solver", solver, SOLVERS)
+        one_of("hessian", hessian, HESSIANS)
         if not isinstance(threads, int) or threads < 1:
             raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
         self.problem, self.solver, self.hessian = problem, solver, hessian
