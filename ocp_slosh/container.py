@@ -38,6 +38,12 @@ class Container:
             height - fill_height is what the wall elevation may use before the liquid spills.
             None (default): the rim ``DEFAULT_FREEBOARD`` (40 mm) above the liquid, i.e. 0.09 m
             for the default glass.
+        glass_mass: mass of the empty glass [kg] (a wine glass, 0.15 kg).
+        liquid_density: rho [kg/m^3] (water 1000).
+
+    ``payload_mass`` (glass plus liquid, 0.342 kg for the default) is what the arm carries at
+    the container frame for the joint torques of :mod:`ocp_slosh.dynamics`; the liquid's moving
+    part is not coupled back into the arm's dynamics (it is far lighter than the arm).
     """
 
     radius: float = 0.035
@@ -46,12 +52,16 @@ class Container:
     damping_ratio: float | None = None
     g: float = 9.81
     height: float | None = None
+    glass_mass: float = 0.15
+    liquid_density: float = 1000.0
 
     def __post_init__(self) -> None:
         for name in ("radius", "fill_height", "kinematic_viscosity", "g"):
             _check_number("Container", name, getattr(self, name))
         if self.damping_ratio is not None:
             _check_number("Container", "damping_ratio", self.damping_ratio, allow_zero=True)
+        _check_number("Container", "glass_mass", self.glass_mass, allow_zero=True)
+        _check_number("Container", "liquid_density", self.liquid_density)
         if self.height is None:
             object.__setattr__(self, "height", self.fill_height + DEFAULT_FREEBOARD)
         _check_number("Container", "height", self.height)
@@ -65,6 +75,16 @@ class Container:
     def freeboard(self) -> float:
         """Rim height above the free surface at rest [m]: height - fill_height."""
         return self.height - self.fill_height
+
+    @property
+    def liquid_mass(self) -> float:
+        """rho pi R^2 h [kg] (0.192 kg of water for the default glass)."""
+        return self.liquid_density * math.pi * self.radius**2 * self.fill_height
+
+    @property
+    def payload_mass(self) -> float:
+        """glass_mass + liquid_mass [kg]: the payload at the container frame."""
+        return self.glass_mass + self.liquid_mass
 
     @property
     def natural_frequency(self) -> float:

@@ -21,7 +21,9 @@ angle exceeds it by more than ``TOLERANCES["tilt"]``). They are chosen as what i
 negligible: 1 mm/s of corridor velocity is 10 micrometres per control step; 0.02 m/s^2 of
 corridor acceleration tilts the specific force by 0.12 degrees; 0.05 degrees of tilt, yaw or
 put-down is far below what a person can see or the liquid feels (the slosh metrics quantify
-that separately); joint limits allow round-off only.
+that separately); joint limits allow round-off only, and so do the joint torque limits (the
+``"torque"`` family: inverse dynamics along the trajectory, :mod:`ocp_slosh.dynamics`; 0 for a
+robot whose model has no effort limits).
 """
 
 from __future__ import annotations
@@ -39,6 +41,7 @@ FAMILIES: dict[str, tuple[str, float]] = {
     "tilt": ("deg", 0.05),
     "put_down": ("deg", 0.05),
     "yaw": ("deg", 0.05),
+    "torque": ("Nm", 1e-6),
 }
 TOLERANCES: dict[str, float] = {name: tol for name, (_, tol) in FAMILIES.items()}
 UNITS: dict[str, str] = {name: unit for name, (unit, _) in FAMILIES.items()}

@@ -10,6 +10,7 @@ import numpy as np
 from .constraints import constraint_violations, solved_with
 from .contract import Verdict, judge
 from .discretization import acceleration
+from .dynamics import TorqueSummary, torque_summary
 from .liquid import SloshResult, simulate_slosh
 from .liquid_model import LiquidModel
 from .minjerk import rest_to_rest
@@ -47,6 +48,9 @@ class Metrics:
     spill_margin_mm: float = float("nan")  # freeboard minus the max wall elevation (< 0: spills)
     spills: bool = False  # the wall elevation reaches the rim
     liquid: str = "pendulum"  # the liquid model of the slosh metrics (LiquidModel.describe)
+    torque_margin: float = float("nan")  # min of 1 - |tau|/tau_max (NaN: no effort limits)
+    peak_torque: list[float] = field(default_factory=list)  # max |tau| per joint [Nm]
+    peak_torque_ratio: list[float] = field(default_factory=list)  # peak / tau_max per joint
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-friendly dict."""
@@ -69,6 +73,7 @@ class Metrics:
         ("spill_margin_mm", "spill margin [mm]", "{:.1f}"),
         ("joint_position_margin", "joint position margin [rad]", "{:.3f}"),
         ("joint_velocity_margin", "joint velocity margin", "{:.3f}"),
+        ("torque_margin", "torque margin", "{:.3f}"),
     )
 
 
@@ -82,14 +87,26 @@ def check_trajectory(traj: object, problem: Problem) -> None:
 
 
 def contract_violations(
-    traj: Trajectory, problem: Problem, slosh: SloshResult | None = None, **options: Any
+    traj: Trajectory,
+    problem: Problem,
+    slosh: SloshResult | None = None,
+    *,
+    torques: TorqueSummary | None = None,
+    **options: Any,
 ) -> dict[str, float]:
     """Per-family violations (in their units) of ``traj`` against the set it was solved with.
 
     With ``tilt="dynamic"`` the tilt law is the container axis along the liquid's surface
     normal, so the tilt family is the surface angle relative to the container during the
-    motion beyond the tilt tolerance (from ``slosh``, simulated here when not given)."""
+    motion beyond the tilt tolerance (from ``slosh``, simulated here when not given).
+
+    The ``"torque"`` family is the largest excess of a joint's inverse-dynamics torque over
+    its effort limit, payload of ``problem.container`` included (from ``torques``, computed
+    here when not given; see :mod:`ocp_slosh.dynamics`); 0 for a robot without effort limits."""
     violations = constraint_violations(traj, problem, **options)
+    if torques is None:
+        torques = trajectory_torques(traj, problem)
+    violations["torque"] = torques.violation
     opts = solved_with(traj.info or {}, problem, **options)
     if opts["tilt"] == "dynamic":
         if slosh is None:
@@ -97,6 +114,11 @@ def contract_violations(
         tol = problem.options["tilt_tolerance_deg"]
         violations["tilt"] = max(0.0, slosh.max_angle_motion_deg - tol)
     return violations
+
+
+def trajectory_torques(traj: Trajectory, problem: Problem) -> TorqueSummary:
+    """Inverse-dynamics torques of ``traj`` (:func:`ocp_slosh.dynamics.torque_summary`)."""
+    return torque_summary(problem.robot, traj.q, traj.u, problem.dt, problem.container)
 
 
 def failures_of(info: dict[str, Any]) -> tuple[int, str]:
@@ -132,7 +154,12 @@ def evaluate(
     ``liquid``: the model of the slosh metrics and the spill margin (a
     :class:`~ocp_slosh.liquid_model.LiquidModel`, "pendulum" (default) or "modes": the
     multimodal reference). The status is always judged with the problem's own pendulum (the
-    law the solvers impose)."""
+    law the solvers impose).
+
+    Joint torques: inverse dynamics along the trajectory with the container's payload
+    (:mod:`ocp_slosh.dynamics`), reported as ``peak_torque`` and ``peak_torque_ratio`` per
+    joint and ``torque_margin`` (NaN for a robot without effort limits), and judged as the
+    ``"torque"`` family of the contract."""
     check_trajectory(traj, problem)
     model = _liquid_model(liquid)
     info = traj.info or {}
@@ -147,7 +174,8 @@ def evaluate(
     axis = traj.axis
     tilt = np.degrees(np.arccos(np.clip(axis[:, 2], -1.0, 1.0)))
     slosh = simulate_slosh(traj.t, x, traj.R, problem.container, hold=hold)
-    violations = contract_violations(traj, problem, slosh, zeta=zeta)
+    torques = trajectory_torques(traj, problem)
+    violations = contract_violations(traj, problem, slosh, torques=torques, zeta=zeta)
     if model != LiquidModel():
         slosh = model.simulate(traj.t, x, traj.R, problem.container, hold)
     freeboard_mm = 1e3 * model.container_for(problem.container).freeboard
@@ -180,6 +208,9 @@ def evaluate(
         spill_margin_mm=spill_margin,
         spills=bool(spill_margin < 0),
         liquid=model.describe(),
+        torque_margin=torques.margin,
+        peak_torque=torques.peak.tolist(),
+        peak_torque_ratio=torques.ratio.tolist(),
     )
 
 

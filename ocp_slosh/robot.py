@@ -175,6 +175,29 @@ class Robot:
         """Joint velocity limits (symmetric) [rad/s or m/s]."""
         return np.asarray(self.model.velocityLimit, dtype=float).copy()
 
+    @property
+    def effort_limit(self) -> np.ndarray:
+        """Joint torque (force) limits [Nm or N] from the URDF ``effort``; 0 or inf: none."""
+        return np.asarray(self.model.effortLimit, dtype=float).copy()
+
+    def with_payload(self, mass: float, com_offset: float = 0.0) -> Robot:
+        """A copy carrying a point mass ``mass`` [kg] at ``com_offset`` [m] along the container
+        frame's z-axis from its origin (the glass and its liquid: ``Container.payload_mass``,
+        e.g. at ``-fill_height/2``, the liquid's centre). The mass is added to the inertia of
+        the joint the container frame hangs on; kinematics and frames are unchanged. The
+        payload's own rotational inertia (about 1e-4 kg m^2 for a glass) is neglected."""
+        mass = float(mass)
+        if not (np.isfinite(mass) and mass >= 0):
+            raise ValueError(f"payload mass must be a non-negative finite number, got {mass!r}")
+        if not np.isfinite(com_offset):
+            raise ValueError(f"payload com_offset must be finite, got {com_offset!r}")
+        model = pin.Model(self.model)
+        frame = model.frames[self.frame_id]
+        com = frame.placement.act(np.array([0.0, 0.0, float(com_offset)]))
+        joint = frame.parentJoint
+        model.inertias[joint] = model.inertias[joint] + pin.Inertia(mass, com, np.zeros((3, 3)))
+        return Robot(model, self.flange_frame, None, name=self.name)
+
     @functools.cached_property
     def kinematics(self) -> Kinematics:
         """Symbolic CasADi kinematics of the container frame (built once)."""

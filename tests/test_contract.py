@@ -40,7 +40,10 @@ def quiet_run(problem, zeta, **options) -> osl.Trajectory:
     ],
 )
 def test_a_disaster_is_not_a_success(problem_a, options) -> None:
-    with pytest.warns(UserWarning, match="status 'tilt_violated'|status 'acceleration_corr"):
+    # a zigzag of accelerations: the tilt or corridor is violated, and (issue 16) often also the
+    # joint torques, which then lead (the rule ranks families relative to their tolerances)
+    wrong = "status '(tilt|torque)_violated'|status 'acceleration_corr"
+    with pytest.warns(UserWarning, match=wrong):
         traj = osl.run_receding(problem_a, 0.3, **options)
     m = osl.evaluate(traj, problem_a)
     tilt_error = independent_tilt_error_deg(traj)
@@ -76,7 +79,7 @@ def test_rule_names_the_worst_family_relative_to_its_tolerance() -> None:
     assert verdict.status == "tilt_violated" and verdict.worst_violation == 0.1
     assert "0.1 deg" in verdict.message
     with pytest.raises(ValueError, match="unknown constraint families"):
-        judge({"torque": 1.0}, 0.0)
+        judge({"collision": 1.0}, 0.0)
 
 
 def test_evaluate_judges_by_the_options_recorded(problem_a, rollouts) -> None:

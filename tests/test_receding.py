@@ -143,7 +143,9 @@ def test_online_violation_of_the_exact_set_is_measured(problem_a: osl.Problem, r
         "tilt",
         "put_down",
         "yaw",
+        "torque",
     }
+    assert m.violations["torque"] == 0.0  # within the iiwa's torque limits (issue 16)
     # linearization leaves a small, nonzero residual, reported in its unit (m/s^2)
     assert m.worst_family == "acceleration_corridor"
     assert 0.0 < m.worst_violation < 0.1
