@@ -13,6 +13,7 @@ from .liquid import Container
 from .liquid_model import LiquidModel
 from .problem import Problem
 from .robot import Robot
+from .simulate import simulate  # eager: the submodule of the same name must not shadow it
 from .trajectory import Trajectory
 
 __version__ = "0.1.0"
@@ -42,10 +43,6 @@ def __getattr__(name: str):  # lazy: solvers and problems depend on the core, no
         from .solvers import plan_offline
 
         return plan_offline
-    if name == "simulate":
-        from .simulate import simulate
-
-        return simulate
     if name in ("evaluate", "Metrics"):
         from . import metrics
 

@@ -17,22 +17,16 @@ import numpy as np
 from .contract import warn_unless_success
 from .metrics import verdict
 from .objective import shared_objective
+from .plants import PLANTS, make_plant
 from .problem import Problem
 from .trajectory import Trajectory
 from .validation import positive
-
-PLANTS = ("ideal",)
 
 
 class Controller(Protocol):
     def reset(self) -> None: ...
 
     def step(self, q: np.ndarray, t: float) -> np.ndarray: ...
-
-
-def _ideal(q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
-    """Ideal velocity tracking: q_{k+1} = q_k + dt u_k."""
-    return q + dt * u
 
 
 def simulate(
@@ -48,7 +42,9 @@ def simulate(
     """Close the loop around ``controller`` on ``problem`` for its N steps.
 
     Args:
-        plant: ``"ideal"`` (q_{k+1} = q_k + dt u_k).
+        plant: ``"ideal"`` (q_{k+1} = q_k + dt u_k) or ``"mujoco"`` (the iiwa 7 in MuJoCo under a
+            1 kHz computed-torque velocity tracker with torque saturation; the ``sim`` extra;
+            see :mod:`ocp_slosh.plants`).
         noise: standard deviation [rad] of Gaussian noise added to every measured joint.
         latency: whole control steps of measurement delay (the controller at t_k sees
             q_{k - latency}; before the start it sees q_0).
@@ -62,6 +58,7 @@ def simulate(
     """
     if plant not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
+    model = make_plant(plant, problem.robot)
     noise = positive(noise, "noise", allow_zero=True)
     if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
         raise ValueError(f"latency must be a whole number of steps >= 0, got {latency!r}")
@@ -73,12 +70,13 @@ def simulate(
     times, slack, statuses = np.zeros(N), np.zeros(N), []
     fallbacks = 0
     controller.reset()
+    model.reset(qs[0])
     for k in range(N):
         measured = qs[max(k - latency, 0)]
         if noise:
             measured = measured + rng.normal(0.0, noise, n)
         us[k] = controller.step(measured, k * dt)
-        qs[k + 1] = _ideal(qs[k], us[k], dt)
+        qs[k + 1] = model.advance(us[k], dt)
         last = getattr(controller, "last", {}) or {}
         times[k] = float(last.get("solve_time", np.nan))
         slack[k] = float(last.get("slack", 0.0))
@@ -89,6 +87,7 @@ def simulate(
     info: dict[str, Any] = dict(describe()) if callable(describe) else {}
     info.update(
         plant=plant,
+        plant_peak_torque_ratio=model.peak_torque_ratio,
         noise=noise,
         latency=int(latency),
         step_times=times,
