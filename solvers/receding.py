@@ -379,7 +379,14 @@ class RecedingQP:
         return simulate(self.problem, self, q0=q0, **closed_loop)
 
 
+#: keyword options of run_receding that belong to the closed loop, not the controller
+CLOSED_LOOP = ("plant", "noise", "latency", "seed", "q0", "warn")
+
+
 def run_receding(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
-    """Roll out the receding QP on ``problem`` (see :class:`RecedingQP` for options)."""
+    """Roll out the receding QP on ``problem`` (see :class:`RecedingQP` for its options); the
+    closed-loop keywords ``plant``, ``noise``, ``latency``, ``seed``, ``q0``, ``warn`` go to
+    :func:`ocp_slosh.simulate.simulate`."""
+    closed = {k: options.pop(k) for k in CLOSED_LOOP if k in options}
     check_options(RecedingQP, options, "run_receding")
-    return RecedingQP(problem, zeta, **options).run()
+    return RecedingQP(problem, zeta, **options).run(**closed)

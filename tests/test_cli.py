@@ -421,3 +421,14 @@ def test_compare_several_problems_in_one_command(coarse_toml, tmp_path, capsys) 
     for folder in folders:
         assert (out_dir / folder / "report.md").is_file()
     assert out.count("Per-step compute time") == 2  # both tables printed
+
+
+def test_receding_on_the_mujoco_plant_and_bad_closed_loop_options(tmp_path) -> None:
+    import json
+
+    from ocp_slosh.cli import main
+
+    assert main(["receding", "--problem", "A", "--plant", "mujoco", "--out", str(tmp_path)]) == 0
+    record = json.loads(next(tmp_path.glob("*.json")).read_text())
+    assert record["info"]["plant"] == "mujoco"
+    assert main(["receding", "--problem", "A", "--latency", "-1", "--out", str(tmp_path)]) == 2

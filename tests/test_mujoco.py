@@ -48,3 +48,20 @@ def test_plant_names_are_checked(problem_a) -> None:
     panda = osl.Robot.from_example_robot_data("panda")
     with pytest.raises(ValueError, match="supports the shipped iiwa7"):
         MujocoPlant(panda)
+
+
+def test_offline_plan_replayed_on_both_plants(problem_a) -> None:
+    from ocp_slosh.solvers.replay import PlanReplay
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plan = osl.plan_offline(problem_a, 0.3)
+        ideal = PlanReplay(problem_a, plan).run()
+        physical = PlanReplay(problem_a, plan).run(plant="mujoco")
+    assert np.max(np.abs(ideal.q - plan.q)) < 1e-9  # the ideal plant reproduces the plan
+    assert ideal.info["status"] == "success"
+    assert np.max(np.abs(physical.q - plan.q)) < 0.05
+    assert osl.evaluate(physical, problem_a).arrival_error_mm <= 2.0
+    assert np.all(physical.info["plant_peak_torque_ratio"] <= 1.0)
+    with pytest.raises(ValueError, match="plan must be"):
+        PlanReplay(problem_a, plan.q)

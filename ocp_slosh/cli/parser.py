@@ -51,26 +51,38 @@ def zeta_list(text: str) -> list[float]:
     return sorted({zeta_value(s) for s in items})
 
 
+def _number(text: str, convert: type, allow_zero: bool) -> float | int:
+    """``text`` as a finite number > 0 (>= 0 with ``allow_zero``) of type ``convert``."""
+    kind = ("non-negative" if allow_zero else "positive") + (
+        " integer" if convert is int else " number"
+    )
+    try:
+        v = convert(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a {kind}, got {text!r}") from None
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise argparse.ArgumentTypeError(f"expected a {kind}, got {text!r}")
+    return v
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text!r}")
-    return v
+    return float(_number(text, float, False))
 
 
 def positive_int(text: str) -> int:
     """argparse type: an integer > 0."""
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v <= 0:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}")
-    return v
+    return int(_number(text, int, False))
+
+
+def nonnegative_float(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    return float(_number(text, float, True))
+
+
+def nonnegative_int(text: str) -> int:
+    """argparse type: an integer >= 0."""
+    return int(_number(text, int, True))
 
 
 # ---------------------------------------------------------------------------- options
@@ -180,6 +192,28 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
     )
     _add_solver(p)
     _add_run_options(p, offline)
+    if not offline:
+        p.add_argument(
+            "--plant",
+            choices=("ideal", "mujoco"),
+            default="ideal",
+            help="plant of the closed loop: ideal velocity integration (default) or the iiwa 7 "
+            "in MuJoCo under a 1 kHz torque-level tracker (needs the sim extra)",
+        )
+        p.add_argument(
+            "--noise",
+            type=nonnegative_float,
+            default=0.0,
+            metavar="RAD",
+            help="standard deviation of the joint measurement noise [rad] (default: 0)",
+        )
+        p.add_argument(
+            "--latency",
+            type=nonnegative_int,
+            default=0,
+            metavar="STEPS",
+            help="measurement delay in whole control steps (default: 0)",
+        )
     if offline:
         p.add_argument(
             "--warm-start",

@@ -36,6 +36,9 @@ def online_options(args: argparse.Namespace) -> dict[str, Any]:
     }
     if args.free_yaw is not None:
         opts["free_yaw"] = args.free_yaw
+    for name in ("plant", "noise", "latency"):  # the closed loop (receding only)
+        if getattr(args, name, None) not in (None, "ideal", 0, 0.0):
+            opts[name] = getattr(args, name)
     return opts
 
 

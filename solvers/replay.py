@@ -1,0 +1,69 @@
+"""Replaying a planned trajectory as a controller, for a closed loop on any plant.
+
+``PlanReplay(problem, plan)`` commands the plan's joint velocity with a proportional
+correction towards its joint positions: u_k = u_plan,k + gain (q_plan,k - q_measured), clipped to
+the joint box of the receding QP (inside the velocity limits). Units: rad, rad/s, 1/s.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from ocp_slosh.problem import Problem
+from ocp_slosh.trajectory import Trajectory
+from ocp_slosh.validation import positive
+
+
+class PlanReplay:
+    """A planned trajectory (e.g. from ``plan_offline``) as a feedback controller.
+
+    Args:
+        problem: the problem the plan solves (its grid).
+        plan: the planned trajectory (N+1 samples on the problem's grid).
+        gain: proportional gain on the joint position error [1/s] (0: pure feed-forward).
+    """
+
+    def __init__(self, problem: Problem, plan: Trajectory, gain: float = 10.0) -> None:
+        if not isinstance(plan, Trajectory):
+            raise ValueError(f"plan must be an ocp_slosh.Trajectory, got {type(plan).__name__}")
+        plan.check_matches(problem)
+        self.problem, self.plan = problem, plan
+        self.gain = positive(gain, "gain", allow_zero=True)
+        self._vmax = problem.robot.velocity_limit
+        self.last: dict[str, Any] = {}
+
+    def reset(self) -> None:
+        self.last = {}
+
+    def step(self, q: np.ndarray, t: float) -> np.ndarray:
+        """Joint velocity command [rad/s] at time ``t`` for the measured ``q``."""
+        tic = time.perf_counter()
+        q = self.problem.robot.check_q(q)
+        k = int(round(float(t) / self.problem.dt))
+        if k >= self.problem.N:
+            u = np.zeros_like(q)
+        else:
+            u = self.plan.u[k] + self.gain * (self.plan.q[k] - q)
+            u = np.clip(np.nan_to_num(u), -self._vmax, self._vmax)
+        self.last = {"k": k, "status": "success", "success": True, "slack": 0.0,
+                     "solve_time": time.perf_counter() - tic}  # fmt: skip
+        return u
+
+    def describe(self) -> dict[str, Any]:
+        """The options recorded in ``traj.info``, with the plan's own."""
+        keep = ("zeta", "tilt", "free_yaw", "acceleration_bounds", "method", "slosh_model")
+        return {
+            **{k: self.plan.info[k] for k in keep if k in self.plan.info},
+            "method": "plan_replay",
+            "plan_method": self.plan.info.get("method"),
+            "gain": self.gain,
+        }
+
+    def run(self, **closed_loop: Any) -> Trajectory:
+        """The closed loop through :func:`ocp_slosh.simulate.simulate`."""
+        from ocp_slosh.simulate import simulate  # noqa: PLC0415 - core service
+
+        return simulate(self.problem, self, **closed_loop)
