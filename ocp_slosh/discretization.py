@@ -132,3 +132,16 @@ def integration_grid(nodes: np.ndarray, t_end: float, rate: float) -> np.ndarray
         n = max(1, math.ceil((b1 - b0) * rate - 1e-9))
         pieces.append(b0 + (b1 - b0) * np.arange(1, n + 1) / n)
     return np.concatenate(pieces)
+
+
+def grid_step(t: object, dt: float) -> int:
+    """The index k of time ``t`` [s] on the control grid t = k dt (k >= 0), or a ValueError
+    naming ``t`` when it is not a time on that grid (to 1e-6 s)."""
+    try:
+        t = float(t)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"t must be a time in seconds, got {t!r}") from err
+    k = round(t / dt) if math.isfinite(t) else -1
+    if k < 0 or t < -1e-9 or abs(k * dt - t) > 1e-6:
+        raise ValueError(f"t={t} is not on the control grid t = k*{dt} s, k >= 0")
+    return k

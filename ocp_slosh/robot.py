@@ -207,6 +207,15 @@ class Robot:
         """``q`` as a float vector of length nq, or a ValueError naming what is wrong."""
         return as_vector(q, self.nq, name)
 
+    def safe_command(self, q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
+        """``u`` [rad/s] (non-finite entries as 0) clipped to the joint box of a command held
+        for ``dt`` seconds at ``q``: inside the velocity limits, and towards the position box at
+        no more than them for a joint outside it. The box every controller's command keeps."""
+        vmax = self.velocity_limit
+        hi = np.clip((self.upper - q) / dt, -vmax, vmax)
+        lo = np.minimum(np.clip((self.lower - q) / dt, -vmax, vmax), hi)
+        return np.clip(np.where(np.isfinite(u), u, 0.0), lo, hi)
+
     def fk(self, q: object) -> tuple[np.ndarray, np.ndarray]:
         """Numerical container pose (position [m], rotation) at ``q`` by Pinocchio."""
         q = self.check_q(q)

@@ -15,7 +15,7 @@ iteration); ``"iterations"``: ``iterations`` QPs per step, each at the previous 
 solution. Everything (QP data, the QP solves, the command's clipping, the planned position
 after the command) is one CasADi Function: a control step is one call.
 
-Safety: the command is finite and inside the joint box of :meth:`RecedingQP.safe_command`
+Safety: the command is finite and inside the joint box of :meth:`Robot.safe_command`
 (velocity limits; a joint past its limit returns at no more than them). A QP that fails
 (non-finite or the solver's failure) or overruns ``budget`` seconds gives the command of the
 shifted previous plan, clipped to that box, with status ``fallback``; the plan and the
@@ -31,11 +31,13 @@ at rest), the MPC on its own; ``"greedy"``: a rollout of :class:`RecedingQP` com
 from __future__ import annotations
 
 import time
+from functools import partial
 from typing import Any
 
 import numpy as np
 
-from ocp_slosh.constraints import ConstraintSet, check_zeta
+from ocp_slosh.constraints import ConstraintSet
+from ocp_slosh.discretization import grid_step
 from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
@@ -86,22 +88,20 @@ class MPC:
         slosh_model: bool = False,
         compiled: bool = False,
     ) -> None:
-        if not isinstance(problem, Problem):
-            raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
         one_of("mode", mode, MODES)
         one_of("init", init, INITS)
         if slosh_model:
             raise NotImplementedError("MPC(slosh_model=True): not implemented yet (issue 14)")
         if not (isinstance(horizon, int) and horizon >= 2):
             raise ValueError(f"horizon must be a whole number >= 2, got {horizon!r}")
-        self.problem, self.zeta = problem, check_zeta(zeta)
+        self.constraints = ConstraintSet.for_solver(problem, zeta)
+        self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)
         self.iterations = int(iterations) if mode == "iterations" else 1
         self.budget = None if budget is None else float(budget)
         self.slosh_model = False
-        self.constraints = ConstraintSet(problem, self.zeta)
         self.schedule = Schedule.make(horizon, fine, block)
-        self._safe = RecedingQP.safe_command.__get__(self)  # the same joint box
+        self._safe = partial(problem.robot.safe_command, dt=problem.dt)  # the joint box
         self._vmax, self._lower, self._upper = (
             problem.robot.velocity_limit,
             problem.robot.lower,
@@ -205,7 +205,7 @@ class MPC:
         """Joint velocity command [rad/s] for the measured joints ``q`` at ``t`` = k dt."""
         prob = self.problem
         q = prob.robot.check_q(q)
-        k = RecedingQP._step_index(self, t)
+        k = grid_step(t, self.problem.dt)
         if k >= prob.N:
             self.last = {"k": k, "status": "done", "success": True, "fallback": False}
             return np.zeros(prob.robot.nq)

@@ -48,6 +48,7 @@ import casadi as ca
 import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet
+from ocp_slosh.discretization import grid_step
 from ocp_slosh.liquid import interval_step_function
 from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
@@ -157,8 +158,6 @@ class RecedingQP:
         )
         for name, value in asdict(self.options).items():  # ctl.gradient, ctl.free_yaw, ...
             setattr(self, name, value)
-        self._vmax = problem.robot.velocity_limit
-        self._lower, self._upper = problem.robot.lower, problem.robot.upper
         # qpOASES prints its licence banner when its QP is created and first called
         self._quiet = quiet_stdout if solver == "qpoases" else contextlib.nullcontext
         with (
@@ -250,7 +249,7 @@ class RecedingQP:
         command (``self.last["status"]``).
         """
         q = self.problem.robot.check_q(q)
-        k = self._step_index(t)
+        k = grid_step(t, self.problem.dt)
         if k >= self.problem.N:
             self.last = {"k": k, "status": "done", "slack": 0.0}
             return np.zeros(self._n)
@@ -335,27 +334,14 @@ class RecedingQP:
         self._u_prev = u
 
     def safe_command(self, q: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """``u`` (non-finite entries as 0) clipped to the command's joint box at ``q``: inside
-        the velocity limits, and towards the box at no more than them for a joint outside."""
-        dt, vmax = self.problem.dt, self._vmax
-        hi = np.clip((self._upper - q) / dt, -vmax, vmax)
-        lo = np.minimum(np.clip((self._lower - q) / dt, -vmax, vmax), hi)
-        return np.clip(np.where(np.isfinite(u), u, 0.0), lo, hi)
+        """``u`` clipped to the command's joint box at ``q`` (:meth:`Robot.safe_command`): the
+        same box as the QP's bounds on u."""
+        return self.problem.robot.safe_command(q, u, self.problem.dt)
 
     def _evaluate(self) -> tuple[bool, str]:
         """One evaluation of the bound fused step: the solver's (success, status)."""
         self._eval()
         return self._call.outcome()
-
-    def _step_index(self, t: float) -> int:
-        try:
-            t = float(t)
-        except (TypeError, ValueError) as err:
-            raise ValueError(f"t must be a time in seconds, got {t!r}") from err
-        k = round(t / self.problem.dt) if np.isfinite(t) else -1
-        if k < 0 or t < -1e-9 or abs(k * self.problem.dt - t) > 1e-6:
-            raise ValueError(f"t={t} is not on the control grid t = k*{self.problem.dt} s, k >= 0")
-        return k
 
     # ------------------------------------------------------------------ rollout
     def describe(self) -> dict[str, Any]:

@@ -2,7 +2,8 @@
 
 ``PlanReplay(problem, plan)`` commands the plan's joint velocity with a proportional
 correction towards its joint positions: u_k = u_plan,k + gain (q_plan,k - q_measured), clipped to
-the joint box of the receding QP (inside the velocity limits). Units: rad, rad/s, 1/s.
+the joint box every controller keeps (:meth:`~ocp_slosh.robot.Robot.safe_command`: inside the
+velocity limits, towards the position box). Units: rad, rad/s, 1/s.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ from typing import Any
 
 import numpy as np
 
+from ocp_slosh.discretization import grid_step
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import positive
@@ -32,7 +34,6 @@ class PlanReplay:
         plan.check_matches(problem)
         self.problem, self.plan = problem, plan
         self.gain = positive(gain, "gain", allow_zero=True)
-        self._vmax = problem.robot.velocity_limit
         self.last: dict[str, Any] = {}
 
     def reset(self) -> None:
@@ -42,12 +43,12 @@ class PlanReplay:
         """Joint velocity command [rad/s] at time ``t`` for the measured ``q``."""
         tic = time.perf_counter()
         q = self.problem.robot.check_q(q)
-        k = int(round(float(t) / self.problem.dt))
+        k = grid_step(t, self.problem.dt)
         if k >= self.problem.N:
             u = np.zeros_like(q)
         else:
             u = self.plan.u[k] + self.gain * (self.plan.q[k] - q)
-            u = np.clip(np.nan_to_num(u), -self._vmax, self._vmax)
+            u = self.problem.robot.safe_command(q, u, self.problem.dt)
         self.last = {"k": k, "status": "success", "success": True, "slack": 0.0,
                      "solve_time": time.perf_counter() - tic}  # fmt: skip
         return u
