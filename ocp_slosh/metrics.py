@@ -173,10 +173,12 @@ def evaluate(
     a = acceleration(x, problem.dt)
     axis = traj.axis
     tilt = np.degrees(np.arccos(np.clip(axis[:, 2], -1.0, 1.0)))
-    slosh = simulate_slosh(traj.t, x, traj.R, problem.container, hold=hold)
     torques = trajectory_torques(traj, problem)
-    violations = contract_violations(traj, problem, slosh, torques=torques, zeta=zeta)
-    if model != LiquidModel():
+    if model == LiquidModel():  # the problem's pendulum: scores and, if dynamic, judges
+        slosh = simulate_slosh(traj.t, x, traj.R, problem.container, hold=hold)
+        violations = contract_violations(traj, problem, slosh, torques=torques, zeta=zeta)
+    else:  # the verdict simulates the solved law only when it needs it (tilt="dynamic")
+        violations = contract_violations(traj, problem, torques=torques, zeta=zeta)
         slosh = model.simulate(traj.t, x, traj.R, problem.container, hold)
     freeboard_mm = 1e3 * model.container_for(problem.container).freeboard
     spill_margin = freeboard_mm - slosh.max_wall_elevation_mm
