@@ -5,7 +5,6 @@ multimodal reference, with the container's parameters as they are or deliberatel
 from __future__ import annotations
 
 import dataclasses
-import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -14,6 +13,7 @@ import numpy as np
 from .container import Container
 from .liquid import simulate_slosh
 from .liquid_modes import MAX_MODES, simulate_modes
+from .validation import positive
 
 KINDS = ("pendulum", "modes")
 
@@ -46,11 +46,7 @@ class LiquidModel:
         if self.container is not None and not isinstance(self.container, Container):
             raise ValueError(f"LiquidModel.container must be a Container, got {self.container!r}")
         for name in ("frequency_scale", "fill_scale"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)):
-                raise ValueError(f"LiquidModel.{name} must be a positive number, got {v!r}")
-            if v <= 0:
-                raise ValueError(f"LiquidModel.{name} must be a positive number, got {v!r}")
+            positive(getattr(self, name), f"LiquidModel.{name}")
         if self.damping_ratio is not None and not (
             isinstance(self.damping_ratio, (int, float)) and 0 <= self.damping_ratio < 1
         ):

@@ -45,6 +45,7 @@ import pinocchio as pin
 from .container import Container
 from .discretization import integration_grid
 from .slosh_summary import SloshSummary
+from .validation import positive
 
 #: zeros of J1' (first antisymmetric modes of an upright cylinder)
 XI = (1.841184, 5.331443, 8.536316, 11.706005, 14.863589, 18.015528)
@@ -74,8 +75,7 @@ class ModeSet:
         ``damping_ratio`` replaces the first mode's)."""
         if not isinstance(modes, int) or isinstance(modes, bool) or not 1 <= modes <= MAX_MODES:
             raise ValueError(f"modes must be a whole number in 1..{MAX_MODES}, got {modes!r}")
-        if not (isinstance(frequency_scale, (int, float)) and frequency_scale > 0):
-            raise ValueError(f"frequency_scale must be a positive number, got {frequency_scale!r}")
+        frequency_scale = positive(frequency_scale, "frequency_scale")
         R, h, g = container.radius, container.fill_height, container.g
         xi = np.array(XI[:modes])
         omega = frequency_scale * np.sqrt(g * xi / R * np.tanh(xi * h / R))
