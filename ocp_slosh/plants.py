@@ -72,6 +72,8 @@ class MujocoPlant:
         names = [robot.model.names[j] for j in range(1, robot.model.njoints)]
         self._index = np.array([self.model.joint(nm).qposadr[0] for nm in names])
         self.effort = np.asarray(robot.effort_limit, dtype=float)
+        self._M = np.zeros((self.model.nv, self.model.nv))  # dense inertia, filled per substep
+        self._block = np.ix_(self._index, self._index)
         self.peak_torque_ratio = np.zeros(robot.nq)
 
     def reset(self, q0: np.ndarray) -> None:
@@ -86,14 +88,13 @@ class MujocoPlant:
         m, d, mj = self.model, self.data, self._mujoco
         steps = max(1, round(dt * self.rate))
         h = dt / steps
-        M = np.zeros((m.nv, m.nv))
-        idx = self._index
+        M, idx = self._M, self._index
         for _ in range(steps):
             self.q_ref = self.q_ref + h * u
             q, qd = d.qpos[idx], d.qvel[idx]
             _full_inertia(mj, m, d, M)
             accel = self.kp * (self.q_ref - q) + self.kd * (u - qd)
-            tau = d.qfrc_bias[idx] + M[np.ix_(idx, idx)] @ accel
+            tau = d.qfrc_bias[idx] + M[self._block] @ accel
             tau = np.clip(tau, -self.effort, self.effort)
             self.peak_torque_ratio = np.maximum(self.peak_torque_ratio, np.abs(tau) / self.effort)
             d.qfrc_applied[:] = 0.0
