@@ -102,11 +102,15 @@ def contract_violations(
 
     The ``"torque"`` family is the largest excess of a joint's inverse-dynamics torque over
     its effort limit, payload of ``problem.container`` included (from ``torques``, computed
-    here when not given; see :mod:`ocp_slosh.dynamics`); 0 for a robot without effort limits."""
+    here when not given; see :mod:`ocp_slosh.dynamics`); 0 for a robot without effort limits.
+    A run on a plant that saturated (``info["plant_torque_excess"]`` > 0, MuJoCo) is judged by
+    the larger of that and the torque its tracker demanded beyond a limit."""
     violations = constraint_violations(traj, problem, **options)
     if torques is None:
         torques = trajectory_torques(traj, problem)
-    violations["torque"] = torques.violation
+    # a physical plant that saturated: the torque its tracker lacked [Nm] (ocp_slosh.plants)
+    saturation = float((traj.info or {}).get("plant_torque_excess") or 0.0)
+    violations["torque"] = max(torques.violation, saturation)
     opts = solved_with(traj.info or {}, problem, **options)
     if opts["tilt"] == "dynamic":
         if slosh is None:

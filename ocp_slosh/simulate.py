@@ -52,13 +52,16 @@ def simulate(
         q0: start configuration (default: the problem's).
         warn: warn when the run's status is not ``success``.
 
-    Returns the trajectory of the plant (true joint positions); ``info`` holds the
-    controller's options, per-step ``step_times`` [s], ``statuses``, ``slack`` (max per step),
-    ``fallback_steps`` and the verdict (``status``, ``status_message``, ...).
+    Returns the trajectory of the plant (true joint positions; ``traj.u`` their mean velocity
+    over each step); ``info`` holds the controller's options, the ``command`` (N, n) [rad/s]
+    it sent, per-step ``step_times`` [s], ``statuses``, ``slack`` (max per step),
+    ``fallback_steps``, the plant's records (``plant_torque``, ...: :mod:`ocp_slosh.plants`)
+    and the verdict (``status``, ``status_message``, ...). On MuJoCo the ``"torque"`` family
+    also counts the torque the tracker demanded beyond a joint's limit (saturation).
     """
     if plant not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
-    model = make_plant(plant, problem.robot)
+    model = make_plant(plant, problem.robot, problem.container)
     noise = positive(noise, "noise", allow_zero=True)
     if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
         raise ValueError(f"latency must be a whole number of steps >= 0, got {latency!r}")
@@ -87,7 +90,8 @@ def simulate(
     info: dict[str, Any] = dict(describe()) if callable(describe) else {}
     info.update(
         plant=plant,
-        plant_peak_torque_ratio=model.peak_torque_ratio,
+        **model.record(),
+        command=us,
         noise=noise,
         latency=int(latency),
         step_times=times,

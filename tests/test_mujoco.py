@@ -65,3 +65,65 @@ def test_offline_plan_replayed_on_both_plants(problem_a) -> None:
     assert np.all(physical.info["plant_peak_torque_ratio"] <= 1.0)
     with pytest.raises(ValueError, match="plan must be"):
         PlanReplay(problem_a, plan.q)
+
+
+def test_mujoco_model_carries_the_payload_of_pinocchio(iiwa, problem_a) -> None:
+    """Two engines, one robot and payload: MuJoCo's inverse dynamics (gravity at rest, then
+    with random velocities and accelerations) equal Pinocchio's RNEA of ``with_payload``."""
+    import mujoco
+    import pinocchio as pin
+
+    from ocp_slosh.dynamics import loaded_robot
+    from ocp_slosh.plants import mujoco_joint_index, mujoco_model
+
+    c = problem_a.container
+    model, bare = mujoco_model(iiwa, c), mujoco_model(iiwa, None)
+    loaded = loaded_robot(iiwa, c)
+    pin_mass = sum(loaded.model.inertias[j].mass for j in range(1, loaded.model.njoints))
+    assert model.body_mass.sum() == pytest.approx(pin_mass, abs=1e-12)  # the moving links
+    assert model.body_mass.sum() - bare.body_mass.sum() == pytest.approx(c.payload_mass)
+    data, data0 = mujoco.MjData(model), mujoco.MjData(bare)
+    idx, pdata = mujoco_joint_index(model, iiwa), loaded.model.createData()
+    rng = np.random.default_rng(3)
+    for q in iiwa.random_configurations(4, seed=7, margin=0.05):
+        data.qpos[idx], data0.qpos[idx], data.qvel[:] = q, q, 0.0
+        mujoco.mj_forward(model, data)
+        mujoco.mj_forward(bare, data0)
+        gravity = pin.rnea(loaded.model, pdata, q, np.zeros(7), np.zeros(7))
+        assert np.max(np.abs(data.qfrc_bias[idx] - gravity)) < 1e-6
+        assert np.max(np.abs(data0.qfrc_bias[idx] - gravity)) > 0.05  # the payload matters
+        v, a = rng.normal(size=7), rng.normal(size=7)
+        data.qvel[idx], data.qacc[idx] = v, a
+        mujoco.mj_inverse(model, data)
+        tau = pin.rnea(loaded.model, pdata, q, v, a)
+        assert np.max(np.abs(data.qfrc_inverse[idx] - tau)) < 1e-6
+
+
+def test_a_plan_beyond_the_torque_limits_is_flagged_and_saturates_on_mujoco(
+    problem_a, tmp_path
+) -> None:
+    """A's motion in 0.5 s (issue 16): the plan needs more torque than three joints have; RNEA
+    flags it, and MuJoCo's tracker saturates on the same joints, which the status and the
+    tracking figure show."""
+    from ocp_slosh.plot_tracking import plot_tracking, tracking_data
+    from ocp_slosh.solvers.replay import PlanReplay
+
+    p = problem_a
+    fast = osl.Problem(p.robot, p.q0, p.displacement, t_f=0.5, dt=p.dt, container=p.container,
+                       options=p.options, name="A in 0.5 s")  # fmt: skip
+    plan = osl.run_receding(fast, 0.3, warn=False)
+    over = np.array(osl.evaluate(plan, fast).peak_torque_ratio) > 1.0
+    assert plan.info["status"] == "torque_violated" and over.any() and not over.all()
+    tracked = PlanReplay(fast, plan).run(plant="mujoco", warn=False)
+    info, limit = tracked.info, p.robot.effort_limit
+    assert info["status"] == "torque_violated" and info["plant_torque_excess"] > 0
+    saturated = np.asarray(info["plant_saturated_substeps"]) > 0
+    assert np.array_equal(saturated, over)  # the joints RNEA flags are the ones that saturate
+    tau = np.asarray(info["plant_torque"])
+    assert tau.shape == (fast.N, 7) and np.all(np.abs(tau) <= limit + 1e-9)
+    assert np.allclose(np.abs(tau[:, saturated]).max(axis=0), limit[saturated])  # clipped there
+    u, vmax = np.asarray(info["command"]), p.robot.velocity_limit
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= vmax + 1e-12)
+    assert np.array_equal(tracking_data(tracked, fast).saturated.any(axis=0), saturated)
+    path = plot_tracking(tracked, fast, tmp_path / "tracking.png")
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
