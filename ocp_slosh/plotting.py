@@ -10,7 +10,8 @@ The figures are built with the object-oriented API on a bare :class:`~matplotlib
 matplotlib backend and pyplot's figure list alone.
 
 Styles (see :func:`trajectory_styles`): one colour per corridor width zeta, solid lines for the
-online receding QP, dashed for the offline horizon NLP and dotted for runs without tilting.
+online receding QP, dash-dotted for the MPC, dashed for the offline horizon NLP and dotted for
+runs without tilting.
 """
 
 from __future__ import annotations
@@ -58,6 +59,24 @@ def is_online(traj: Trajectory) -> bool:
     return str((traj.info or {}).get("method", "receding")).startswith("receding")
 
 
+#: (short label, long name) of a run by ``info["method"]``; anything else is offline
+_KINDS = {
+    "mpc": ("mpc", "receding-horizon MPC"),
+    "plan_replay": ("replay", "replayed plan"),
+}
+
+
+def _kind(traj: Trajectory) -> tuple[str, str]:
+    """(short label, long name) of the method that made ``traj``."""
+    info = traj.info or {}
+    if is_online(traj):
+        return "online", "online receding QP"
+    short, name = _KINDS.get(str(info.get("method")), ("offline", "offline horizon NLP"))
+    if info.get("method") == "plan_replay":
+        name += f" ({info.get('plan_method', '?')}) on plant {info.get('plant', 'ideal')}"
+    return short, name
+
+
 def _zeta(traj: Trajectory) -> float:
     try:
         return float((traj.info or {}).get("zeta", np.nan))
@@ -70,7 +89,8 @@ def _tilted(traj: Trajectory) -> bool:
 
 
 def trajectory_styles(trajs: Mapping[str, Trajectory]) -> dict[str, dict[str, Any]]:
-    """Line styles: colour per zeta, solid online, dashed offline, dotted without tilting."""
+    """Line styles: colour per zeta, solid online, dash-dotted MPC, dashed offline, dotted
+    without tilting."""
     zetas = sorted({z for z in (_zeta(t) for t in trajs.values()) if np.isfinite(z)})
     styles = {}
     for i, (label, traj) in enumerate(trajs.items()):
@@ -78,6 +98,8 @@ def trajectory_styles(trajs: Mapping[str, Trajectory]) -> dict[str, dict[str, An
         color = _COLORS[(zetas.index(z) if np.isfinite(z) else len(zetas) + i) % len(_COLORS)]
         if not _tilted(traj):
             ls = ":"
+        elif (traj.info or {}).get("method") == "mpc":
+            ls = "-."
         else:
             ls = "-" if is_online(traj) else "--"
         styles[label] = {"color": color, "linestyle": ls, "linewidth": 1.6 if ls == "-" else 1.8}
@@ -102,7 +124,7 @@ def _as_dict(trajs: Mapping[str, Trajectory] | Trajectory) -> dict[str, Trajecto
 
 def _default_label(traj: Trajectory) -> str:
     z = _zeta(traj)
-    kind = "online" if is_online(traj) else "offline"
+    kind = _kind(traj)[0]
     return f"{kind} ζ={z:g}" if np.isfinite(z) else kind
 
 
@@ -365,7 +387,7 @@ def _summary_title(traj: Trajectory, problem: Problem, metrics: Any, title: str 
     """The given title, else the run's kind, settings and status; then the arrival error,
     path deviation and worst constraint family."""
     info = traj.info or {}
-    kind = "online receding QP" if is_online(traj) else "offline horizon NLP"
+    kind = _kind(traj)[1]
     zeta = _zeta(traj)
     head = title or (
         f"Problem {problem.name}: {kind}, ζ = {zeta:g} m, "

@@ -27,6 +27,19 @@ def problem_b() -> osl.Problem:
     return osl.problems.load("B")
 
 
+@pytest.fixture(scope="session")
+def coarse_toml(tmp_path_factory):
+    """Scenario A's start and motion on a 20 ms grid (100 steps): the offline NLP stays quick."""
+    q0 = np.degrees(osl.problems.load("A").q0)
+    path = tmp_path_factory.mktemp("problems") / "coarse_a.toml"
+    path.write_text(
+        'name = "A20"\ndescription = "Scenario A on a 20 ms grid"\n\n[robot]\nmodel = "iiwa7"\n\n'
+        "[motion]\nq0_deg = [" + ", ".join(f"{v:.6f}" for v in q0) + "]\n"
+        "displacement = [0.0, 0.5, 0.0]\nt_f = 2.0\ndt = 0.02\n"
+    )
+    return path
+
+
 class RolloutCache:
     """Online rollouts shared by several tests (each is computed once)."""
 

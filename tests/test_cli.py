@@ -23,19 +23,6 @@ from ocp_slosh.trajectory import Trajectory
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
 
-@pytest.fixture(scope="module")
-def coarse_toml(tmp_path_factory) -> Path:
-    """Scenario A's start and motion on a 20 ms grid (100 steps): the offline NLP stays quick."""
-    q0 = np.degrees(osl.problems.load("A").q0)
-    path = tmp_path_factory.mktemp("problems") / "coarse_a.toml"
-    path.write_text(
-        'name = "A20"\ndescription = "Scenario A on a 20 ms grid"\n\n[robot]\nmodel = "iiwa7"\n\n'
-        "[motion]\nq0_deg = [" + ", ".join(f"{v:.6f}" for v in q0) + "]\n"
-        "displacement = [0.0, 0.5, 0.0]\nt_f = 2.0\ndt = 0.02\n"
-    )
-    return path
-
-
 def _pin_fk(problem: osl.Problem, q: np.ndarray) -> np.ndarray:
     model = problem.robot.model
     data = model.createData()
@@ -70,7 +57,8 @@ def test_problems_lists_a_and_b(capsys) -> None:
 
 
 @pytest.mark.parametrize(
-    "command", [[], ["problems"], ["receding"], ["plan"], ["compare"], ["bench"]]
+    "command",
+    [[], ["problems"], ["receding"], ["plan"], ["mpc"], ["track"], ["compare"], ["bench"]],
 )
 def test_every_command_has_help(command, capsys) -> None:
     assert main([*command, "--help"]) == 0

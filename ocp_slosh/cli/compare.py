@@ -17,9 +17,11 @@ from ocp_slosh.report import fmt, markdown_table, metrics_table, write_json, wri
 
 from .common import one_line, prepare_out, progress, safe_name, scalar_info
 from .runs import (
+    mpc_options,
     offline_failed,
     offline_options,
     online_options,
+    run_mpc,
     run_offline,
     run_online,
     start_run,
@@ -30,16 +32,35 @@ def _label(kind: str, zeta: float, suffix: str = "") -> str:
     return f"{kind} ζ={zeta:g}{suffix}"
 
 
-def compute_table(zetas: list[float], online: dict[float, Any], offline: dict[float, Any]) -> str:
-    """Markdown: per-step compute time of the online QP per zeta (the paper's Table 1) and
-    the offline solve."""
-    headers = ["ζ [m]", "online step mean [ms]", "online step max [ms]", "online steps"]
+def _step_times_ms(traj: Any) -> np.ndarray:
+    return 1e3 * np.asarray(traj.info.get("step_times", [np.nan]), dtype=float)
+
+
+def compute_table(
+    zetas: list[float],
+    online: dict[float, Any],
+    offline: dict[float, Any],
+    mpc: dict[float, Any] | None = None,
+) -> str:
+    """Markdown: per-step compute time of the online QP per zeta (the paper's Table 1), of the
+    MPC when it ran (its steps and its pre-motion ``reset_time``) and the offline solve."""
+    headers = ["ζ [m]"]
+    if online:
+        headers += ["online step mean [ms]", "online step max [ms]", "online steps"]
+    if mpc:
+        headers += ["mpc step mean [ms]", "mpc step max [ms]", "mpc reset [s]", "mpc status"]
     if offline:
         headers += ["offline solve [s]", "offline iterations", "offline status"]
     rows = []
     for z in zetas:
-        st = 1e3 * np.asarray(online[z].info.get("step_times", [np.nan]), dtype=float)
-        row = [f"{z:g}", fmt(st.mean(), 3), fmt(st.max(), 3), st.size]
+        row: list[Any] = [f"{z:g}"]
+        if online:
+            st = _step_times_ms(online[z])
+            row += [fmt(st.mean(), 3), fmt(st.max(), 3), st.size]
+        if mpc:
+            st, info = _step_times_ms(mpc[z]), mpc[z].info
+            row += [fmt(st.mean(), 3), fmt(st.max(), 3), fmt(float(info.get("reset_time", 0.0)))]
+            row.append(info.get("status", "-"))
         if offline:
             info = offline[z].info if z in offline else {}
             solve = float(info.get("solve_time", np.nan))
@@ -53,8 +74,10 @@ def gap_table(
     online: dict[float, Any],
     offline: dict[float, Any],
     unconverged: dict[float, str] | None = None,
+    head: str = "offline − online",
 ) -> str:
-    """Markdown: offline minus online for every scalar metric, one column per zeta.
+    """Markdown: ``offline`` minus ``online`` for every scalar metric, one column per zeta
+    (``head`` names the difference, e.g. ``"mpc − online"``).
 
     ``unconverged`` maps the zetas whose offline plan did not succeed to its status: their
     columns are marked with a dagger and a note follows the table.
@@ -71,7 +94,7 @@ def gap_table(
             [label]
             + [signed.format(getattr(offline[z], attr) - getattr(online[z], attr)) for z in zs]
         )
-    table = markdown_table(["offline − online", *heads], rows)
+    table = markdown_table([head, *heads], rows)
     if unconverged:
         which = ", ".join(f"ζ={z:g}: {status}" for z, status in unconverged.items())
         table += (
@@ -92,8 +115,10 @@ class Runs:
     metrics: dict[str, Any] = field(default_factory=dict)
     online: dict[float, Any] = field(default_factory=dict)
     offline: dict[float, Any] = field(default_factory=dict)
+    mpc: dict[float, Any] = field(default_factory=dict)
     online_m: dict[float, Any] = field(default_factory=dict)
     offline_m: dict[float, Any] = field(default_factory=dict)
+    mpc_m: dict[float, Any] = field(default_factory=dict)
     count: int = 0
 
     def add(self, label: str, solve: Callable[[], Any]) -> tuple[Any, Any]:
@@ -119,23 +144,35 @@ class Runs:
         return traj, m
 
 
+def compare_methods(args: argparse.Namespace) -> list[str]:
+    """The methods of ``--methods`` (default greedy and offline) without offline under
+    ``--online-only``."""
+    methods = list(getattr(args, "methods", None) or ["greedy", "offline"])
+    return [m for m in methods if not (m == "offline" and args.online_only)]
+
+
 def _run_all(args: argparse.Namespace, problem: Any, runs_dir: Path) -> Runs:
-    """Online and (unless --online-only) offline per zeta, then online without tilting at the
-    largest zeta (unless --tilt none)."""
-    zetas = args.zetas
-    do_offline = not args.online_only
-    no_tilt = args.tilt != "none"
-    total = len(zetas) * (2 if do_offline else 1) + (1 if no_tilt else 0)
+    """Per zeta the ``--methods`` (greedy online, MPC, offline warm-started from the greedy
+    run when there is one), then greedy without tilting at the largest zeta (with greedy,
+    unless --tilt none)."""
+    zetas, methods = args.zetas, compare_methods(args)
+    no_tilt = args.tilt != "none" and "greedy" in methods
+    total = len(zetas) * len(methods) + (1 if no_tilt else 0)
     runs = Runs(problem, runs_dir, total)
     on_opts, off_opts = online_options(args), offline_options(args)
     progress(
         f"compare: problem {problem.name}, zetas {', '.join(f'{z:g}' for z in zetas)}, {total} runs"
     )
     for z in zetas:
-        online = partial(run_online, problem, z, **on_opts)
-        runs.online[z], runs.online_m[z] = runs.add(_label("online", z), online)
-        if do_offline:
-            offline = partial(run_offline, problem, z, warm_start=runs.online[z], **off_opts)
+        if "greedy" in methods:
+            online = partial(run_online, problem, z, **on_opts)
+            runs.online[z], runs.online_m[z] = runs.add(_label("online", z), online)
+        if "mpc" in methods:
+            mpc = partial(run_mpc, problem, z, {}, **mpc_options(args))
+            runs.mpc[z], runs.mpc_m[z] = runs.add(_label("mpc", z), mpc)
+        if "offline" in methods:
+            warm = {"warm_start": runs.online[z]} if z in runs.online else {}
+            offline = partial(run_offline, problem, z, **warm, **off_opts)
             runs.offline[z], runs.offline_m[z] = runs.add(_label("offline", z), offline)
     if no_tilt:
         zmax = zetas[-1]
@@ -171,6 +208,15 @@ GAP_TEXT = (
     "Offline minus online for every metric of `evaluate` (objective and "
     "manipulability: higher is better; errors, slosh, violations: lower is better)."
 )
+MPC_COMPUTE_TEXT = (
+    " MPC: wall time of one MPC step (its QPs over the window), and its pre-motion reset "
+    "(the plan of its `init`)."
+)
+MPC_GAP_TEXT = (
+    "MPC (receding-horizon NMPC, experimental) minus the online greedy QP for every metric of "
+    "`evaluate`; the MPC's compute time per step and its pre-motion reset are in the compute "
+    "table."
+)
 CAPTIONS = {
     "paths": "Container paths (3D and top view)",
     "manipulability": "Normalized manipulability over time",
@@ -186,6 +232,9 @@ def _report_head(args: argparse.Namespace, problem: Any, elapsed: float) -> list
 
     zetas = ",".join(f"{z:g}" for z in args.zetas)
     cmd = f"ocp-slosh compare --problem {args.problem} --zetas {zetas}"
+    methods = compare_methods(args)
+    if methods != ["greedy", "offline"]:
+        cmd += f" --methods {','.join(methods)}"
     return [
         f"# Online vs offline, problem {problem.name}",
         "",
@@ -207,9 +256,12 @@ def report_text(
 ) -> str:
     """report.md: compute time, online/offline gap, all metrics, run statuses, figures."""
     lines = _report_head(args, problem, elapsed)
-    lines += ["## Compute time", "", COMPUTE_TEXT, "", tables["compute"], ""]
+    text = COMPUTE_TEXT + (MPC_COMPUTE_TEXT if "mpc step" in tables["compute"] else "")
+    lines += ["## Compute time", "", text, "", tables["compute"], ""]
     if tables["gaps"]:
         lines += ["## Online/offline gap", "", GAP_TEXT, "", tables["gaps"], ""]
+    if tables.get("mpc_gaps"):
+        lines += ["## MPC/online gap", "", MPC_GAP_TEXT, "", tables["mpc_gaps"], ""]
     lines += ["## All metrics", "", tables["all"], "", "## Runs", ""]
     for label, traj in trajs.items():
         info = traj.info
@@ -232,6 +284,9 @@ def _print_tables(runs: Runs, tables: dict[str, str], written: list[Any]) -> Non
     if tables["gaps"]:
         print("\nOnline/offline gap (offline minus online):\n")
         print(tables["gaps"])
+    if tables.get("mpc_gaps"):
+        print("\nMPC/online gap (MPC minus online):\n")
+        print(tables["mpc_gaps"])
     print("\nwrote " + ", ".join(str(p) for p in written))
 
 
@@ -244,10 +299,15 @@ def cmd_compare(args: argparse.Namespace) -> int:
     unconverged = {
         z: str(t.info.get("status")) for z, t in runs.offline.items() if offline_failed(t)
     }
-    gaps = gap_table(args.zetas, runs.online_m, runs.offline_m, unconverged) if runs.offline else ""
+    both = runs.online and runs.offline
+    gaps = gap_table(args.zetas, runs.online_m, runs.offline_m, unconverged) if both else ""
+    mpc_gaps = ""
+    if runs.online and runs.mpc:
+        mpc_gaps = gap_table(args.zetas, runs.online_m, runs.mpc_m, head="mpc − online")
     tables = {
-        "compute": compute_table(args.zetas, runs.online, runs.offline),
+        "compute": compute_table(args.zetas, runs.online, runs.offline, runs.mpc),
         "gaps": gaps,
+        "mpc_gaps": mpc_gaps,
         "all": metrics_table(runs.metrics),
     }
     elapsed = time.perf_counter() - runs.start

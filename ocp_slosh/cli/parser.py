@@ -11,12 +11,16 @@ from typing import Any
 from .bench import cmd_bench
 from .common import PROG, one_line
 from .compare import cmd_compare_problems
+from .mpc import cmd_mpc
 from .plan import cmd_plan
 from .problems import cmd_problems
 from .receding import cmd_receding
+from .track import cmd_track
 
 TILT_CHOICES = ("quasi-static", "none", "dynamic")
 DEFAULT_ZETAS = "0,0.1,0.3,0.5"
+METHODS = ("greedy", "mpc", "offline")
+DEFAULT_METHODS = "greedy,offline"
 
 
 class UsageError(Exception):
@@ -65,6 +69,18 @@ def _number(text: str, convert: type, allow_zero: bool) -> float | int:
     return v
 
 
+def method_list(text: str) -> list[str]:
+    """argparse type: comma-separated methods of ``compare``, e.g. ``greedy,mpc,offline``
+    (in that order, unique)."""
+    items = {s.strip() for s in text.split(",") if s.strip()}
+    unknown = sorted(items - set(METHODS))
+    if not items or unknown:
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated methods of {','.join(METHODS)}, got {text!r}"
+        )
+    return [m for m in METHODS if m in items]
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     return float(_number(text, float, False))
@@ -105,13 +121,22 @@ def _add_zetas(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_solver(p: argparse.ArgumentParser) -> None:
+def _add_zeta(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--zeta",
+        type=zeta_value,
+        default=0.3,
+        metavar="Z",
+        help="corridor width zeta >= 0 [m] (default: 0.3)",
+    )
+
+
+def _add_solver(p: argparse.ArgumentParser, of: str = "the receding QP") -> None:
     p.add_argument(
         "--solver",
         default="daqp",
         metavar="PLUGIN",
-        help="CasADi QP plugin of the receding QP: daqp, qpoases, osqp, proxqp, "
-        "qrqp (default: daqp)",
+        help=f"CasADi QP plugin of {of}: daqp, qpoases, osqp, proxqp, qrqp (default: daqp)",
     )
 
 
@@ -183,37 +208,11 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
     short, desc = RUN_HELP[name]
     p = sub.add_parser(name, help=short, description=desc)
     _add_problem(p)
-    p.add_argument(
-        "--zeta",
-        type=zeta_value,
-        default=0.3,
-        metavar="Z",
-        help="corridor width zeta >= 0 [m] (default: 0.3)",
-    )
+    _add_zeta(p)
     _add_solver(p)
     _add_run_options(p, offline)
     if not offline:
-        p.add_argument(
-            "--plant",
-            choices=("ideal", "mujoco"),
-            default="ideal",
-            help="plant of the closed loop: ideal velocity integration (default) or the iiwa 7 "
-            "in MuJoCo under a 1 kHz torque-level tracker (needs the sim extra)",
-        )
-        p.add_argument(
-            "--noise",
-            type=nonnegative_float,
-            default=0.0,
-            metavar="RAD",
-            help="standard deviation of the joint measurement noise [rad] (default: 0)",
-        )
-        p.add_argument(
-            "--latency",
-            type=nonnegative_int,
-            default=0,
-            metavar="STEPS",
-            help="measurement delay in whole control steps (default: 0)",
-        )
+        _add_closed_loop(p)
     if offline:
         p.add_argument(
             "--warm-start",
@@ -221,6 +220,45 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
             metavar="online|none|FILE.npz",
             help="initial guess: the online run (default), none, or a saved trajectory",
         )
+    _add_outputs(p)
+    p.set_defaults(func=cmd_plan if offline else cmd_receding)
+
+
+def _add_closed_loop(p: argparse.ArgumentParser) -> None:
+    """--plant, --noise, --latency, --seed: the closed loop of a controller run."""
+    p.add_argument(
+        "--plant",
+        choices=("ideal", "mujoco"),
+        default="ideal",
+        help="plant of the closed loop: ideal velocity integration (default) or the iiwa 7 "
+        "in MuJoCo under a 1 kHz torque-level tracker (needs the sim extra); MuJoCo runs "
+        "also write STEM_tracking.png (commanded vs tracked velocities, torques vs limits)",
+    )
+    p.add_argument(
+        "--noise",
+        type=nonnegative_float,
+        default=0.0,
+        metavar="RAD",
+        help="standard deviation of the joint measurement noise [rad] (default: 0)",
+    )
+    p.add_argument(
+        "--latency",
+        type=nonnegative_int,
+        default=0,
+        metavar="STEPS",
+        help="measurement delay in whole control steps (default: 0)",
+    )
+    p.add_argument(
+        "--seed",
+        type=nonnegative_int,
+        default=0,
+        metavar="N",
+        help="seed of the measurement noise (default: 0)",
+    )
+
+
+def _add_outputs(p: argparse.ArgumentParser) -> None:
+    """--out, --gif, --csv-rate: the files of one run."""
     p.add_argument(
         "--out", default="out", metavar="DIR", help="output folder (created; default: out)"
     )
@@ -236,7 +274,78 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
         metavar="HZ",
         help="resample the CSV export at this rate [Hz] (default: the control grid)",
     )
-    p.set_defaults(func=cmd_plan if offline else cmd_receding)
+
+
+def _add_mpc_options(p: argparse.ArgumentParser) -> None:
+    """--horizon, --mode, --iterations, --init: options of the MPC (its own defaults when
+    not given)."""
+    p.add_argument(
+        "--horizon",
+        type=positive_int,
+        default=None,
+        metavar="H",
+        help="MPC: control steps in the window (>= 2; default: the MPC's)",
+    )
+    p.add_argument(
+        "--mode",
+        choices=("rti", "iterations"),
+        default=None,
+        help="MPC: one QP per step (rti) or --iterations QPs (default: the MPC's)",
+    )
+    p.add_argument(
+        "--iterations",
+        type=positive_int,
+        default=None,
+        metavar="K",
+        help="MPC: QPs per step in --mode iterations (default: the MPC's)",
+    )
+    p.add_argument(
+        "--init",
+        choices=("rest", "greedy", "offline"),
+        default=None,
+        help="MPC: the plan its first step is linearized at (default: the MPC's)",
+    )
+
+
+def _add_mpc_command(sub: _Subparsers) -> None:
+    p = sub.add_parser(
+        "mpc",
+        help="roll out the receding-horizon MPC (experimental, issue 14)",
+        description="Roll out the receding-horizon NMPC (the shared objective and constraint "
+        "set over the next H steps, re-solved every control step) and write the trajectory "
+        "(.npz, .csv), its metrics (.json) and a summary figure (.png).",
+    )
+    _add_problem(p)
+    _add_zeta(p)
+    _add_solver(p, "the MPC's QPs")
+    _add_mpc_options(p)
+    _add_closed_loop(p)
+    _add_outputs(p)
+    p.set_defaults(func=cmd_mpc)
+
+
+def _add_track_command(sub: _Subparsers) -> None:
+    p = sub.add_parser(
+        "track",
+        help="replay a saved plan on a plant (MuJoCo) and judge the tracked motion",
+        description="Replay a trajectory saved by plan, receding or compare (.npz) through "
+        "PlanReplay (its joint velocity plus a position feedback) on a plant, and write the "
+        "tracked trajectory (.npz, .csv), its metrics (.json), a summary figure (.png) and "
+        "STEM_tracking.png: commanded vs tracked joint velocities and the joint torques "
+        "against their limits (MuJoCo: the applied torques, saturation marked).",
+    )
+    p.add_argument("plan", metavar="PLAN.npz", help="the saved plan (Trajectory.save)")
+    _add_problem(p)
+    p.add_argument(
+        "--gain",
+        type=nonnegative_float,
+        default=10.0,
+        metavar="1/S",
+        help="position feedback gain of the replay [1/s] (0: feed-forward only; default: 10)",
+    )
+    _add_closed_loop(p)
+    _add_outputs(p)
+    p.set_defaults(func=cmd_track)
 
 
 def _add_compare_command(sub: _Subparsers) -> None:
@@ -255,6 +364,15 @@ def _add_compare_command(sub: _Subparsers) -> None:
     _add_solver(p)
     _add_run_options(p, offline=True)
     p.add_argument("--online-only", action="store_true", help="skip the offline NLP")
+    p.add_argument(
+        "--methods",
+        type=method_list,
+        default=method_list(DEFAULT_METHODS),
+        metavar="M,M,..",
+        help=f"methods per zeta, of {','.join(METHODS)}: greedy (the online receding QP), "
+        f"mpc (the receding-horizon NMPC, experimental), offline (default: {DEFAULT_METHODS})",
+    )
+    _add_mpc_options(p)
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
     p.set_defaults(func=cmd_compare_problems)
 
@@ -288,6 +406,8 @@ def build_parser() -> argparse.ArgumentParser:
     _add_problems_command(sub)
     _add_run_command(sub, "receding")
     _add_run_command(sub, "plan")
+    _add_mpc_command(sub)
+    _add_track_command(sub)
     _add_compare_command(sub)
     _add_bench_command(sub)
     return parser

@@ -36,8 +36,25 @@ def online_options(args: argparse.Namespace) -> dict[str, Any]:
     }
     if args.free_yaw is not None:
         opts["free_yaw"] = args.free_yaw
-    for name in ("plant", "noise", "latency"):  # the closed loop (receding only)
+    return {**opts, **closed_loop_options(args)}
+
+
+def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
+    """``plant``, ``noise``, ``latency``, ``seed`` of :func:`ocp_slosh.simulate.simulate` that
+    the arguments set to other than the defaults (the commands with a closed loop)."""
+    opts = {}
+    for name in ("plant", "noise", "latency", "seed"):
         if getattr(args, name, None) not in (None, "ideal", 0, 0.0):
+            opts[name] = getattr(args, name)
+    return opts
+
+
+def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
+    """Keyword options of ``MPC``: the solver and those of --horizon, --mode, --iterations,
+    --init that were given (the MPC's own defaults otherwise)."""
+    opts = {"solver": args.solver}
+    for name in ("horizon", "mode", "iterations", "init"):
+        if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
     return opts
 
@@ -76,6 +93,15 @@ def run_offline(problem: Any, zeta: float, warm_start: Any = None, **opts: Any) 
         return osl.plan_offline(problem, zeta, warm_start=warm_start, on_failure="return", **opts)
 
 
+def run_mpc(problem: Any, zeta: float, closed_loop: dict[str, Any], **opts: Any) -> Any:
+    """The MPC (``ocp_slosh.solvers.mpc.MPC(problem, zeta, **opts)``) rolled out on the closed
+    loop ``closed_loop``, output silenced and warnings reported on stderr."""
+    from ocp_slosh.solvers.mpc import MPC
+
+    with reported_warnings(), quiet_stdout():
+        return MPC(problem, zeta, **opts).run(**closed_loop)
+
+
 def offline_failed(traj: Any) -> bool:
     """True when the offline plan's status is not success (the solver did not converge or the
     plan does not meet the contract)."""
@@ -86,15 +112,29 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
     """The file stem of one run: kind, problem, zeta and the options that differ from the
     defaults, e.g. ``plan_A_zeta0.1_nomanip``."""
     tags = [kind, safe_name(problem.name), f"zeta{zeta:g}"]
-    if args.tilt != "quasi-static":
+    if getattr(args, "tilt", "quasi-static") != "quasi-static":
         tags.append(f"tilt-{args.tilt}")
-    if args.no_manipulability:
+    if getattr(args, "no_manipulability", False):
         tags.append("nomanip")
-    if args.free_yaw:
+    if getattr(args, "free_yaw", None):
         tags.append("freeyaw")
     if getattr(args, "slosh_model", False):
         tags.append("slosh")
-    return "_".join(tags)
+    return "_".join(tags + closed_loop_tags(args))
+
+
+def closed_loop_tags(args: argparse.Namespace) -> list[str]:
+    """File-name tags of the closed loop that differ from the ideal plant, e.g.
+    ``["mujoco", "noise0.001", "lat1"]``."""
+    loop = closed_loop_options(args)
+    tags = [loop["plant"]] if "plant" in loop else []
+    if "noise" in loop:
+        tags.append(f"noise{loop['noise']:g}")
+    if "latency" in loop:
+        tags.append(f"lat{loop['latency']}")
+    if "seed" in loop and "noise" in loop:
+        tags.append(f"seed{loop['seed']}")
+    return tags
 
 
 def write_run(
@@ -106,13 +146,16 @@ def write_run(
     args: argparse.Namespace,
     extra: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """Write ``stem``.npz, .csv, .json (metrics), .png (summary figure) and, with ``--gif``,
-    .gif (animation) into ``out``; return the metrics and the paths."""
+    """Write ``stem``.npz, .csv, .json (metrics), .png (summary figure), for a MuJoCo run or a
+    ``track`` ``stem``_tracking.png (:func:`ocp_slosh.plot_tracking.plot_tracking`) and, with
+    ``--gif``, .gif (animation) into ``out``; return the metrics and the paths."""
     from ocp_slosh import plotting
     from ocp_slosh.metrics import evaluate
 
     metrics = evaluate(traj, problem)
     files = {ext: out / f"{stem}.{ext}" for ext in ("npz", "csv", "json", "png")}
+    if traj.info.get("plant") == "mujoco" or command == "track":
+        files["tracking"] = out / f"{stem}_tracking.png"
     if getattr(args, "gif", False):
         files["gif"] = out / f"{stem}.gif"
     traj.save(files["npz"])
@@ -121,7 +164,7 @@ def write_run(
         "command": command,
         "problem": problem.name,
         "problem_source": args.problem,
-        "zeta": float(traj.info.get("zeta", args.zeta)),
+        "zeta": float(traj.info.get("zeta", getattr(args, "zeta", float("nan")))),
         "options": {k: v for k, v in vars(args).items() if k not in ("func", "command")},
         "status": traj.info.get("status"),
         "message": traj.info.get("message"),
@@ -132,6 +175,10 @@ def write_run(
     }
     write_json(files["json"], record)
     plotting.plot_summary(traj, problem, files["png"], metrics=metrics)
+    if "tracking" in files:
+        from ocp_slosh.plot_tracking import plot_tracking
+
+        plot_tracking(traj, problem, files["tracking"])
     if "gif" in files:
         from ocp_slosh.animation import animate
 
@@ -153,13 +200,15 @@ def run_and_write(
     out: Path,
     args: argparse.Namespace,
     solve: Callable[[], Any],
+    stem: str | None = None,
 ) -> Any:
-    """Time ``solve()``, write its trajectory's files (:func:`write_run`), print the summary and
-    return the trajectory."""
+    """Time ``solve()``, write its trajectory's files (:func:`write_run`; ``stem``: their name,
+    by default :func:`run_stem`), print the summary and return the trajectory."""
     tic = time.perf_counter()
     traj = solve()
     elapsed = time.perf_counter() - tic
-    files = write_run(traj, problem, out, run_stem(kind, problem, args.zeta, args), kind, args)
+    stem = stem or run_stem(kind, problem, float(traj.info.get("zeta", args.zeta)), args)
+    files = write_run(traj, problem, out, stem, kind, args)
     print_run_summary(title, problem, traj, files["metrics"], elapsed, files)
     return traj
 
@@ -200,7 +249,15 @@ def print_run_summary(
         f"{metrics.residual_slosh_deg:.2f} deg), max tilt {metrics.max_tilt_deg:.2f} deg, "
         + _worst(metrics)
     )
-    names = ", ".join(str(files[k]) for k in ("npz", "csv", "json", "png", "gif") if k in files)
+    if info.get("plant") == "mujoco":
+        ratio = " ".join(f"{r:.2f}" for r in info["plant_peak_torque_ratio"])
+        sat = info["plant_saturated_substeps"]
+        print(
+            f"  MuJoCo: peak |tau|/tau_max per joint {ratio}; saturated substeps per joint "
+            f"{' '.join(str(int(v)) for v in sat)} of {info['plant_substeps']}"
+        )
+    keys = ("npz", "csv", "json", "png", "tracking", "gif")
+    names = ", ".join(str(files[k]) for k in keys if k in files)
     print(f"  wrote {names}")
 
 

@@ -1,0 +1,102 @@
+"""Command line of the closed loop (issues 14 and 16): ``track`` replays a saved plan on a
+plant, ``mpc`` rolls out the MPC, ``compare --methods`` adds it; files, numbers and bad input."""
+
+from __future__ import annotations
+
+import json
+import re
+
+import numpy as np
+import pytest
+
+import ocp_slosh as osl
+from ocp_slosh.cli import main
+from ocp_slosh.objective import normalized_manipulability
+from ocp_slosh.trajectory import Trajectory
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _png(path) -> bool:
+    return path.is_file() and path.stat().st_size > 10_000 and path.read_bytes()[:8] == PNG_MAGIC
+
+
+@pytest.fixture(scope="module")
+def saved_plan(coarse_toml, tmp_path_factory):
+    """A greedy rollout of A on the 20 ms grid, saved by ``ocp-slosh receding``."""
+    out = tmp_path_factory.mktemp("plan")
+    assert main(["receding", "--problem", str(coarse_toml), "--out", str(out)]) == 0
+    return out / "receding_A20_zeta0.3.npz"
+
+
+def test_track_replays_the_plan_on_both_plants(coarse_toml, saved_plan, tmp_path, capsys) -> None:
+    problem, plan = osl.problems.load(coarse_toml), Trajectory.load(saved_plan)
+    base = ["track", str(saved_plan), "--problem", str(coarse_toml), "--out", str(tmp_path)]
+    assert main(base) == 0  # the ideal plant integrates the plan's own velocities
+    ideal = Trajectory.load(tmp_path / "track_receding_A20_zeta0.3.npz")
+    assert np.max(np.abs(ideal.q - plan.q)) < 1e-9
+    assert _png(tmp_path / "track_receding_A20_zeta0.3_tracking.png")
+    assert main([*base, "--plant", "mujoco", "--noise", "1e-3", "--latency", "1"]) == 0
+    out = capsys.readouterr().out
+    stem = "track_receding_A20_zeta0.3_mujoco_noise0.001_lat1"
+    record = json.loads((tmp_path / f"{stem}.json").read_text())
+    tracked = Trajectory.load(tmp_path / f"{stem}.npz")
+    info = tracked.info
+    assert info["plant"] == "mujoco" and info["noise"] == 1e-3 and info["latency"] == 1
+    assert record["files"]["tracking"] == f"{stem}_tracking.png"
+    assert _png(tmp_path / f"{stem}_tracking.png")
+    # the command is safe whatever the noise, and the arm stays near the plan
+    command = np.asarray(info["command"])
+    assert np.all(np.abs(command) <= problem.robot.velocity_limit + 1e-12)
+    assert 0 < np.max(np.abs(tracked.q - plan.q)) < 0.05
+    ratio = np.asarray(info["plant_peak_torque_ratio"])
+    tau = np.abs(np.asarray(info["plant_torque"])).max(axis=0) / problem.robot.effort_limit
+    assert np.allclose(ratio, tau) and np.all(ratio <= 1.0)  # the summary line's numbers
+    assert "MuJoCo: peak |tau|/tau_max per joint " + " ".join(f"{r:.2f}" for r in ratio) in out
+
+
+def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> None:
+    problem = osl.problems.load(coarse_toml)
+    argv = ["mpc", "--problem", str(coarse_toml), "--horizon", "6", "--out", str(tmp_path)]
+    assert main([*argv, "--plant", "mujoco"]) == 0
+    traj = Trajectory.load(tmp_path / "mpc_A20_zeta0.3_mujoco.npz")
+    assert traj.info["method"] == "mpc" and traj.info["horizon"] == 6
+    assert np.all(np.abs(traj.info["command"]) <= problem.robot.velocity_limit + 1e-12)
+    assert _png(tmp_path / "mpc_A20_zeta0.3_mujoco_tracking.png")
+    cmp_dir = tmp_path / "cmp"
+    argv = ["compare", "--problem", str(coarse_toml), "--zetas", "0.3", "--methods", "mpc,greedy"]
+    assert main([*argv, "--horizon", "6", "--out", str(cmp_dir)]) == 0
+    printed = capsys.readouterr().out
+    report = (cmp_dir / "report.md").read_text()
+    assert "--methods greedy,mpc" in report and "MPC minus online" in printed
+    head = next(line for line in report.splitlines() if line.startswith("| ζ [m] |"))
+    row = next(line for line in report.splitlines() if line.startswith("| 0.3 |"))
+    cells = dict(zip(head.strip("|").split("|"), row.strip("|").split("|"), strict=True))
+    cells = {k.strip(): v.strip() for k, v in cells.items()}
+    mpc = Trajectory.load(cmp_dir / "runs" / "mpc-zeta0.3.npz")
+    greedy = Trajectory.load(cmp_dir / "runs" / "online-zeta0.3.npz")
+    step_ms = 1e3 * np.asarray(mpc.info["step_times"])
+    assert float(cells["mpc step mean [ms]"]) == pytest.approx(step_ms.mean(), abs=1e-3)
+    assert "offline solve [s]" not in cells  # not asked for
+    gap = next(line for line in report.splitlines() if line.startswith("| mean m/m_max |"))
+    m = [normalized_manipulability(problem, t.q).mean() for t in (mpc, greedy)]
+    assert float(gap.strip("|").split("|")[1]) == pytest.approx(m[0] - m[1], abs=1.5e-3)
+
+
+@pytest.mark.parametrize(
+    ("argv", "pattern"),
+    [
+        (["track", "missing.npz"], r"trajectory file not found: 'missing.npz'"),
+        (["track", "PLAN", "--problem", "B"], r"does not fit problem B: .*N\+1 = 201"),
+        (["track", "PLAN", "--plant", "gazebo"], r"invalid choice: 'gazebo'"),
+        (["track", "PLAN", "--gain", "-1"], r"--gain: expected a non-negative number"),
+        (["mpc", "--horizon", "0"], r"--horizon: expected a positive integer, got '0'"),
+        (["compare", "--methods", "greedy,nmpc"], r"methods of greedy,mpc,offline.*nmpc"),
+    ],
+)
+def test_bad_closed_loop_input_is_one_line(argv, pattern, saved_plan, tmp_path, capsys) -> None:
+    argv = [str(saved_plan) if a == "PLAN" else a for a in argv]
+    assert main([*argv, "--out", str(tmp_path)]) in (1, 2)
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "Traceback" not in err and re.search(pattern, lines[0]), err
