@@ -1,0 +1,104 @@
+"""Where the tasks of a sweep run: a local process pool (the default) or a Dask cluster, both
+through the :class:`concurrent.futures.Executor` interface, so that the sweep has one code
+path. Nothing here schedules: the pool or the Dask scheduler does.
+
+* ``None``: a :class:`~concurrent.futures.ProcessPoolExecutor` of ``workers`` processes
+  (default: the CPUs this process may use), started with ``spawn``, each with one BLAS/OpenMP
+  thread (as Dask's nannies set by default): ``OMP_NUM_THREADS``, ``OPENBLAS_NUM_THREADS`` and
+  ``MKL_NUM_THREADS`` are 1 unless already set;
+* a ``dask.distributed.Client``: its ``get_executor(pure=False)`` (every submission runs);
+* a scheduler address ``"tcp://HOST:PORT"``: a Client connected to it (closed afterwards);
+* any other :class:`concurrent.futures.Executor`: used as it is (and not shut down).
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import contextlib
+import multiprocessing
+import os
+import re
+from collections.abc import Iterator
+from typing import Any
+
+from .deps import require
+
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+_ADDRESS = re.compile(r"^(tcp|tls)://[^\s/:]+:\d{1,5}$")
+
+
+def default_workers() -> int:
+    """The number of CPUs this process may use."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        return os.cpu_count() or 1
+
+
+def check_address(address: str) -> str:
+    """``address`` if it is a scheduler address ``tcp://HOST:PORT`` (or ``tls://``)."""
+    if not isinstance(address, str) or not _ADDRESS.match(address):
+        raise ValueError(f"scheduler address must be tcp://HOST:PORT, got {address!r}")
+    return address
+
+
+def _is_dask_client(obj: object) -> bool:
+    return type(obj).__module__.startswith("distributed") and hasattr(obj, "get_executor")
+
+
+@contextlib.contextmanager
+def _single_threaded() -> Iterator[None]:
+    """One BLAS/OpenMP thread in the processes started inside the block (spawned children
+    inherit the environment); the driver's environment is restored afterwards."""
+    saved = {k: os.environ.get(k) for k in THREAD_VARIABLES}
+    for key in THREAD_VARIABLES:
+        os.environ.setdefault(key, "1")
+    try:
+        yield
+    finally:
+        for key, value in saved.items():
+            if value is None:
+                os.environ.pop(key, None)
+            else:
+                os.environ[key] = value
+
+
+@contextlib.contextmanager
+def open_executor(
+    executor: Any = None, workers: int | None = None
+) -> Iterator[tuple[cf.Executor, int]]:
+    """The executor of a sweep and its number of parallel slots (module docstring)."""
+    if executor is None:
+        n = default_workers() if workers is None else workers
+        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        context = multiprocessing.get_context("spawn")
+        with _single_threaded(), cf.ProcessPoolExecutor(n, mp_context=context) as pool:
+            yield pool, n
+        return
+    if workers is not None:
+        raise ValueError("workers is for the default process pool; give it or an executor")
+    if isinstance(executor, str):
+        distributed = require("distributed", "a sweep on a Dask scheduler")
+        try:
+            client = distributed.Client(check_address(executor), timeout=10)
+        except (OSError, TimeoutError) as err:
+            raise OSError(f"cannot connect to the Dask scheduler {executor}: {err}") from None
+        with client:
+            yield client.get_executor(pure=False), _slots(client)
+        return
+    if _is_dask_client(executor):
+        yield executor.get_executor(pure=False), _slots(executor)
+        return
+    if isinstance(executor, cf.Executor):
+        yield executor, int(getattr(executor, "_max_workers", 0) or default_workers())
+        return
+    raise ValueError(
+        "executor must be None (a local process pool), a dask.distributed.Client, a scheduler "
+        f"address tcp://HOST:PORT or a concurrent.futures.Executor, got {type(executor).__name__}"
+    )
+
+
+def _slots(client: Any) -> int:
+    """Threads of the cluster's workers (at least 1)."""
+    return max(1, sum(client.nthreads().values()))

@@ -1,0 +1,142 @@
+"""What a sweep worker does: solve one task with one named method at one zeta and return its
+record (plain data), whatever happens inside.
+
+Methods (all with their defaults, plus the sweep's ``options`` for that method):
+
+* ``greedy``: :func:`ocp_slosh.solvers.run_receding`, the paper's per-step QP;
+* ``offline``: :func:`ocp_slosh.solvers.plan_offline` (Ipopt over the horizon, warm-started
+  from the greedy rollout), ``on_failure="return"`` so that a failed plan is a record;
+* ``slosh-aware``: the same with ``slosh_model=True`` (the liquid pendulum in the NLP);
+* ``mpc``: :func:`ocp_slosh.solvers.mpc.run_mpc`, the receding-horizon NMPC.
+
+The record's status is :func:`ocp_slosh.metrics.evaluate`'s (the status rule of
+:mod:`ocp_slosh.contract`); an exception inside the task is a record with status
+``"error: <type>: <one line>"``.
+"""
+
+from __future__ import annotations
+
+import os
+import platform
+import socket
+import time
+import warnings
+from collections.abc import Callable
+from datetime import datetime, timezone
+from functools import lru_cache
+from typing import Any
+
+from ocp_slosh.jsonutil import to_json_data
+
+METHODS = ("greedy", "offline", "slosh-aware", "mpc")
+#: options every record of the method is solved with (the sweep's own are added to these)
+METHOD_OPTIONS: dict[str, dict[str, Any]] = {
+    "greedy": {},
+    "offline": {"on_failure": "return"},
+    "slosh-aware": {"slosh_model": True, "on_failure": "return"},
+    "mpc": {},
+}
+#: record fields that measure the run, not its result (they differ between two runs)
+VOLATILE = (
+    "compute_time_s",
+    "host",
+    "finished_at",
+    "compute_solve_time",
+    "compute_step_time_mean_ms",
+    "compute_step_time_max_ms",
+)
+ERROR_PREFIX = "error: "
+
+
+def solver_of(method: str) -> Callable[..., Any]:
+    """The function ``f(problem, zeta, **options) -> Trajectory`` of a method name."""
+    from ocp_slosh import solvers  # noqa: PLC0415 - the core runs named solvers lazily
+
+    if method in ("offline", "slosh-aware"):
+        return solvers.plan_offline
+    if method == "greedy":
+        return solvers.run_receding
+    if method == "mpc":
+        from ocp_slosh.solvers.mpc import run_mpc  # noqa: PLC0415
+
+        return run_mpc
+    raise ValueError(f"unknown method {method!r}; expected one of {list(METHODS)}")
+
+
+@lru_cache(maxsize=1)
+def versions() -> dict[str, str]:
+    """Versions of the packages a result depends on, in this process."""
+    import casadi  # noqa: PLC0415
+    import numpy  # noqa: PLC0415
+    import pinocchio  # noqa: PLC0415
+
+    import ocp_slosh  # noqa: PLC0415
+
+    return {
+        "ocp_slosh": ocp_slosh.__version__,
+        "casadi": casadi.__version__,
+        "pinocchio": pinocchio.__version__,
+        "numpy": numpy.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def flat_metrics(metrics: Any) -> dict[str, Any]:
+    """Every metric of ``evaluate`` as one flat dict: the scalars by name, the violations as
+    ``violation_<family>``, the solver's compute figures as ``compute_<key>``."""
+    data = metrics.as_dict()
+    out = {k: v for k, v in data.items() if k not in ("violations", "compute")}
+    out.update({f"violation_{k}": v for k, v in data["violations"].items()})
+    out.update({f"compute_{k}": v for k, v in data["compute"].items()})
+    return to_json_data(out)
+
+
+def error_status(err: BaseException) -> str:
+    """``"error: <type>: <first 200 characters of the message, one line>"``."""
+    text = " ".join(str(err).split())
+    return f"{ERROR_PREFIX}{type(err).__name__}" + (f": {text[:200]}" if text else "")
+
+
+def _solve(task: dict[str, Any], method: str, zeta: float, options: dict[str, Any]) -> dict:
+    from ocp_slosh.metrics import evaluate  # noqa: PLC0415
+    from ocp_slosh.problems.tasks import Task  # noqa: PLC0415
+    from ocp_slosh.quiet import quiet_stdout  # noqa: PLC0415
+
+    problem = Task.from_dict(task).problem()
+    with warnings.catch_warnings(), quiet_stdout():
+        warnings.simplefilter("ignore")  # the status is the record's, not a warning
+        traj = solver_of(method)(problem, zeta, **options)
+        metrics = evaluate(traj, problem)
+    return {
+        "status": metrics.status,
+        "objective": metrics.objective,
+        "message": traj.info.get("status_message"),
+        "metrics": flat_metrics(metrics),
+    }
+
+
+def solve_record(
+    task: dict[str, Any], method: str, zeta: float, options: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """The record of ``method`` on ``task`` (a :meth:`Task.as_dict`) at ``zeta`` [m]; never
+    raises for what happens inside the solve (see the module docstring)."""
+    from ocp_slosh.problems.tasks import Task  # noqa: PLC0415
+
+    task_id = Task.from_dict(task).id
+    opts = {**METHOD_OPTIONS.get(method, {}), **(options or {})}
+    tic = time.perf_counter()
+    try:
+        result = _solve(task, method, zeta, opts)
+    except Exception as err:  # a record with its status, never a lost task
+        result = {"status": error_status(err), "objective": None, "message": None, "metrics": {}}
+    return {
+        "task": task_id,
+        "method": method,
+        "zeta": zeta,
+        **result,
+        "options": to_json_data(opts),
+        "versions": versions(),
+        "compute_time_s": time.perf_counter() - tic,
+        "host": f"{socket.gethostname()}:{os.getpid()}",
+        "finished_at": datetime.now(timezone.utc).isoformat(timespec="milliseconds"),
+    }

@@ -1,0 +1,204 @@
+"""``ocp_slosh.sweep.run``: tasks x methods x zetas on an executor, each record stored as it
+finishes, what is done skipped, progress shown."""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import math
+import sys
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .deps import require
+from .executors import open_executor
+from .methods import ERROR_PREFIX, METHOD_OPTIONS, METHODS, error_status, solve_record
+from .store import Store, canonical_options, zeta_key
+
+Key = tuple[str, str, float]
+
+
+@dataclass
+class Summary:
+    """What one call of :func:`run` did."""
+
+    store: Path
+    total: int  # records the sweep asks for
+    skipped: int  # already in the store
+    stored: int = 0  # written by this call
+    failed: int = 0  # of those, status other than "success" (errors included)
+    errors: int = 0  # of those, an exception inside the task ("error: ...")
+    elapsed_s: float = 0.0
+    statuses: dict[str, int] = field(default_factory=dict)
+
+    def __str__(self) -> str:
+        return (
+            f"{self.stored} record(s) stored ({self.failed} not success, {self.errors} errors), "
+            f"{self.skipped} already done, of {self.total}, in {self.elapsed_s:.1f} s "
+            f"-> {self.store}"
+        )
+
+
+def _check_methods(methods: Iterable[str]) -> list[str]:
+    methods = [methods] if isinstance(methods, str) else list(methods)
+    bad = [m for m in methods if m not in METHODS]
+    if not methods or bad:
+        raise ValueError(f"methods must be among {list(METHODS)}, got {methods!r}")
+    return list(dict.fromkeys(methods))
+
+
+def _check_zetas(zetas: Iterable[float]) -> list[float]:
+    zetas = [zetas] if isinstance(zetas, (int, float)) else list(zetas)
+    for z in zetas:
+        if isinstance(z, bool) or not isinstance(z, (int, float)) or not math.isfinite(z) or z < 0:
+            raise ValueError(f"zetas must be finite numbers >= 0 [m], got {zetas!r}")
+    if not zetas:
+        raise ValueError("zetas must hold at least one corridor width [m], got []")
+    return sorted({zeta_key(z) for z in zetas})
+
+
+def _check_tasks(tasks: Sequence[Any]) -> list[Any]:
+    from ocp_slosh.problems.tasks import check_unique  # noqa: PLC0415 - core -> problems lazily
+
+    tasks = list(tasks) if isinstance(tasks, (list, tuple)) else tasks
+    if not isinstance(tasks, list) or not tasks:
+        raise ValueError(f"tasks must be a non-empty list of Task, got {type(tasks).__name__}")
+    check_unique(tasks)
+    return tasks
+
+
+def _method_options(
+    methods: list[str], options: Mapping[str, Mapping[str, Any]] | None, store: Store
+) -> dict[str, dict[str, Any]]:
+    """The sweep's options per method; ValueError if the store holds records of a method made
+    with other options (a rerun must ask for what the store holds)."""
+    options = dict(options or {})
+    unknown = sorted(set(options) - set(methods))
+    if unknown:
+        raise ValueError(f"options for method(s) {unknown} not in this sweep's {methods}")
+    stored = store.options()
+    out = {}
+    for m in methods:
+        out[m] = dict(options.get(m, {}))
+        wanted = canonical_options({**METHOD_OPTIONS[m], **out[m]})
+        other = stored.get(m, set()) - {wanted}
+        if other:
+            raise ValueError(
+                f"store {str(store.path)!r} holds {m} records solved with options "
+                f"{sorted(other)}, this sweep asks for {wanted}: use another store"
+            )
+    return out
+
+
+def _progress_bar(total: int, skipped: int, enabled: bool) -> Any:
+    """A tqdm bar with ETA on stderr (off unless ``enabled`` and stderr is a terminal)."""
+    tqdm = require("tqdm", "the sweep's progress bar").tqdm
+    on = enabled and sys.stderr.isatty()
+    desc = f"sweep ({skipped} done before)" if skipped else "sweep"
+    return tqdm(total=total, desc=desc, unit="rec", disable=not on, dynamic_ncols=True)
+
+
+def run(
+    tasks: Sequence[Any],
+    methods: Iterable[str] = ("greedy", "offline"),
+    zetas: Iterable[float] = (0.1, 0.3),
+    store: str | Path = "sweep.sqlite",
+    executor: Any = None,
+    *,
+    workers: int | None = None,
+    options: Mapping[str, Mapping[str, Any]] | None = None,
+    progress: bool = True,
+) -> Summary:
+    """Solve every task of ``tasks`` (:class:`~ocp_slosh.problems.tasks.Task`) with every method
+    of ``methods`` (``greedy``, ``offline``, ``slosh-aware``, ``mpc``) at every corridor width of
+    ``zetas`` [m], and write one record per (task, method, zeta) into the SQLite ``store`` as
+    it finishes; records already in the store are skipped.
+
+    ``executor``: None (a local process pool of ``workers`` processes), a
+    ``dask.distributed.Client``, a scheduler address ``tcp://HOST:PORT`` or a
+    ``concurrent.futures.Executor`` (see :mod:`ocp_slosh.sweep.executors`). ``options``: extra
+    keyword options per method, e.g. ``{"offline": {"max_iter": 200}}`` (recorded).
+    ``progress``: a tqdm bar with ETA and the failures so far, when stderr is a terminal.
+    """
+    tasks, methods, zetas = _check_tasks(tasks), _check_methods(methods), _check_zetas(zetas)
+    tic = time.perf_counter()
+    with Store(store) as db:
+        opts = _method_options(methods, options, db)
+        done = db.done()
+        jobs = [(t, m, z) for t in tasks for m in methods for z in zetas]
+        jobs = [job for job in jobs if (job[0].id, job[1], job[2]) not in done]
+        summary = Summary(db.path, len(tasks) * len(methods) * len(zetas), 0)
+        summary.skipped = summary.total - len(jobs)
+        if jobs:
+            db.add_tasks(tasks)
+            with open_executor(executor, workers) as (pool, slots):
+                with _progress_bar(len(jobs), summary.skipped, progress) as bar:
+                    _drive(pool, 2 * slots, jobs, opts, db, summary, bar)
+    summary.elapsed_s = time.perf_counter() - tic
+    return summary
+
+
+def _drive(
+    pool: cf.Executor,
+    window: int,
+    jobs: list[tuple[Any, str, float]],
+    opts: dict[str, dict[str, Any]],
+    db: Store,
+    summary: Summary,
+    bar: Any,
+) -> None:
+    """Keep ``window`` jobs in flight and store each record as its future completes."""
+    queue = iter(jobs)
+    running: dict[cf.Future, tuple[Any, str, float]] = {}
+    try:
+        while True:
+            for task, method, zeta in queue:
+                args = (task.as_dict(), method, zeta, opts[method])
+                running[pool.submit(solve_record, *args)] = (task, method, zeta)
+                if len(running) >= window:
+                    break
+            if not running:
+                return
+            finished, _ = cf.wait(running, return_when=cf.FIRST_COMPLETED)
+            for future in finished:
+                job = running.pop(future)
+                _store(db, _record_of(future, job, opts), summary, bar)
+    finally:
+        for future in running:
+            future.cancel()
+
+
+def _record_of(future: cf.Future, job: tuple[Any, str, float], opts: dict) -> dict[str, Any]:
+    """The future's record; a record with an error status when the worker could not return
+    one (a Dask worker lost, a result that does not unpickle). A broken local pool (a worker
+    process died) stops the sweep instead: which task killed it is unknown, and the tasks in
+    flight are not recorded, so that a rerun tries them again."""
+    try:
+        return future.result()
+    except BrokenProcessPool as err:
+        raise RuntimeError(
+            f"a worker process of the pool died ({err}); the records finished so far are "
+            "stored: rerun the sweep to resume"
+        ) from None
+    except Exception as err:
+        task, method, zeta = job
+        return {
+            "task": task.id, "method": method, "zeta": zeta, "status": error_status(err),
+            "objective": None, "message": None, "metrics": {},
+            "options": {**METHOD_OPTIONS[method], **opts[method]}, "versions": {},
+            "compute_time_s": None, "host": None, "finished_at": None,
+        }  # fmt: skip
+
+
+def _store(db: Store, record: dict[str, Any], summary: Summary, bar: Any) -> None:
+    if db.put(record):
+        status = record["status"]
+        summary.stored += 1
+        summary.statuses[status] = summary.statuses.get(status, 0) + 1
+        summary.failed += status != "success"
+        summary.errors += status.startswith(ERROR_PREFIX)
+        bar.set_postfix(failed=summary.failed, errors=summary.errors, refresh=False)
+    bar.update(1)

@@ -1,0 +1,175 @@
+"""The result store of sweeps: one SQLite file.
+
+Why SQLite: it is in the standard library (no pyarrow), one file, and every record is one
+transaction, atomic and durable (SQLite's rollback journal): a process killed with SIGKILL
+mid-write leaves the file as it was before that transaction, so no finished record is lost
+and none is half-written. ``PRIMARY KEY (task, method, zeta)`` with ``INSERT OR IGNORE`` means
+a record is never written twice, even by two sweeps on the same store at once; a rerun reads
+the keys that are done and skips them. Only the driver process writes (the workers of a Dask
+cluster may not share a file system): each record as its task finishes.
+
+Tables: ``tasks`` (task id, parameters as JSON, container start position [m], world frame) and
+``records`` (the key, ``status``, ``objective``, ``message``, the metrics of ``evaluate`` as
+JSON, options, versions, compute time [s], host, finish time). The records read into pandas
+in one line: ``pandas.read_sql("SELECT * FROM records", sqlite3.connect(path))``;
+:func:`ocp_slosh.sweep.read` also expands the JSON columns and joins the task parameters.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import sqlite3
+from collections.abc import Iterable
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from ocp_slosh.jsonutil import to_json_data
+
+from .deps import require
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+SCHEMA_VERSION = 1
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS tasks (
+    task TEXT PRIMARY KEY, params TEXT NOT NULL, start_x REAL, start_y REAL, start_z REAL
+);
+CREATE TABLE IF NOT EXISTS records (
+    task TEXT NOT NULL, method TEXT NOT NULL, zeta REAL NOT NULL,
+    status TEXT NOT NULL, objective REAL, message TEXT, metrics TEXT NOT NULL,
+    options TEXT NOT NULL, versions TEXT NOT NULL,
+    compute_time_s REAL, host TEXT, finished_at TEXT,
+    PRIMARY KEY (task, method, zeta)
+);
+"""
+RECORD_COLUMNS = (
+    "task", "method", "zeta", "status", "objective", "message", "metrics",
+    "options", "versions", "compute_time_s", "host", "finished_at",
+)  # fmt: skip
+JSON_COLUMNS = ("metrics", "options", "versions")
+
+
+def zeta_key(zeta: float) -> float:
+    """The stored zeta [m]: rounded to 1e-9 m, so that 0.1 and 0.1000000000001 are one key."""
+    return round(float(zeta), 9) + 0.0
+
+
+def _dumps(value: Any) -> str:
+    return json.dumps(to_json_data(value), sort_keys=True, separators=(",", ":"))
+
+
+class Store:
+    """A sweep's SQLite store at ``path`` (created with its parent folders if missing)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if self.path.is_dir():
+            raise ValueError(f"store {str(self.path)!r} is a folder; expected a file path")
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as err:
+            raise OSError(f"cannot create the folder of store {str(self.path)!r}: {err}") from None
+        self._db = connect(self.path)
+        try:
+            with self._db:
+                self._db.executescript(_SCHEMA)
+                version = self._db.execute("PRAGMA user_version").fetchone()[0]
+                if version not in (0, SCHEMA_VERSION):
+                    raise ValueError(f"store {str(self.path)!r} has schema {version}")
+                self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+        except sqlite3.DatabaseError as err:
+            self._db.close()
+            raise ValueError(
+                f"{str(self.path)!r} is not an ocp-slosh sweep store (SQLite): {err}"
+            ) from None
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        self._db.close()
+
+    def add_tasks(self, tasks: Iterable[Any]) -> None:
+        """Record the parameters and start position of ``tasks`` (those not yet stored)."""
+        rows = []
+        for t in tasks:
+            x = t.start_position()
+            rows.append((t.id, _dumps(t.as_dict()), float(x[0]), float(x[1]), float(x[2])))
+        with self._db:
+            self._db.executemany("INSERT OR IGNORE INTO tasks VALUES (?, ?, ?, ?, ?)", rows)
+
+    def done(self) -> set[tuple[str, str, float]]:
+        """The keys (task, method, zeta) that have a record."""
+        return set(self._db.execute("SELECT task, method, zeta FROM records"))
+
+    def options(self) -> dict[str, set[str]]:
+        """The options (canonical JSON) each method's records were solved with."""
+        out: dict[str, set[str]] = {}
+        for method, opts in self._db.execute("SELECT DISTINCT method, options FROM records"):
+            out.setdefault(method, set()).add(opts)
+        return out
+
+    def put(self, record: dict[str, Any]) -> bool:
+        """Write one record in its own transaction; False if its key was already stored (the
+        stored record is kept as it is)."""
+        values = [record[c] for c in RECORD_COLUMNS]
+        values[2] = zeta_key(values[2])
+        for i, name in enumerate(RECORD_COLUMNS):
+            if name in JSON_COLUMNS:
+                values[i] = _dumps(values[i])
+        if isinstance(values[4], float) and values[4] != values[4]:
+            values[4] = None  # NaN objective
+        with self._db:
+            marks = ", ".join("?" for _ in values)
+            cur = self._db.execute(f"INSERT OR IGNORE INTO records VALUES ({marks})", values)
+        return cur.rowcount == 1
+
+
+def connect(path: str | Path, readonly: bool = False) -> sqlite3.Connection:
+    """An SQLite connection to ``path`` that waits up to 60 s for another writer's lock."""
+    if readonly:
+        return sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True, timeout=60)
+    return sqlite3.connect(str(path), timeout=60)
+
+
+def canonical_options(options: dict[str, Any]) -> str:
+    """Options as stored (canonical JSON), to compare a rerun's with the store's."""
+    return _dumps(options)
+
+
+def read(path: str | Path) -> pd.DataFrame:
+    """The records of the store at ``path`` as a DataFrame, one row per (task, method, zeta),
+    sorted by them: the record's columns (``task``, ``method``, ``zeta`` [m], ``status``,
+    ``objective``, ``message``, ``compute_time_s``, ``host``, ``finished_at``), every metric of
+    ``evaluate`` as its own column (``violation_<family>``, ``compute_<key>`` too), the options
+    and versions as JSON text, and the task's parameters (``q0`` [rad] as JSON text, ``dx, dy,
+    dz``, ``length`` [m], ``t_f``, ``dt`` [s], ``radius``, ``fill_height`` [m]) and start
+    position ``start_x, start_y, start_z`` [m, world frame]."""
+    pd = require("pandas", "ocp_slosh.sweep.read")
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"store {str(path)!r} does not exist (expected a sweep's SQLite file)")
+    try:
+        with contextlib.closing(connect(path, readonly=True)) as db:
+            records = pd.read_sql("SELECT * FROM records ORDER BY task, method, zeta", db)
+            tasks = pd.read_sql("SELECT * FROM tasks", db)
+    except (sqlite3.DatabaseError, pd.errors.DatabaseError) as err:
+        raise ValueError(f"{str(path)!r} is not an ocp-slosh sweep store: {err}") from None
+    metrics = pd.DataFrame([json.loads(m) for m in records.pop("metrics")], index=records.index)
+    params = pd.DataFrame([json.loads(p) for p in tasks.pop("params")], index=tasks.index)
+    if len(params):
+        disp = params.pop("displacement").tolist()
+        params[["dx", "dy", "dz"]] = pd.DataFrame(disp, index=params.index)
+        params["length"] = [float(sum(v * v for v in d) ** 0.5) for d in disp]
+        params["q0"] = [json.dumps(q) for q in params["q0"]]
+    tasks = pd.concat([tasks, params], axis=1)
+    head = records[["task", "method", "zeta", "status", "objective", "message"]]
+    rest = records.drop(columns=head.columns)
+    metrics = metrics.drop(columns=[c for c in ("status", "objective") if c in metrics])
+    frame = pd.concat([head, metrics, rest], axis=1)
+    return frame.merge(tasks, on="task", how="left", validate="many_to_one")

@@ -1,0 +1,194 @@
+"""The seeded task generator of sweeps, and the reachability check of every task.
+
+:func:`generate` draws, for each candidate task, in this order from one
+``numpy.random.default_rng(seed)`` stream: a joint configuration uniform in the iiwa 7's joint
+box shrunk by ``margin``, the displacement's azimuth (uniform) and elevation (uniform in
++-``elevation_deg``), its length and the duration (uniform in their ranges, the duration rounded
+to a whole number of ``dt``), and the container's radius and fill height. The configuration is
+projected onto "container upright" (the nearest configuration with the container axis along
+world +z inside the shrunk box, as :mod:`ocp_slosh.problems.find_scenarios` does, last joint
+centred) and the candidate is kept when :func:`reach` accepts it. Candidates are drawn one after
+another, so the first k tasks of ``generate(n, seed)`` are ``generate(k, seed)``.
+
+:func:`reach` accepts a task when the container is upright at ``q0`` inside the shrunk joint
+box, its start and goal lie in the workspace region (height 0.3-1.0 m, at most 0.95 m from the
+shoulder: the arm reaches about 1.03 m to the glass), and an upright configuration inside the
+shrunk box reaches each of ``checkpoints`` points along the straight line to the goal
+(nearest-configuration IK from the previous point, verified by Pinocchio's forward kinematics
+to 1 micrometre and 1e-3 degrees of tilt). It returns those configurations.
+"""
+
+from __future__ import annotations
+
+from functools import lru_cache
+
+import casadi as ca
+import numpy as np
+
+from ocp_slosh.validation import positive
+
+from .tasks import Task, iiwa7
+
+SHOULDER = np.array([0.0, 0.0, 0.34])  # iiwa 7 shoulder centre [m], world frame
+HEIGHT = (0.3, 1.0)  # container height range of starts and goals [m]
+MAX_REACH = 0.95  # largest distance shoulder -> container at start and goal [m]
+POSITION_TOL = 1e-6  # IK position tolerance [m]
+TILT_TOL_DEG = 1e-3  # IK uprightness tolerance [deg]
+START_TILT_TOL_DEG = 0.05  # uprightness of a task's q0 (the contract's tilt tolerance) [deg]
+DEFAULT_MARGIN = 0.15  # distance kept from every joint limit [rad]
+
+_IPOPT = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.max_iter": 200}
+
+
+@lru_cache(maxsize=1)
+def _upright_solver() -> ca.Function:
+    """Nearest upright configuration to a sample (parameter: the sample)."""
+    robot = iiwa7()
+    q, qs = ca.SX.sym("q", robot.nq), ca.SX.sym("qs", robot.nq)
+    _, R = robot.kinematics.fk(q)
+    nlp = {"x": q, "p": qs, "f": ca.sumsqr(q - qs), "g": R[0:2, 2]}
+    return ca.nlpsol("upright", "ipopt", nlp, {**_IPOPT, "ipopt.tol": 1e-12})
+
+
+@lru_cache(maxsize=1)
+def _ik_solver() -> ca.Function:
+    """Nearest upright configuration that puts the container at a point (parameters: the
+    previous configuration and the point [m])."""
+    robot = iiwa7()
+    q, qs, target = ca.SX.sym("q", robot.nq), ca.SX.sym("qs", robot.nq), ca.SX.sym("p", 3)
+    p, R = robot.kinematics.fk(q)
+    nlp = {"x": q, "p": ca.vertcat(qs, target), "f": ca.sumsqr(q - qs),
+           "g": ca.vertcat(R[0:2, 2], p - target)}  # fmt: skip
+    return ca.nlpsol("upright_ik", "ipopt", nlp, {**_IPOPT, "ipopt.tol": 1e-12})
+
+
+def _box(margin: float) -> tuple[np.ndarray, np.ndarray]:
+    robot = iiwa7()
+    return robot.lower + margin, robot.upper - margin
+
+
+def _pose_ok(
+    q: np.ndarray, point: np.ndarray | None, margin: float, tilt_tol: float = TILT_TOL_DEG
+) -> bool:
+    """Pinocchio's check of an IK answer: upright within ``tilt_tol`` [deg], at ``point`` (if
+    given), inside the joint box shrunk by ``margin``."""
+    lo, hi = _box(margin)
+    p, R = iiwa7().fk(q)
+    tilt = np.degrees(np.arctan2(np.hypot(R[0, 2], R[1, 2]), R[2, 2]))
+    at = point is None or np.linalg.norm(p - point) <= POSITION_TOL
+    return bool(tilt <= tilt_tol and at and np.all(q >= lo - 1e-9) and np.all(q <= hi + 1e-9))
+
+
+def _in_region(p: np.ndarray) -> bool:
+    return bool(HEIGHT[0] <= p[2] <= HEIGHT[1] and np.linalg.norm(p - SHOULDER) <= MAX_REACH)
+
+
+def reach(task: Task, margin: float = DEFAULT_MARGIN, checkpoints: int = 4) -> np.ndarray | None:
+    """Upright configurations reaching ``checkpoints`` points along the task's straight line
+    (the last: the goal), each inside the joint box shrunk by ``margin`` [rad]; None when the
+    task is not reachable (module docstring)."""
+    q0 = np.array(task.q0)
+    x0 = iiwa7().fk(q0)[0]
+    goal = x0 + np.array(task.displacement)
+    if not (_pose_ok(q0, None, margin, START_TILT_TOL_DEG) and _in_region(x0) and _in_region(goal)):
+        return None
+    lo, hi = _box(margin)
+    solver, path, q = _ik_solver(), [], q0
+    for s in np.linspace(0.0, 1.0, checkpoints + 1)[1:]:
+        point = x0 + s * np.array(task.displacement)
+        sol = solver(x0=q, p=np.concatenate([q, point]), lbx=lo, ubx=hi, lbg=0, ubg=0)
+        q = np.asarray(sol["x"]).ravel()
+        if not _pose_ok(q, point, margin):
+            return None
+        path.append(q)
+    return np.array(path)
+
+
+def check_reachable(tasks: list[Task], margin: float = DEFAULT_MARGIN) -> None:
+    """ValueError naming the first task of ``tasks`` that :func:`reach` rejects."""
+    for i, task in enumerate(tasks):
+        if reach(task, margin) is None:
+            raise ValueError(
+                f"task {i + 1} ({task.id}) is not reachable: the container must start upright "
+                f"inside the joint limits less {margin} rad, start and goal at a height of "
+                f"{HEIGHT[0]}-{HEIGHT[1]} m within {MAX_REACH} m of the shoulder, and an upright "
+                "configuration must reach the straight line to the goal"
+            )
+
+
+def _range(value: tuple[float, float], name: str) -> tuple[float, float]:
+    if not (isinstance(value, (tuple, list)) and len(value) == 2):
+        raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
+    lo, hi = (positive(v, name) for v in value)
+    if lo > hi:
+        raise ValueError(f"{name} must be (low, high) with low <= high, got {value!r}")
+    return lo, hi
+
+
+def _candidate(
+    rng: np.random.Generator, ranges: dict[str, tuple[float, float]], dt: float, margin: float
+) -> Task | None:
+    """One draw of the generator (module docstring); None if the upright projection fails."""
+    lo, hi = _box(margin)
+    sample = lo + (hi - lo) * rng.random(lo.size)
+    azimuth = rng.uniform(0.0, 2 * np.pi)
+    elevation = np.radians(rng.uniform(-1.0, 1.0) * ranges["elevation"][1])
+    length = rng.uniform(*ranges["length"])
+    steps = max(3, round(rng.uniform(*ranges["duration"]) / dt))
+    radius, fill = rng.uniform(*ranges["radius"]), rng.uniform(*ranges["fill_height"])
+    solver = _upright_solver()
+    sol = solver(x0=sample, p=sample, lbx=lo, ubx=hi, lbg=0, ubg=0)
+    if not solver.stats()["success"]:
+        return None
+    q0 = np.asarray(sol["x"]).ravel()
+    q0[-1] = 0.0  # the last joint only turns the glass about its axis: centre it
+    direction = [np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth),
+                 np.sin(elevation)]  # fmt: skip
+    return Task(q0=tuple(q0), displacement=tuple(length * np.array(direction)), t_f=steps * dt,
+                dt=dt, radius=radius, fill_height=fill)  # fmt: skip
+
+
+def generate(
+    n: int,
+    seed: int = 0,
+    *,
+    length: tuple[float, float] = (0.2, 0.5),
+    duration: tuple[float, float] = (1.5, 3.0),
+    elevation_deg: float = 20.0,
+    dt: float = 0.01,
+    radius: tuple[float, float] = (0.03, 0.045),
+    fill_height: tuple[float, float] = (0.03, 0.07),
+    margin: float = DEFAULT_MARGIN,
+    max_draws: int | None = None,
+) -> list[Task]:
+    """``n`` reachable tasks from ``seed`` (module docstring).
+
+    Ranges are (low, high): ``length`` [m], ``duration`` [s], ``radius`` and ``fill_height``
+    [m]; ``elevation_deg`` bounds the displacement's angle to the horizontal [deg]; ``dt`` [s];
+    ``margin`` [rad] is kept from every joint limit. ValueError when ``max_draws`` candidates
+    (default 50 n) give fewer than ``n`` tasks."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
+        raise ValueError(f"n must be an integer >= 1 (number of tasks), got {n!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    ranges = {
+        "length": _range(length, "length [m]"),
+        "duration": _range(duration, "duration [s]"),
+        "radius": _range(radius, "radius [m]"),
+        "fill_height": _range(fill_height, "fill_height [m]"),
+        "elevation": (0.0, positive(elevation_deg, "elevation_deg", allow_zero=True)),
+    }
+    dt, margin = positive(dt, "dt [s]"), positive(margin, "margin [rad]", allow_zero=True)
+    rng, tasks, ids = np.random.default_rng(int(seed)), [], set()
+    limit = 50 * int(n) if max_draws is None else max_draws
+    for _ in range(limit):
+        task = _candidate(rng, ranges, dt, margin)
+        if task is not None and task.id not in ids and reach(task, margin) is not None:
+            tasks.append(task)
+            ids.add(task.id)
+            if len(tasks) == n:
+                return tasks
+    raise ValueError(
+        f"only {len(tasks)} of n={n} reachable tasks in {limit} draws (seed {seed}): widen the "
+        f"ranges (length {ranges['length']} m, elevation_deg {elevation_deg}) or lower margin"
+    )
