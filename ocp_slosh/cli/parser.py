@@ -15,6 +15,7 @@ from .mpc import cmd_mpc
 from .plan import cmd_plan
 from .problems import cmd_problems
 from .receding import cmd_receding
+from .sweep import add_sweep_commands
 from .track import cmd_track
 
 TILT_CHOICES = ("quasi-static", "none", "dynamic")
@@ -410,6 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_track_command(sub)
     _add_compare_command(sub)
     _add_bench_command(sub)
+    add_sweep_commands(sub)
     return parser
 
 

@@ -1,0 +1,155 @@
+"""``ocp-slosh sweep`` (tasks x methods x zetas into a resumable SQLite store, on a local
+process pool or a Dask scheduler) and ``ocp-slosh sweep-report`` (figures and a markdown
+summary of a store)."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from .common import progress
+
+_Subparsers = Any  # argparse's _SubParsersAction (private)
+
+
+def _pair(text: str) -> tuple[float, float]:
+    """argparse type: ``LO,HI``, two numbers 0 < LO <= HI."""
+    from .parser import positive_float  # noqa: PLC0415 - parser imports this module
+
+    parts = text.split(",")
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(f"expected LO,HI (two numbers), got {text!r}")
+    lo, hi = (positive_float(p.strip()) for p in parts)
+    if lo > hi:
+        raise argparse.ArgumentTypeError(f"expected LO,HI with LO <= HI, got {text!r}")
+    return lo, hi
+
+
+def _methods(text: str) -> list[str]:
+    """argparse type: comma-separated method names."""
+    from ocp_slosh.sweep.methods import METHODS  # noqa: PLC0415
+
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [n for n in names if n not in METHODS]
+    if not names or bad:
+        raise argparse.ArgumentTypeError(
+            f"methods must be comma-separated names among {','.join(METHODS)}, got {text!r}"
+        )
+    return list(dict.fromkeys(names))
+
+
+def _add_task_options(p: argparse.ArgumentParser) -> None:
+    from .parser import nonnegative_int, positive_float, positive_int  # noqa: PLC0415
+
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--tasks", type=positive_int, metavar="N", help="generate N tasks")
+    src.add_argument(
+        "--task-file", metavar="FILE", help="tasks from a TOML ([[task]]) or CSV list"
+    )
+    p.add_argument("--seed", type=nonnegative_int, default=0, help="generator seed (default: 0)")
+    p.add_argument(
+        "--length", type=_pair, default=(0.2, 0.5), metavar="LO,HI",
+        help="displacement length range [m] (default: 0.2,0.5)",
+    )  # fmt: skip
+    p.add_argument(
+        "--duration", type=_pair, default=(1.5, 3.0), metavar="LO,HI",
+        help="duration range [s] (default: 1.5,3)",
+    )  # fmt: skip
+    p.add_argument(
+        "--dt", type=positive_float, default=0.01, help="control interval [s] (default: 0.01)"
+    )
+    p.add_argument("--save-tasks", metavar="FILE.csv", help="also write the tasks as a CSV list")
+
+
+def add_sweep_commands(sub: _Subparsers) -> None:
+    """Register ``sweep`` and ``sweep-report``."""
+    from .parser import positive_int, zeta_list  # noqa: PLC0415
+
+    p = sub.add_parser(
+        "sweep",
+        help="tasks x methods x zetas into a resumable result store",
+        description="Solve generated (or listed) tasks with each method at each zeta; every "
+        "result is one record of the SQLite --store, written as it finishes; a rerun skips "
+        "what is done. Runs on a local process pool (--workers) or a Dask scheduler.",
+    )
+    _add_task_options(p)
+    p.add_argument(
+        "--methods", type=_methods, default=["greedy", "offline"], metavar="M,M,..",
+        help="greedy, offline, slosh-aware, mpc (default: greedy,offline)",
+    )  # fmt: skip
+    p.add_argument(
+        "--zetas", type=zeta_list, default=[0.1, 0.3], metavar="Z,Z,..",
+        help="corridor widths [m] (default: 0.1,0.3)",
+    )  # fmt: skip
+    p.add_argument("--store", required=True, metavar="PATH", help="the SQLite result store")
+    where = p.add_mutually_exclusive_group()
+    where.add_argument(
+        "--workers", type=positive_int, metavar="K", help="local processes (default: CPUs)"
+    )
+    where.add_argument(
+        "--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask scheduler instead"
+    )
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+    r = sub.add_parser(
+        "sweep-report",
+        help="figures and a markdown summary of a sweep store",
+        description="Read a sweep store and write report.md (failure rates, the online - "
+        "offline objective gap, slosh per method, where the greedy step loses most) and "
+        "its figures (PNG) into --out.",
+    )
+    r.add_argument("store", metavar="STORE", help="the SQLite result store of ocp-slosh sweep")
+    r.add_argument("--out", metavar="DIR", help="output folder (default: STORE's name + _report)")
+    r.set_defaults(func=cmd_sweep_report)
+
+
+def _tasks(args: argparse.Namespace) -> list[Any]:
+    from ocp_slosh.problems import task_generator, tasks  # noqa: PLC0415
+
+    if args.task_file:
+        listed = tasks.load(args.task_file)
+        task_generator.check_reachable(listed)
+        return listed
+    progress(f"generating {args.tasks} tasks (seed {args.seed})")
+    return task_generator.generate(
+        args.tasks, args.seed, length=args.length, duration=args.duration, dt=args.dt
+    )
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """``ocp-slosh sweep``: print one summary line (and the statuses) on stdout."""
+    from ocp_slosh import sweep  # noqa: PLC0415
+    from ocp_slosh.problems.tasks import save_csv  # noqa: PLC0415
+    from ocp_slosh.sweep.executors import check_address  # noqa: PLC0415
+
+    if args.scheduler is not None:
+        check_address(args.scheduler)  # before generating the tasks
+    task_list = _tasks(args)
+    if args.save_tasks:
+        save_csv(task_list, args.save_tasks)
+    summary = sweep.run(
+        task_list, args.methods, args.zetas, args.store, executor=args.scheduler,
+        workers=args.workers, progress=not args.no_progress,
+    )  # fmt: skip
+    print(summary)
+    if summary.statuses:
+        counts = ", ".join(f"{s}: {n}" for s, n in sorted(summary.statuses.items()))
+        print(f"  statuses: {counts}")
+    return 0
+
+
+def cmd_sweep_report(args: argparse.Namespace) -> int:
+    """``ocp-slosh sweep-report``: write the report and print where it is."""
+    from pathlib import Path  # noqa: PLC0415
+
+    from ocp_slosh.sweep.report import write_report  # noqa: PLC0415
+
+    from .common import prepare_out  # noqa: PLC0415
+
+    store = Path(args.store)
+    if not store.is_file():
+        raise ValueError(f"store {str(store)!r} does not exist (expected a sweep's SQLite file)")
+    out = prepare_out(args.out or store.with_name(f"{store.stem}_report"))
+    files = write_report(store, out)
+    print(f"wrote {', '.join(str(f) for f in files)}")
+    return 0
