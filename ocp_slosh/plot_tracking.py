@@ -130,7 +130,9 @@ def _title(traj: Trajectory, problem: Problem, data: TrackingData) -> str:
     limit = np.asarray(problem.robot.effort_limit, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
         ratio = np.max(np.abs(data.torque), axis=0) / limit
-    method = info.get("plan_method") or info.get("method", "?")
+    method = info.get("method", "?")
+    if method == "plan_replay":
+        method = f"replay of {info.get('plan_method', '?')}"
     loop = f"plant {info.get('plant', 'ideal')}"
     if info.get("noise") or info.get("latency"):
         loop += f", noise {float(info.get('noise', 0.0)):g} rad, latency {info.get('latency', 0)}"
