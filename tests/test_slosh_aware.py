@@ -88,30 +88,69 @@ def test_slosh_aware_offline_cuts_motion_and_residual_slosh(problem_a: osl.Probl
     assert np.max(np.abs(sim.r[idx] - states[:, :3])) < 1e-6
 
 
+def _short_robust_transcription(problem_a):
+    """A short three-pendulum slosh-aware transcription (frequency x0.8 / 1 / 1.2) and a random
+    point x, lam_g of it."""
+    from ocp_slosh.constraints import ConstraintSet
+    from ocp_slosh.solvers.horizon_transcription import HorizonTranscription
+
+    short = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 0.1, 0.0], t_f=0.3, dt=0.03)
+    tr = HorizonTranscription(
+        short,
+        ConstraintSet(short, 0.1),
+        slosh_bounds_deg=(0.3, 0.15),
+        frequency_scales=(0.8, 1, 1.2),
+    )
+    n_x, n_g = int(tr.x.numel()), int(tr.g.numel())
+    rng = np.random.default_rng(3)
+    nq = short.robot.nq * short.N
+    q = np.tile(short.q0, short.N) + 0.05 * rng.normal(size=nq)
+    x = np.concatenate([q, 0.1 * rng.normal(size=n_x - nq)])
+    return tr, x, rng.normal(size=n_g)
+
+
 def test_structured_hessian_with_several_pendulums_equals_casadis(problem_a):
     """The assembled Hessian of the Lagrangian of the robust slosh-aware NLP (three pendulums,
     frequency x0.8 / 1 / 1.2) against CasADi's own AD Hessian of the same expressions, at a
     random point."""
-    from ocp_slosh.constraints import ConstraintSet
     from ocp_slosh.solvers.horizon_hessian import hessian_of_lagrangian
-    from ocp_slosh.solvers.horizon_transcription import HorizonTranscription
 
-    short = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 0.1, 0.0], t_f=0.3, dt=0.03)
-    cs = ConstraintSet(short, 0.1)
-    tr = HorizonTranscription(
-        short, cs, slosh_bounds_deg=(0.3, 0.15), frequency_scales=(0.8, 1, 1.2)
-    )
+    tr, x, lg = _short_robust_transcription(problem_a)
+    short = tr.problem
     n_x, n_g = int(tr.x.numel()), int(tr.g.numel())
     assert n_x == short.robot.nq * short.N + 3 * 6 * (short.N + 2)
     H = hessian_of_lagrangian(tr, "exact")
     lam_f, lam_g = ca.MX.sym("lf"), ca.MX.sym("lg", n_g)
     lagrangian = lam_f * (-tr.objective) + ca.dot(lam_g, tr.g)
     reference = ca.Function("ref", [tr.x, lam_f, lam_g], [ca.triu(ca.hessian(lagrangian, tr.x)[0])])
-    rng = np.random.default_rng(3)
-    nq = short.robot.nq * short.N
-    q = np.tile(short.q0, short.N) + 0.05 * rng.normal(size=nq)
-    x = np.concatenate([q, 0.1 * rng.normal(size=n_x - nq)])
-    lg = rng.normal(size=n_g)
     ours = np.asarray(H(x, [], 0.7, lg)).astype(float)
     theirs = np.asarray(reference(x, 0.7, lg)).astype(float)
     assert np.max(np.abs(ours - theirs)) <= 1e-8 * max(1.0, np.max(np.abs(theirs)))
+
+
+def test_gauss_newton_slosh_hessian_drops_only_the_pendulum_maps_curvature(problem_a):
+    """``slosh_hessian="gauss-newton"`` against the exact Hessian (itself checked against
+    CasADi's AD above): equal when the multipliers of the pendulums' interval maps (rows 0..5
+    of each pendulum's 7 rows per interval) are zero; otherwise they differ by a term linear in
+    those multipliers alone (the curvature of the map), whatever the other multipliers."""
+    from ocp_slosh.solvers.horizon_hessian import hessian_of_lagrangian
+    from ocp_slosh.solvers.horizon_transcription import SLOSH_ROWS
+
+    tr, x, lg = _short_robust_transcription(problem_a)
+    exact, gn = hessian_of_lagrangian(tr, "exact"), hessian_of_lagrangian(tr, "gauss-newton")
+    rows = np.arange(len(lg)) - tr.n_base
+    in_map = (rows >= 0) & (rows % SLOSH_ROWS < 6)  # the pendulums' interval-map rows
+    assert in_map.sum() == 3 * 6 * (tr.problem.N + 2)
+
+    def gap(lam_f, lam_g):
+        return np.asarray(exact(x, [], lam_f, lam_g) - gn(x, [], lam_f, lam_g)).astype(float)
+
+    scale = np.max(np.abs(np.asarray(exact(x, [], 0.7, lg))))
+    assert np.max(np.abs(gap(0.7, np.where(in_map, 0.0, lg)))) <= 1e-10 * scale
+    d = gap(0.7, lg)
+    assert np.max(np.abs(d)) > 1e-3 * scale  # the option changes the Hessian
+    others = np.where(in_map, lg, 5.0 * lg + 1.0)  # other multipliers and lam_f changed
+    assert np.allclose(gap(-2.0, others), d, rtol=1e-9, atol=1e-10 * scale)
+    assert np.allclose(
+        gap(0.7, np.where(in_map, 2.5 * lg, lg)), 2.5 * d, rtol=1e-9, atol=1e-10 * scale
+    )
