@@ -35,14 +35,10 @@ def __getattr__(name: str):  # lazy: solvers and problems depend on the core, no
         import importlib
 
         return importlib.import_module(f"ocp_slosh.{name}")
-    if name == "run_receding":
-        from .solvers import run_receding
+    if name in ("run_receding", "plan_offline", "run_mpc"):
+        from . import solvers
 
-        return run_receding
-    if name == "plan_offline":
-        from .solvers import plan_offline
-
-        return plan_offline
+        return getattr(solvers, name)
     if name in ("evaluate", "Metrics"):
         from . import metrics
 
@@ -66,6 +62,7 @@ __all__ = [
     "solvers",
     "run_receding",
     "plan_offline",
+    "run_mpc",
     "evaluate",
     "Metrics",
 ]

@@ -2,15 +2,18 @@
 and its fast stage-wise backend, the experimental receding-horizon MPC (``solvers.mpc``)."""
 
 from .horizon import HorizonNLP, SolverError, plan_offline
+from .mpc import MPC, run_mpc
 from .receding import QP_PLUGINS, RecedingQP, run_receding
 from .stagewise import StagewiseNLP
 
 __all__ = [
     "QP_PLUGINS",
     "HorizonNLP",
+    "MPC",
     "RecedingQP",
     "SolverError",
     "StagewiseNLP",
     "plan_offline",
     "run_receding",
+    "run_mpc",
 ]

@@ -45,7 +45,7 @@ from ocp_slosh.validation import one_of
 
 from .buffered import BufferedCall
 from .mpc_model import FAMILIES, N_ROWS, Schedule, fused_function, qp_function
-from .receding import RecedingQP, plugin_options
+from .receding import CLOSED_LOOP, RecedingQP, plugin_options
 
 MODES = ("rti", "iterations")
 INITS = ("rest", "greedy", "offline")
@@ -322,7 +322,9 @@ class MPC:
 
 
 def run_mpc(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
-    """Roll out the MPC on ``problem`` (see :class:`MPC` for options)."""
-    closed = {k: options.pop(k) for k in ("noise", "latency", "seed", "warn") if k in options}
+    """Roll out the MPC on ``problem`` (see :class:`MPC` for options); the closed-loop
+    keywords ``plant``, ``noise``, ``latency``, ``seed``, ``q0``, ``warn`` go to
+    :func:`ocp_slosh.simulate.simulate`."""
+    closed = {k: options.pop(k) for k in CLOSED_LOOP if k in options}
     check_options(MPC, options, "run_mpc")
     return MPC(problem, zeta, **options).run(**closed)

@@ -103,3 +103,17 @@ def test_status_follows_the_verdict(problem, rollouts):
     assert mpc.info["method"] == "mpc" and len(mpc.info["step_times"]) == problem.N
     assert np.isfinite(mpc.u).all()
     assert np.all(np.abs(mpc.u) <= problem.robot.velocity_limit + 1e-12)
+
+
+def test_run_mpc_passes_the_closed_loop_to_the_simulator(problem):
+    """plant, noise and seed reach the simulator: the noisy rollout differs from the ideal one
+    with the same options, and is reproducible with its seed."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ideal = osl.run_mpc(problem, 0.3, **SMALL, plant="ideal", warn=False)
+        noisy = [osl.run_mpc(problem, 0.3, **SMALL, noise=1e-4, seed=7, warn=False) for _ in "ab"]
+    assert ideal.info["plant"] == "ideal" and noisy[0].info["noise"] == 1e-4
+    assert not np.allclose(noisy[0].q, ideal.q)
+    assert np.array_equal(noisy[0].q, noisy[1].q)
+    with pytest.raises(ValueError, match="plant"):
+        osl.run_mpc(problem, 0.3, **SMALL, plant="gazebo")
