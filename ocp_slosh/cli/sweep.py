@@ -43,9 +43,7 @@ def _add_task_options(p: argparse.ArgumentParser) -> None:
 
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--tasks", type=positive_int, metavar="N", help="generate N tasks")
-    src.add_argument(
-        "--task-file", metavar="FILE", help="tasks from a TOML ([[task]]) or CSV list"
-    )
+    src.add_argument("--task-file", metavar="FILE", help="tasks from a TOML ([[task]]) or CSV list")
     p.add_argument("--seed", type=nonnegative_int, default=0, help="generator seed (default: 0)")
     p.add_argument(
         "--length", type=_pair, default=(0.2, 0.5), metavar="LO,HI",

@@ -18,6 +18,7 @@ in one line: ``pandas.read_sql("SELECT * FROM records", sqlite3.connect(path))``
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import sqlite3
 from collections.abc import Iterable
@@ -170,6 +171,10 @@ def read(path: str | Path) -> pd.DataFrame:
     tasks = pd.concat([tasks, params], axis=1)
     head = records[["task", "method", "zeta", "status", "objective", "message"]]
     rest = records.drop(columns=head.columns)
-    metrics = metrics.drop(columns=[c for c in ("status", "objective") if c in metrics])
+    from ocp_slosh.metrics import Metrics  # noqa: PLC0415
+
+    missing = [f.name for f in dataclasses.fields(Metrics) if f.name not in metrics]
+    metrics = metrics.reindex(columns=[*metrics.columns, *missing])  # an all-error store too
+    metrics = metrics.drop(columns=["status", "objective", "violations", "compute"])
     frame = pd.concat([head, metrics, rest], axis=1)
     return frame.merge(tasks, on="task", how="left", validate="many_to_one")
