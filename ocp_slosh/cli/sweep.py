@@ -26,16 +26,13 @@ def _pair(text: str) -> tuple[float, float]:
 
 
 def _methods(text: str) -> list[str]:
-    """argparse type: comma-separated method names."""
-    from ocp_slosh.sweep.methods import METHODS  # noqa: PLC0415
+    """argparse type: comma-separated method names (``ocp_slosh.sweep.METHODS``)."""
+    from ocp_slosh.sweep.runner import check_methods  # noqa: PLC0415
 
-    names = [s.strip() for s in text.split(",") if s.strip()]
-    bad = [n for n in names if n not in METHODS]
-    if not names or bad:
-        raise argparse.ArgumentTypeError(
-            f"methods must be comma-separated names among {','.join(METHODS)}, got {text!r}"
-        )
-    return list(dict.fromkeys(names))
+    try:
+        return check_methods([s.strip() for s in text.split(",") if s.strip()])
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
 
 
 def _add_task_options(p: argparse.ArgumentParser) -> None:

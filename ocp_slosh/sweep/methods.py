@@ -7,7 +7,7 @@ Methods (all with their defaults, plus the sweep's ``options`` for that method):
 * ``offline``: :func:`ocp_slosh.solvers.plan_offline` (Ipopt over the horizon, warm-started
   from the greedy rollout), ``on_failure="return"`` so that a failed plan is a record;
 * ``slosh-aware``: the same with ``slosh_model=True`` (the liquid pendulum in the NLP);
-* ``mpc``: :func:`ocp_slosh.solvers.mpc.run_mpc`, the receding-horizon NMPC.
+* ``mpc``: :func:`ocp_slosh.solvers.run_mpc`, the receding-horizon NMPC.
 
 The record's status is :func:`ocp_slosh.metrics.evaluate`'s (the status rule of
 :mod:`ocp_slosh.contract`); an exception inside the task is a record with status
@@ -57,9 +57,7 @@ def solver_of(method: str) -> Callable[..., Any]:
     if method == "greedy":
         return solvers.run_receding
     if method == "mpc":
-        from ocp_slosh.solvers.mpc import run_mpc  # noqa: PLC0415
-
-        return run_mpc
+        return solvers.run_mpc
     raise ValueError(f"unknown method {method!r}; expected one of {list(METHODS)}")
 
 

@@ -42,7 +42,8 @@ class Summary:
         )
 
 
-def _check_methods(methods: Iterable[str]) -> list[str]:
+def check_methods(methods: Iterable[str]) -> list[str]:
+    """``methods`` without repeats; ValueError naming any that is not in ``METHODS``."""
     methods = [methods] if isinstance(methods, str) else list(methods)
     bad = [m for m in methods if m not in METHODS]
     if not methods or bad:
@@ -123,7 +124,7 @@ def run(
     keyword options per method, e.g. ``{"offline": {"max_iter": 200}}`` (recorded).
     ``progress``: a tqdm bar with ETA and the failures so far, when stderr is a terminal.
     """
-    tasks, methods, zetas = _check_tasks(tasks), _check_methods(methods), _check_zetas(zetas)
+    tasks, methods, zetas = _check_tasks(tasks), check_methods(methods), _check_zetas(zetas)
     tic = time.perf_counter()
     with Store(store) as db:
         opts = _method_options(methods, options, db)
