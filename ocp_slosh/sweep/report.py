@@ -101,18 +101,22 @@ def slosh_table(frame: pd.DataFrame) -> str:
 
 
 def workspace_table(frame: pd.DataFrame, bins: int = 3) -> str:
-    """Markdown: the mean greedy gap per start-distance-from-the-shoulder and height bin
-    (terciles by default), at every zeta."""
+    """Markdown: per start-distance-from-the-shoulder and height bin (terciles by default) and
+    zeta, the mean greedy gap and the share of greedy runs that do not succeed."""
     g = gaps(frame, "greedy")
     if g.empty:
         return "(no greedy/offline pair)"
     pd = __import__("pandas")
     g["reach bin"] = pd.qcut(g.reach, bins, duplicates="drop").astype(str)
     g["height bin"] = pd.qcut(g.start_z, bins, duplicates="drop").astype(str)
-    table = g.groupby(["reach bin", "height bin", "zeta"], observed=True).gap.agg(["mean", "count"])
-    rows = [[r, h, f"{z:g}", fmt(v["mean"], 4), int(v["count"])]
+    g["failed"] = g.status_online != "success"
+    table = g.groupby(["reach bin", "height bin", "zeta"], observed=True).agg(
+        gap=("gap", "mean"), failed=("failed", "mean"), tasks=("gap", "size")
+    )
+    rows = [[r, h, f"{z:g}", fmt(v.gap, 4), f"{100 * v.failed:.0f} %", int(v.tasks)]
             for (r, h, z), v in table.iterrows()]  # fmt: skip
-    heads = ["start reach from shoulder [m]", "start height [m]", "ζ [m]", "mean gap", "tasks"]
+    heads = ["start reach from shoulder [m]", "start height [m]", "ζ [m]", "mean gap",
+             "greedy not success", "tasks"]  # fmt: skip
     return markdown_table(heads, rows)
 
 
@@ -160,8 +164,8 @@ def write_report(store: str | Path, out: str | Path) -> list[Path]:
         "## Failure rates\n\n" + failure_table(frame),
         "## Online − offline objective gap\n\n" + gap_table(frame),
         "## Slosh per method\n\n" + slosh_table(frame),
-        "## Where the greedy step loses most\n\nMean gap by the container's start distance "
-        "from the shoulder and its height (terciles):\n\n"
+        "## Where the greedy step loses most\n\nMean gap and greedy failure share by the "
+        "container's start distance from the shoulder and its height (terciles):\n\n"
         + workspace_table(frame)
         + "\n\nThe largest gaps:\n\n"
         + worst_table(frame),
