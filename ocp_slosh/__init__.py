@@ -31,7 +31,7 @@ if (_root / "pyproject.toml").is_file() and (_root / "solvers" / "receding.py").
 
 
 def __getattr__(name: str):  # lazy: solvers and problems depend on the core, not the reverse
-    if name in ("problems", "solvers"):
+    if name in ("problems", "solvers", "sweep"):
         import importlib
 
         return importlib.import_module(f"ocp_slosh.{name}")
@@ -60,6 +60,7 @@ __all__ = [
     "minjerk",
     "problems",
     "solvers",
+    "sweep",
     "run_receding",
     "plan_offline",
     "run_mpc",
