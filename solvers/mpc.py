@@ -24,8 +24,11 @@ history then advance with that command.
 ``init``: the plan the first step is linearized at. ``"rest"`` (default): u = 0 (the glass
 at rest), the MPC on its own; ``"greedy"``: a rollout of :class:`RecedingQP` computed in
 ``reset()``; ``"offline"``: the offline plan (:func:`~ocp_slosh.solvers.plan_offline`) in
-``reset()``, a whole-horizon solve before the motion, not a control step. Its time is
-``last_reset_time`` and ``info["reset_time"]`` of a run, reported beside the step times.
+``reset()``, a whole-horizon solve before the motion, not a control step. ``warmup``: that
+many QPs on the first window in ``reset()`` (the robot at rest), each at the previous one's
+plan, so that the first commands come from a converged plan instead of the first real-time
+iterations from rest. Pre-motion time is ``last_reset_time`` and ``info["reset_time"]`` of a
+run, reported beside the step times.
 """
 
 from __future__ import annotations
@@ -34,6 +37,7 @@ import time
 from functools import partial
 from typing import Any
 
+import casadi as ca
 import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet
@@ -44,7 +48,8 @@ from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of
 
 from .buffered import BufferedCall
-from .mpc_model import FAMILIES, N_ROWS, Schedule, fused_function, qp_function
+from .mpc_model import FAMILIES, N_ROWS, Schedule
+from .mpc_window import Window, build_window, ladder
 from .receding import CLOSED_LOOP, RecedingQP, plugin_options
 
 MODES = ("rti", "iterations")
@@ -57,7 +62,10 @@ class MPC:
     Args:
         problem: the transport problem.
         zeta: corridor width parameter [m] (>= 0).
-        horizon: control steps in the window (H).
+        horizon: control steps in the window (H), or ``"to_end"``: windows that always
+            reach t_f (a ladder of lengths N, N/2, ... built once, see
+            :mod:`~ocp_slosh.solvers.mpc_window`; ``block`` is the first window's and
+            shrinks with the length).
         fine: the first ``fine`` steps have a node and rows each; then every ``block`` steps.
         block: node and row spacing after the fine part [steps].
         mode: ``"rti"`` (one QP per step) or ``"iterations"`` (``iterations`` QPs).
@@ -67,6 +75,9 @@ class MPC:
         solver_options: extra plugin options.
         budget: a step longer than this [s] is an overrun (fallback command); None: no limit.
         init: ``"rest"``, ``"greedy"`` or ``"offline"`` (see the module docstring).
+        warmup: QPs solved on the first window in ``reset()``, before the motion, each
+            linearized at the previous one's plan (0: none); their time is in
+            ``last_reset_time``.
         slosh_model: the liquid observer in the window (not implemented yet).
         compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`).
     """
@@ -75,7 +86,7 @@ class MPC:
         self,
         problem: Problem,
         zeta: float = 0.0,
-        horizon: int = 20,
+        horizon: int | str = 20,
         fine: int = 5,
         block: int = 5,
         mode: str = "rti",
@@ -85,6 +96,7 @@ class MPC:
         solver_options: dict[str, Any] | None = None,
         budget: float | None = None,
         init: str = "rest",
+        warmup: int = 0,
         slosh_model: bool = False,
         compiled: bool = False,
     ) -> None:
@@ -92,15 +104,21 @@ class MPC:
         one_of("init", init, INITS)
         if slosh_model:
             raise NotImplementedError("MPC(slosh_model=True): not implemented yet (issue 14)")
-        if not (isinstance(horizon, int) and horizon >= 2):
-            raise ValueError(f"horizon must be a whole number >= 2, got {horizon!r}")
+        if horizon != "to_end" and not (
+            isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 2
+        ):
+            raise ValueError(f"horizon must be a whole number >= 2 or 'to_end', got {horizon!r}")
         self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)
         self.iterations = int(iterations) if mode == "iterations" else 1
         self.budget = None if budget is None else float(budget)
+        if not (isinstance(warmup, int) and not isinstance(warmup, bool) and warmup >= 0):
+            raise ValueError(f"warmup must be a whole number >= 0, got {warmup!r}")
+        self.warmup = warmup
         self.slosh_model = False
-        self.schedule = Schedule.make(horizon, fine, block)
+        self.horizon = horizon
+        shapes = ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
         self._safe = partial(problem.robot.safe_command, dt=problem.dt)  # the joint box
         self._vmax, self._lower, self._upper = (
             problem.robot.velocity_limit,
@@ -109,26 +127,43 @@ class MPC:
         )
         self._tables()
         tic = time.perf_counter()
-        self.qp_data = qp_function(problem, self.constraints, self.schedule, self.rho)
         opts = plugin_options(solver, solver_options)
-        self.step_function = fused_function(
-            problem, self.qp_data, self.schedule, solver, opts, self.iterations
-        )
-        self.compiled = False
-        if compiled:
-            self._compile()
+        self.windows = [
+            build_window(
+                problem, self.constraints, Schedule.make(*shape), self.rho, solver, opts,
+                self.iterations, compiled,
+            )
+            for shape in shapes
+        ]  # fmt: skip
+        self.compiled = all(w.compiled for w in self.windows)
         self.build_time = time.perf_counter() - tic
-        self._call = BufferedCall(self.step_function, vm=getattr(self, "_vm_function", None))
         self.last_reset_time = 0.0
         self.reset()
 
-    def _compile(self) -> None:
-        from .codegen import codegen_supported, compile_function  # noqa: PLC0415
+    def window_for(self, k: int) -> Window:
+        """The window of step k: the shortest that reaches t_f (``"to_end"``), or the one."""
+        left = self.problem.N - k
+        reaching = [w for w in self.windows if w.horizon >= left]
+        return min(reaching, key=lambda w: w.horizon) if reaching else self.windows[0]
 
-        if codegen_supported(self.solver):
-            fc = compile_function(self.step_function)
-            if fc is not None:
-                self._vm_function, self.step_function, self.compiled = self.step_function, fc, True
+    @property
+    def window(self) -> Window:
+        """The window in use (of the last step, or of step 0 after ``reset()``)."""
+        return self._window
+
+    @property
+    def schedule(self) -> Schedule:
+        """The schedule of the window in use."""
+        return self._window.schedule
+
+    @property
+    def step_function(self) -> ca.Function:
+        """The fused step Function of the window in use."""
+        return self._window.step_function
+
+    @property
+    def _call(self) -> BufferedCall:
+        return self._window.call
 
     # ------------------------------------------------------------------ per-step numbers
     def _tables(self) -> None:
@@ -172,17 +207,23 @@ class MPC:
     def reset(self) -> None:
         """Start a new motion: at rest at the problem's start pose; the first plan from
         ``init`` (its compute time in ``last_reset_time``)."""
-        prob, sch = self.problem, self.schedule
-        n = prob.robot.nq
+        prob = self.problem
+        self._window = self.window_for(0)
+        sch, n = self.schedule, prob.robot.nq
         self._history = np.tile(prob.x0[:, None], (1, 4))
         self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
         tic = time.perf_counter()
         self._reference = None
         if self.init != "rest":
             self._reference = self._initial_plan()
-        self.last_reset_time = time.perf_counter() - tic if self.init != "rest" else 0.0
         if self._reference is not None:
             self._plan = self._reference_window(0)
+        for _ in range(self.warmup):  # converge on the first window while at rest
+            out, ok, _ = self._solve(prob.q0, 0, self._plan)
+            if not ok:
+                break
+            self._plan = out["U"].reshape(n, -1, order="F").copy()
+        self.last_reset_time = time.perf_counter() - tic
         self._next_k = 0
         self.last: dict[str, Any] = {}
 
@@ -211,6 +252,7 @@ class MPC:
             return np.zeros(prob.robot.nq)
         if k != self._next_k:
             raise ValueError(f"step(t={t}) out of sequence: expected t = {self._next_k * prob.dt}")
+        self._window = self.window_for(k)
         guess = self._guess(k)
         tic = time.perf_counter()
         out, ok, status = self._solve(q, k, guess)
@@ -238,17 +280,21 @@ class MPC:
             "slack": slack,
             "solve_time": elapsed,
             "iterations": self.iterations,
+            "window": self.schedule.horizon,
         }
         return u
 
     def _guess(self, k: int) -> np.ndarray:
-        """The plan to linearize at: the previous plan shifted by one step (or the reference
-        plan of ``init``, when there is one), the last step repeated."""
+        """The plan to linearize at, one column per step of the window in use: the previous
+        plan shifted by one step (or the reference plan of ``init``, when there is one), the
+        last step repeated (and cut to a shorter window's length)."""
         if self._reference is not None:
             return self._reference_window(k)
-        if k == 0:
-            return self._plan
-        return np.column_stack([self._plan[:, 1:], self._plan[:, -1:]])
+        plan = self._plan if k == 0 else np.column_stack([self._plan[:, 1:], self._plan[:, -1:]])
+        H = self.schedule.horizon
+        if plan.shape[1] < H:
+            plan = np.column_stack([plan, np.repeat(plan[:, -1:], H - plan.shape[1], axis=1)])
+        return plan[:, :H]
 
     def _solve(self, q: np.ndarray, k: int, guess: np.ndarray) -> tuple[dict, bool, str]:
         """One evaluation of the fused step: outputs by name, success, status."""
@@ -290,7 +336,7 @@ class MPC:
     # ------------------------------------------------------------------ rollout
     def describe(self) -> dict[str, Any]:
         """The options this controller solves with (recorded in ``traj.info``)."""
-        sch = self.schedule
+        sch = self.windows[0].schedule
         return {
             "method": "mpc",
             "solver": self.solver,
@@ -298,14 +344,16 @@ class MPC:
             "tilt": "quasi-static",
             "free_yaw": self.constraints.free_yaw,
             "acceleration_bounds": self.constraints.acceleration_bounds,
-            "horizon": sch.horizon,
+            "horizon": self.horizon,
             "fine": sch.fine,
             "block": sch.block,
+            "windows": [[w.horizon, w.schedule.fine, w.schedule.block] for w in self.windows],
             "mode": self.mode,
             "iterations": self.iterations,
             "rho": self.rho,
             "budget": self.budget,
             "init": self.init,
+            "warmup": self.warmup,
             "slosh_model": self.slosh_model,
             "compiled": self.compiled,
             "build_time": self.build_time,

@@ -117,3 +117,42 @@ def test_run_mpc_passes_the_closed_loop_to_the_simulator(problem):
     assert np.array_equal(noisy[0].q, noisy[1].q)
     with pytest.raises(ValueError, match="plant"):
         osl.run_mpc(problem, 0.3, **SMALL, plant="gazebo")
+
+
+@pytest.fixture(scope="module")
+def to_end(problem):
+    """A window ladder on a short motion (N = 25): windows of 25, 13 and 7 steps."""
+    tiny = osl.Problem(problem.robot, problem.q0, [0.0, 0.05, 0.0], t_f=0.5, dt=0.02)
+    return MPC(tiny, 0.1, horizon="to_end", fine=5, block=4, rho=1.0)
+
+
+def test_to_end_windows_always_reach_t_f(to_end):
+    c, N = to_end, to_end.problem.N
+    lengths = [w.horizon for w in c.windows]
+    assert lengths[0] == N and lengths == sorted(lengths, reverse=True) and len(lengths) > 1
+    for k in range(N):  # the shortest window that still holds the put-down stage
+        w = c.window_for(k)
+        assert w.horizon >= N - k
+        assert all(v.horizon < N - k for v in c.windows if v.horizon < w.horizon)
+    assert c.describe()["windows"][0] == [N, 5, 4]
+    with pytest.raises(ValueError, match="to_end"):
+        MPC(c.problem, 0.1, horizon="all")
+
+
+def test_warmup_settles_the_first_window(to_end):
+    """The QPs of ``warmup`` iterate on one window at rest: the first moves the plan from rest
+    to one that meets the window's rows; the later ones only climb the objective, each by a
+    step the proximal term keeps small (measured: 1.07, 0.15, 0.06, ... 0.024 rad/s)."""
+    c = to_end
+
+    def plan_after(iterations: int) -> np.ndarray:
+        c.warmup = iterations
+        c.reset()
+        return c._plan.copy()
+
+    plans = [plan_after(i) for i in (0, 1, 2, 12, 13)]
+    first, second, late = (np.abs(plans[i + 1] - plans[i]).max() for i in (0, 1, 3))
+    assert first > 0 and second < 0.5 * first and late < 0.05 * first
+    assert c.last_reset_time > 0 and c.describe()["warmup"] == 13
+    with pytest.raises(ValueError, match="warmup"):
+        MPC(c.problem, 0.1, horizon=6, fine=3, block=3, warmup=-1)
