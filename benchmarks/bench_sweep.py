@@ -8,12 +8,17 @@ zeta by default) into a fresh store, on a new process pool of K workers; its wal
 from the call to the last stored record (pool start-up included). Passes alternate 1, 2, 1,
 2, ... (``--repeat`` pairs), so that a change of the machine's load hits both; the ratio is
 the median throughput with two workers over the median with one. The load average before
-and after each pass is recorded (the machine is shared). Target (issue 17): >= 1.7x.
+and after each pass is recorded (the machine is shared), and so is a control next to each
+pass: the same pure-Python CPU work in one and in two spawned processes, whose ratio is the
+parallelism the machine offered at that moment (2.0 on two idle cores; less when other
+processes take a core). Target (issue 17): >= 1.7x.
 """
 
 from __future__ import annotations
 
 import argparse
+import concurrent.futures as cf
+import multiprocessing
 import sys
 import tempfile
 import time
@@ -29,6 +34,24 @@ from ocp_slosh.problems.task_generator import generate
 TARGET = 1.7
 
 
+def _burn(n: int) -> int:
+    """Fixed pure-Python CPU work (no library, no memory traffic)."""
+    total = 0
+    for i in range(n):
+        total = (total + i * i) % 1_000_003
+    return total
+
+
+def control(workers: int, n: int = 4_000_000) -> float:
+    """Jobs per second of ``2 * workers`` fixed CPU jobs on ``workers`` spawned processes."""
+    context = multiprocessing.get_context("spawn")
+    with cf.ProcessPoolExecutor(workers, mp_context=context) as pool:
+        list(pool.map(_burn, [1000] * workers))  # start the processes first
+        tic = time.perf_counter()
+        list(pool.map(_burn, [n] * (2 * workers)))
+        return 2 * workers / (time.perf_counter() - tic)
+
+
 def one_pass(tasks: list, methods: list[str], zeta: float, workers: int) -> dict[str, Any]:
     """One sweep on a new pool of ``workers`` processes into a fresh store."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -39,6 +62,7 @@ def one_pass(tasks: list, methods: list[str], zeta: float, workers: int) -> dict
         wall = time.perf_counter() - tic
         work = float(sweep.read(store).compute_time_s.sum())
     return {
+        "control_jobs_per_s": control(workers),
         "workers": workers,
         "records": summary.stored,
         "errors": summary.errors,
@@ -53,8 +77,8 @@ def one_pass(tasks: list, methods: list[str], zeta: float, workers: int) -> dict
 def report(res: dict[str, Any]) -> str:
     rows = [
         [p["workers"], p["records"], f"{p['wall_s']:.1f}", f"{p['throughput_per_s']:.3f}",
-         f"{p['record_time_sum_s']:.1f}", load_text(p["load_before"]),
-         load_text(p["load_after"])]
+         f"{p['record_time_sum_s']:.1f}", f"{p['control_jobs_per_s']:.3f}",
+         load_text(p["load_before"]), load_text(p["load_after"])]
         for p in res["passes"]
     ]  # fmt: skip
     c = res["config"]
@@ -80,7 +104,9 @@ def report(res: dict[str, Any]) -> str:
             ),  # fmt: skip
             "",
             f"Throughput ratio (median 2 workers / median 1 worker): **{res['ratio']:.2f}x** "
-            f"({verdict} the {TARGET}x target).",
+            f"({verdict} the {TARGET}x target). Control (the same CPU work in 2 processes vs "
+            f"1, next to each pass): **{res['control_ratio']:.2f}x**, the parallelism the "
+            "machine offered.",
         ]
     )
 
@@ -109,6 +135,8 @@ def main(argv: list[str] | None = None) -> None:
     res["machine"]["loadavg_at_end"] = loadavg()
     thr = {w: [p["throughput_per_s"] for p in res["passes"] if p["workers"] == w] for w in (1, 2)}
     res["ratio"] = float(np.median(thr[2]) / np.median(thr[1]))
+    ctl = {w: [p["control_jobs_per_s"] for p in res["passes"] if p["workers"] == w] for w in (1, 2)}
+    res["control_ratio"] = float(np.median(ctl[2]) / np.median(ctl[1]))
     write_results(res, report(res), args.out)
 
 
