@@ -3,6 +3,7 @@ LocalCluster, the kill test, bad input and the CLI."""
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import signal
@@ -113,7 +114,8 @@ def test_kill_and_resume(tmp_path) -> None:
                 with sqlite3.connect(store, timeout=60) as db:
                     count = db.execute("SELECT count(*) FROM records").fetchone()[0]
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool worker
+        with contextlib.suppress(ProcessLookupError):  # (gone already: the assert below says so)
+            os.killpg(proc.pid, signal.SIGKILL)  # the driver and its pool worker
         proc.wait()
     assert proc.returncode == -signal.SIGKILL
     with sqlite3.connect(store) as db:
