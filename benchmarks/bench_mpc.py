@@ -9,8 +9,11 @@ counts the offline solve made in reset() (``reset s``). Then the closed loop wit
 Part 2, time: per-step time (p50, p99, max) of the MPC against horizon and mode, each MPC
 rollout interleaved with a greedy rollout (same load), VM and compiled.
 
-    python benchmarks/bench_mpc.py            # both parts, A and B, zeta 0.1 and 0.3
+    python benchmarks/bench_mpc.py            # both parts: A, B and two generated tasks
     python benchmarks/bench_mpc.py --quick    # A, zeta 0.3, fewer configurations
+
+The generated tasks (not in the tests): ``ocp_slosh.problems.task_generator.generate(2,
+seed=14)``, other starts, directions, lengths and durations than A and B.
 
 Results: benchmarks/results/mpc.md and mpc.json (machine and load included).
 """
@@ -35,15 +38,30 @@ from ocp_slosh.solvers.receding import RecedingQP
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS, columns_table, machine_info, machine_text  # noqa: E402
 
+#: the configuration the README recommends: windows to t_f, a warm-up before the motion
+RECOMMENDED = {"horizon": "to_end", "fine": 10, "block": 10, "rho": 3.0, "warmup": 30}
 #: MPC configurations of part 1: label -> options
 CONFIGS = {
-    "mpc H=10 fine": {"horizon": 10, "fine": 10, "block": 1},
-    "mpc H=20 (5+5x3)": {"horizon": 20, "fine": 5, "block": 5},
-    "mpc H=40 (5+5x7)": {"horizon": 40, "fine": 5, "block": 5},
-    "mpc H=10 fine, init=offline": {"horizon": 10, "fine": 10, "block": 1, "init": "offline"},
+    "mpc to_end (10+10), rho 3, warmup 30": RECOMMENDED,
+    "mpc H=20 (5+5x3), rho 0.03": {"horizon": 20, "fine": 5, "block": 5, "rho": 3e-2, "warmup": 0},
 }
-#: part 2: (horizon, fine, block, mode)
-TIMING = [(10, 10, 1, "rti"), (20, 5, 5, "rti"), (20, 5, 5, "iterations"), (40, 5, 5, "rti")]
+#: part 2: MPC options whose step time is measured
+TIMING_SPECS = [
+    RECOMMENDED,
+    {"horizon": 10, "fine": 10, "block": 1, "rho": 3e-2, "warmup": 0},
+    {"horizon": 20, "fine": 5, "block": 5, "rho": 3e-2, "warmup": 0},
+]
+#: seed of the two generated tasks
+TASK_SEED = 14
+
+
+def load(name: str) -> Any:
+    """A built-in problem, or ``T1`` / ``T2``: the generated tasks."""
+    if name.startswith("T"):
+        from ocp_slosh.problems.task_generator import generate
+
+        return generate(2, seed=TASK_SEED)[int(name[1:]) - 1].problem()
+    return osl.problems.load(name)
 
 
 def step_stats(traj: osl.Trajectory) -> dict[str, float]:
@@ -79,7 +97,7 @@ def row_of(label: str, traj: osl.Trajectory, problem: Any, ref: dict[str, float]
 def quality(names: list[str], zetas: list[float], configs: dict[str, dict]) -> list[dict]:
     rows = []
     for name in names:
-        problem = osl.problems.load(name)
+        problem = load(name)
         for zeta in zetas:
             greedy = RecedingQP(problem, zeta).run(warn=False)
             offline = osl.plan_offline(problem, zeta)
@@ -101,7 +119,7 @@ def quality(names: list[str], zetas: list[float], configs: dict[str, dict]) -> l
 def noisy(names: list[str], opts: dict[str, Any]) -> list[dict]:
     rows = []
     for name in names:
-        problem = osl.problems.load(name)
+        problem = load(name)
         for label, ctl in (
             ("greedy", RecedingQP(problem, 0.3)),
             ("mpc", MPC(problem, 0.3, **opts)),
@@ -121,13 +139,16 @@ def noisy(names: list[str], opts: dict[str, Any]) -> list[dict]:
     return rows
 
 
-def timing(name: str, zeta: float, specs: list[tuple], compiled: bool) -> list[dict]:
+def timing(name: str, zeta: float, specs: list[dict], compiled: bool) -> list[dict]:
     """Each MPC rollout followed by a greedy rollout of the same problem (the same load)."""
-    problem = osl.problems.load(name)
+    problem = load(name)
     rows = []
-    for H, fine, block, mode in specs:
-        for comp in (False, True) if compiled else (False,):
-            ctl = MPC(problem, zeta, horizon=H, fine=fine, block=block, mode=mode, compiled=comp)
+    for spec in specs:  # compiled: the fixed windows (a ladder compiles for minutes)
+        fixed = spec["horizon"] != "to_end"
+        for comp in (False, True) if compiled and fixed else (False,):
+            ctl = MPC(problem, zeta, **spec, compiled=comp)
+            d = ctl.describe()
+            H, fine, block, mode = d["horizon"], d["fine"], d["block"], d["mode"]
             mpc = step_stats(ctl.run(warn=False))
             greedy = step_stats(RecedingQP(problem, zeta, compiled=comp).run(warn=False))
             rows.append(
@@ -144,6 +165,7 @@ def timing(name: str, zeta: float, specs: list[tuple], compiled: bool) -> list[d
                     "load": list(os.getloadavg()),
                 }
             )
+            rows[-1]["reset_s"] = ctl.last_reset_time
             print(f"timing H={H} {mode} compiled={ctl.compiled}: {mpc}", flush=True)
     return rows
 
@@ -167,7 +189,7 @@ NOISE = [
     ("worst", lambda r: r["worst_family"]),
     ("fallbacks", lambda r: r["fallback_steps"]),
 ]
-TIMING = [
+TIMING_COLUMNS = [
     *[(k, lambda r, k=k: r[k]) for k in ("problem", "horizon", "fine", "block", "mode")],
     ("compiled", lambda r: r["compiled"]),
     *[(f"mpc {s}", lambda r, s=s: fmt(r["mpc"][s], 2)) for s in ("p50", "p99", "max")],
@@ -187,7 +209,7 @@ def report(res: dict[str, Any]) -> str:
     lines += ["## Noise 1e-3 rad, latency 1 step (zeta = 0.3)", ""]
     lines += [columns_table(NOISE, res["noise"]), ""]
     lines += ["## Per-step time [ms], each MPC rollout beside a greedy rollout", ""]
-    lines += [columns_table(TIMING, res["timing"]), ""]
+    lines += [columns_table(TIMING_COLUMNS, res["timing"]), ""]
     return "\n".join(lines)
 
 
@@ -198,13 +220,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", type=Path, default=RESULTS / "mpc")
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore")
-    names, zetas = (["A"], [0.3]) if a.quick else (["A", "B"], [0.1, 0.3])
-    configs = dict(list(CONFIGS.items())[:2]) if a.quick else CONFIGS
+    names, zetas = (["A"], [0.3]) if a.quick else (["A", "B", "T1", "T2"], [0.1, 0.3])
+    configs = dict(list(CONFIGS.items())[:1]) if a.quick else CONFIGS
     res: dict[str, Any] = {"machine": machine_info(loadavg_at_start=list(os.getloadavg()))}
     tic = time.perf_counter()
     res["quality"] = quality(names, zetas, configs)
-    res["noise"] = noisy(names, next(iter(configs.values())))
-    res["timing"] = timing(names[-1], 0.3, TIMING[:2] if a.quick else TIMING, not a.no_compile)
+    res["noise"] = noisy(names, RECOMMENDED)
+    specs = TIMING_SPECS[:1] if a.quick else TIMING_SPECS
+    res["timing"] = timing("B" if not a.quick else "A", 0.3, specs, not a.no_compile)
     res["machine"]["loadavg_at_end"] = list(os.getloadavg())
     res["wall_s"] = time.perf_counter() - tic
     write_json(a.out.with_suffix(".json"), res)

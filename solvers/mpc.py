@@ -59,6 +59,12 @@ INITS = ("rest", "greedy", "offline")
 class MPC:
     """Receding-horizon NMPC controller with RecedingQP's interface.
 
+    Defaults (measured, ``benchmarks/bench_mpc.py``): windows to t_f with 10 fine steps and
+    blocks of 10, rho = 3, 30 warm-up QPs. On A and B at zeta 0.1 and 0.3 they meet the
+    exact set on three of the four (A zeta=0.1: acceleration corridor 0.08 m/s^2 over) where
+    every fixed window (H = 10..40) violated tilt by degrees; a step takes tens of ms, not the
+    2 ms a 100 Hz loop needs.
+
     Args:
         problem: the transport problem.
         zeta: corridor width parameter [m] (>= 0).
@@ -86,17 +92,17 @@ class MPC:
         self,
         problem: Problem,
         zeta: float = 0.0,
-        horizon: int | str = 20,
-        fine: int = 5,
-        block: int = 5,
+        horizon: int | str = "to_end",
+        fine: int = 10,
+        block: int = 10,
         mode: str = "rti",
         iterations: int = 2,
-        rho: float = 3e-2,
+        rho: float = 3.0,
         solver: str = "daqp",
         solver_options: dict[str, Any] | None = None,
         budget: float | None = None,
         init: str = "rest",
-        warmup: int = 0,
+        warmup: int = 30,
         slosh_model: bool = False,
         compiled: bool = False,
     ) -> None:

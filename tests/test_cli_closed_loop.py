@@ -90,7 +90,7 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
         (["track", "PLAN", "--problem", "B"], r"does not fit problem B: .*N\+1 = 201"),
         (["track", "PLAN", "--plant", "gazebo"], r"invalid choice: 'gazebo'"),
         (["track", "PLAN", "--gain", "-1"], r"--gain: expected a non-negative number"),
-        (["mpc", "--horizon", "0"], r"--horizon: expected a positive integer, got '0'"),
+        (["mpc", "--horizon", "0"], r"--horizon: expected a whole number of steps >= 2 or 'to_end"),
         (["compare", "--methods", "greedy,nmpc"], r"methods of greedy,mpc,offline.*nmpc"),
     ],
 )

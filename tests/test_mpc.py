@@ -91,7 +91,7 @@ def test_measurement_past_a_joint_limit(problem, controller):
 def rollouts(problem):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        mpc = run_mpc(problem, 0.3, warn=False)
+        mpc = run_mpc(problem, 0.3, **SMALL, warn=False)
         greedy = osl.solvers.RecedingQP(problem, 0.3).run(warn=False)
     return mpc, greedy
 

@@ -82,6 +82,21 @@ def method_list(text: str) -> list[str]:
     return [m for m in METHODS if m in items]
 
 
+def horizon_value(text: str) -> int | str:
+    """argparse type: the MPC's window, a whole number of steps >= 2 or ``to_end``."""
+    if text == "to_end":
+        return text
+    try:
+        h = int(text)
+    except ValueError:
+        h = 0
+    if h < 2:
+        raise argparse.ArgumentTypeError(
+            f"expected a whole number of steps >= 2 or 'to_end', got {text!r}"
+        )
+    return h
+
+
 def positive_float(text: str) -> float:
     """argparse type: a finite number > 0."""
     return float(_number(text, float, False))
@@ -278,15 +293,25 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
 
 
 def _add_mpc_options(p: argparse.ArgumentParser) -> None:
-    """--horizon, --mode, --iterations, --init: options of the MPC (its own defaults when
-    not given)."""
+    """--horizon, --fine, --block, --rho, --warmup, --mode, --iterations, --init: options of
+    the MPC (its own defaults when not given)."""
     p.add_argument(
         "--horizon",
-        type=positive_int,
+        type=horizon_value,
         default=None,
-        metavar="H",
-        help="MPC: control steps in the window (>= 2; default: the MPC's)",
+        metavar="H|to_end",
+        help="MPC: control steps in the window (>= 2), or to_end: windows that always reach "
+        "t_f (default: the MPC's)",
     )
+    for name, kind, what in (
+        ("fine", positive_int, "steps with a node each at the window's start"),
+        ("block", positive_int, "node spacing after them [steps]"),
+        ("rho", positive_float, "proximal weight on the plan's change per QP"),
+        ("warmup", nonnegative_int, "QPs on the first window before the motion"),
+    ):
+        p.add_argument(
+            f"--{name}", type=kind, default=None, help=f"MPC: {what} (default: the MPC's)"
+        )
     p.add_argument(
         "--mode",
         choices=("rti", "iterations"),

@@ -50,10 +50,11 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
-    """Keyword options of ``MPC``: the solver and those of --horizon, --mode, --iterations,
-    --init that were given (the MPC's own defaults otherwise)."""
+    """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
+    --warmup, --mode, --iterations, --init that were given (the MPC's own defaults
+    otherwise)."""
     opts = {"solver": args.solver}
-    for name in ("horizon", "mode", "iterations", "init"):
+    for name in ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init"):
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
     return opts
