@@ -97,6 +97,7 @@ def report(res: dict[str, Any]) -> str:
                     "wall [s]",
                     "records/s",
                     "sum of record times [s]",
+                    "control jobs/s",
                     "load before",
                     "load after",
                 ],
