@@ -1,4 +1,5 @@
-"""Every notebook in notebooks/ executes end to end without an error (issue 6)."""
+"""Every notebook in notebooks/ is committed executed and executes again end to end without an
+error (issues 6 and 14)."""
 
 from __future__ import annotations
 
@@ -24,8 +25,10 @@ def test_there_are_notebooks() -> None:
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=lambda p: p.stem)
 def test_notebook_executes(path: Path, monkeypatch) -> None:
     book = nbformat.read(path, as_version=4)
-    assert all(not c.get("outputs") for c in book.cells if c.cell_type == "code"), (
-        "notebooks are stored without outputs"
+    code = [c for c in book.cells if c.cell_type == "code" and c.source.strip()]
+    assert all(c.get("execution_count") for c in code), (
+        "notebooks are committed executed, with their outputs (a reader sees the figures "
+        "without running anything)"
     )
     monkeypatch.setenv("MPLBACKEND", "Agg")  # the kernel inherits the environment
     client = nbclient.NotebookClient(
