@@ -45,7 +45,7 @@ from ocp_slosh.discretization import grid_step
 from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import one_of
+from ocp_slosh.validation import one_of, positive
 
 from .buffered import BufferedCall
 from .mpc_model import FAMILIES, N_ROWS, Schedule
@@ -84,6 +84,10 @@ class MPC:
         warmup: QPs solved on the first window in ``reset()``, before the motion, each
             linearized at the previous one's plan (0: none); their time is in
             ``last_reset_time``.
+        measurement_gain: how far (0..1] each step moves the window's start from the model's
+            prediction (previous start + dt u) to the measured joints; 1: the measurement
+            itself. A small gain filters measurement noise and latency (the command's joint
+            box always comes from the measurement).
         slosh_model: the liquid observer in the window (not implemented yet).
         compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`).
     """
@@ -103,6 +107,7 @@ class MPC:
         budget: float | None = None,
         init: str = "rest",
         warmup: int = 30,
+        measurement_gain: float = 0.1,
         slosh_model: bool = False,
         compiled: bool = False,
     ) -> None:
@@ -122,6 +127,9 @@ class MPC:
         if not (isinstance(warmup, int) and not isinstance(warmup, bool) and warmup >= 0):
             raise ValueError(f"warmup must be a whole number >= 0, got {warmup!r}")
         self.warmup = warmup
+        self.measurement_gain = positive(measurement_gain, "measurement_gain")
+        if self.measurement_gain > 1.0:
+            raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")
         self.slosh_model = False
         self.horizon = horizon
         shapes = ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
@@ -217,6 +225,7 @@ class MPC:
         self._window = self.window_for(0)
         sch, n = self.schedule, prob.robot.nq
         self._history = np.tile(prob.x0[:, None], (1, 4))
+        self._q_model = prob.q0.copy()  # the model's joints (see ``measurement_gain``)
         self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
         tic = time.perf_counter()
         self._reference = None
@@ -261,7 +270,8 @@ class MPC:
         self._window = self.window_for(k)
         guess = self._guess(k)
         tic = time.perf_counter()
-        out, ok, status = self._solve(q, k, guess)
+        q_hat = self._estimate(q, k)
+        out, ok, status = self._solve(q_hat, k, guess, box_at=q)
         elapsed = time.perf_counter() - tic
         overrun = self.budget is not None and elapsed > self.budget
         fallback = not ok or overrun
@@ -270,13 +280,14 @@ class MPC:
             status = f"fallback: shifted previous plan ({why})"
             u = self._safe(q, guess[:, 0])
             self._plan = guess
-            x_next = prob.robot.fk(q + prob.dt * u)[0]
+            x_next = prob.robot.fk(q_hat + prob.dt * u)[0]
             slack = 0.0
         else:
             u = out["u"].copy()
             self._plan = out["U"].reshape(prob.robot.nq, -1, order="F").copy()
             x_next, slack = out["x_next"].copy(), float(out["slack"].max())
         self._history = np.column_stack([self._history[:, 1:], x_next])
+        self._q_model = q_hat + prob.dt * u
         self._next_k = k + 1
         self.last = {
             "k": k,
@@ -290,6 +301,14 @@ class MPC:
         }
         return u
 
+    def _estimate(self, q: np.ndarray, k: int) -> np.ndarray:
+        """The joints the window starts from: the measurement at the first step, then the
+        model's prediction (previous estimate + dt u) moved ``measurement_gain`` of the way
+        to the measurement."""
+        if k == 0 or self.measurement_gain == 1.0:
+            return q
+        return self._q_model + self.measurement_gain * (q - self._q_model)
+
     def _guess(self, k: int) -> np.ndarray:
         """The plan to linearize at, one column per step of the window in use: the previous
         plan shifted by one step (or the reference plan of ``init``, when there is one), the
@@ -302,13 +321,18 @@ class MPC:
             plan = np.column_stack([plan, np.repeat(plan[:, -1:], H - plan.shape[1], axis=1)])
         return plan[:, :H]
 
-    def _solve(self, q: np.ndarray, k: int, guess: np.ndarray) -> tuple[dict, bool, str]:
-        """One evaluation of the fused step: outputs by name, success, status."""
+    def _solve(
+        self, q: np.ndarray, k: int, guess: np.ndarray, box_at: np.ndarray | None = None
+    ) -> tuple[dict, bool, str]:
+        """One evaluation of the fused step from the joints ``q``: outputs by name, success,
+        status. The command's joint box is that of the measured joints ``box_at`` (default
+        ``q``)."""
         d = self.numbers(k)
         sch, n = self.schedule, self.problem.robot.nq
         nodes = np.array(sch.nodes)
         v_bar = guess[:, nodes]
-        box = self._safe(q, -self._vmax), self._safe(q, self._vmax)
+        at = q if box_at is None else box_at
+        box = self._safe(at, -self._vmax), self._safe(at, self._vmax)
         nsm = len(sch.samples)
         qlo = np.tile(np.minimum(self._lower, q), nsm)
         qhi = np.tile(np.maximum(self._upper, q), nsm)
@@ -360,6 +384,7 @@ class MPC:
             "budget": self.budget,
             "init": self.init,
             "warmup": self.warmup,
+            "measurement_gain": self.measurement_gain,
             "slosh_model": self.slosh_model,
             "compiled": self.compiled,
             "build_time": self.build_time,

@@ -156,3 +156,19 @@ def test_warmup_settles_the_first_window(to_end):
     assert c.last_reset_time > 0 and c.describe()["warmup"] == 13
     with pytest.raises(ValueError, match="warmup"):
         MPC(c.problem, 0.1, horizon=6, fine=3, block=3, warmup=-1)
+
+
+def test_measurement_gain_filters_noise_and_leaves_an_exact_model_alone(problem):
+    """On the ideal plant the model's prediction is the measurement, so the gain changes
+    nothing; with 1e-3 rad of joint noise a gain of 0.1 makes the commands jitter less."""
+    c = MPC(problem, 0.3, **SMALL)
+    runs = {}
+    for gain in (1.0, 0.1):
+        c.measurement_gain = gain
+        runs[gain] = (c.run(warn=False), c.run(noise=1e-3, seed=3, warn=False))
+    assert np.array_equal(runs[1.0][0].q, runs[0.1][0].q)
+    jitter = {g: np.abs(np.diff(noisy.u, axis=0)).mean() for g, (_, noisy) in runs.items()}
+    assert jitter[0.1] < 0.5 * jitter[1.0]
+    for bad in (0.0, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="measurement_gain"):
+            MPC(problem, 0.3, **SMALL, measurement_gain=bad)
