@@ -20,7 +20,7 @@ from .objective import shared_objective
 from .plants import PLANTS, make_plant
 from .problem import Problem
 from .trajectory import Trajectory
-from .validation import positive
+from .validation import positive, whole
 
 
 class Controller(Protocol):
@@ -63,8 +63,7 @@ def simulate(
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
     model = make_plant(plant, problem.robot, problem.container)
     noise = positive(noise, "noise", allow_zero=True)
-    if isinstance(latency, bool) or not isinstance(latency, (int, np.integer)) or latency < 0:
-        raise ValueError(f"latency must be a whole number of steps >= 0, got {latency!r}")
+    latency = whole(latency, "latency", what="a whole number of steps")
     rng = np.random.default_rng(seed)
     N, dt, n = problem.N, problem.dt, problem.robot.nq
     qs = np.zeros((N + 1, n))

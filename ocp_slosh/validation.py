@@ -68,6 +68,18 @@ def positive(value: object, name: str, allow_zero: bool = False) -> float:
     return v
 
 
+def whole(value: object, name: str, minimum: int = 0, what: str = "an integer") -> int:
+    """``value`` as an int >= ``minimum`` (a Python or numpy integer, not a bool); otherwise a
+    ValueError "``name`` must be ``what`` >= ``minimum``, got ``value``"."""
+    if (
+        isinstance(value, (bool, np.bool_))
+        or not isinstance(value, (int, np.integer))
+        or value < minimum
+    ):
+        raise ValueError(f"{name} must be {what} >= {minimum}, got {value!r}")
+    return int(value)
+
+
 def one_of(name: str, value: object, choices: tuple[object, ...]) -> None:
     """Raise a ValueError naming ``name`` and ``value`` unless ``value`` is in ``choices``."""
     if value not in choices:

@@ -25,7 +25,7 @@ from functools import lru_cache
 import casadi as ca
 import numpy as np
 
-from ocp_slosh.validation import positive
+from ocp_slosh.validation import positive, whole
 
 from .tasks import Task, iiwa7
 
@@ -169,8 +169,7 @@ def generate(
     (default 50 n) give fewer than ``n`` tasks."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be an integer >= 1 (number of tasks), got {n!r}")
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
-        raise ValueError(f"seed must be an integer >= 0, got {seed!r}")
+    whole(seed, "seed")
     ranges = {
         "length": _range(length, "length [m]"),
         "duration": _range(duration, "duration [s]"),

@@ -25,7 +25,7 @@ from ocp_slosh.objective import shared_objective
 from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import positive
+from ocp_slosh.validation import positive, whole
 
 from . import horizon_start
 from .horizon_hessian import hessian_of_lagrangian
@@ -265,8 +265,7 @@ def _checked_solver_arguments(
         raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
     if on_failure not in ("raise", "return"):
         raise ValueError(f"on_failure must be 'raise' or 'return', got {on_failure!r}")
-    if not isinstance(max_iter, (int, np.integer)) or isinstance(max_iter, bool) or max_iter < 0:
-        raise ValueError(f"max_iter must be a whole number >= 0, got {max_iter!r}")
+    whole(max_iter, "max_iter", what="a whole number")
     max_wall_time = positive(max_wall_time, "max_wall_time")
     tol = positive(tol, "tol")
     if not isinstance(print_level, (int, np.integer)) or not 0 <= print_level <= 12:

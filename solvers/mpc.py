@@ -45,7 +45,7 @@ from ocp_slosh.discretization import grid_step
 from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import one_of, positive
+from ocp_slosh.validation import one_of, positive, whole
 
 from .buffered import BufferedCall
 from .mpc_model import FAMILIES, N_ROWS, Schedule
@@ -115,18 +115,14 @@ class MPC:
         one_of("init", init, INITS)
         if slosh_model:
             raise NotImplementedError("MPC(slosh_model=True): not implemented yet (issue 14)")
-        if horizon != "to_end" and not (
-            isinstance(horizon, int) and not isinstance(horizon, bool) and horizon >= 2
-        ):
-            raise ValueError(f"horizon must be a whole number >= 2 or 'to_end', got {horizon!r}")
+        if horizon != "to_end":
+            horizon = whole(horizon, "horizon", 2, what="'to_end' or a whole number")
         self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)
         self.iterations = int(iterations) if mode == "iterations" else 1
         self.budget = None if budget is None else float(budget)
-        if not (isinstance(warmup, int) and not isinstance(warmup, bool) and warmup >= 0):
-            raise ValueError(f"warmup must be a whole number >= 0, got {warmup!r}")
-        self.warmup = warmup
+        self.warmup = whole(warmup, "warmup", what="a whole number")
         self.measurement_gain = positive(measurement_gain, "measurement_gain")
         if self.measurement_gain > 1.0:
             raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")

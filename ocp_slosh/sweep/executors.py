@@ -21,6 +21,8 @@ import re
 from collections.abc import Iterator
 from typing import Any
 
+from ocp_slosh.validation import whole
+
 from .deps import require
 
 THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -70,8 +72,7 @@ def open_executor(
     """The executor of a sweep and its number of parallel slots (module docstring)."""
     if executor is None:
         n = default_workers() if workers is None else workers
-        if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        n = whole(n, "workers", 1)
         context = multiprocessing.get_context("spawn")
         with _single_threaded(), cf.ProcessPoolExecutor(n, mp_context=context) as pool:
             yield pool, n
