@@ -62,8 +62,8 @@ class MPC:
     Defaults (measured, ``benchmarks/bench_mpc.py``): windows to t_f with 10 fine steps and
     blocks of 10, rho = 3, 30 warm-up QPs. On A and B at zeta 0.1 and 0.3 they meet the
     exact set on three of the four (A zeta=0.1: acceleration corridor 0.08 m/s^2 over) where
-    every fixed window (H = 10..40) violated tilt by degrees; a step takes tens of ms, not the
-    2 ms a 100 Hz loop needs.
+    every fixed window we measured (H = 10, 20, 40) violated it; a step takes tens of ms, not
+    the 2 ms a 100 Hz loop needs.
 
     Args:
         problem: the transport problem.
@@ -155,11 +155,6 @@ class MPC:
         left = self.problem.N - k
         reaching = [w for w in self.windows if w.horizon >= left]
         return min(reaching, key=lambda w: w.horizon) if reaching else self.windows[0]
-
-    @property
-    def window(self) -> Window:
-        """The window in use (of the last step, or of step 0 after ``reset()``)."""
-        return self._window
 
     @property
     def schedule(self) -> Schedule:

@@ -168,7 +168,7 @@ def _run_all(args: argparse.Namespace, problem: Any, runs_dir: Path) -> Runs:
             online = partial(run_online, problem, z, **on_opts)
             runs.online[z], runs.online_m[z] = runs.add(_label("online", z), online)
         if "mpc" in methods:
-            mpc = partial(run_mpc, problem, z, {}, **mpc_options(args))
+            mpc = partial(run_mpc, problem, z, **mpc_options(args))
             runs.mpc[z], runs.mpc_m[z] = runs.add(_label("mpc", z), mpc)
         if "offline" in methods:
             warm = {"warm_start": runs.online[z]} if z in runs.online else {}

@@ -52,12 +52,12 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
     --warmup, --mode, --iterations, --init that were given (the MPC's own defaults
-    otherwise)."""
+    otherwise), and the closed loop of :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
     for name in ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init"):
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
-    return opts
+    return {**opts, **closed_loop_options(args)}
 
 
 def offline_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -94,13 +94,13 @@ def run_offline(problem: Any, zeta: float, warm_start: Any = None, **opts: Any) 
         return osl.plan_offline(problem, zeta, warm_start=warm_start, on_failure="return", **opts)
 
 
-def run_mpc(problem: Any, zeta: float, closed_loop: dict[str, Any], **opts: Any) -> Any:
-    """The MPC (``ocp_slosh.solvers.mpc.MPC(problem, zeta, **opts)``) rolled out on the closed
-    loop ``closed_loop``, output silenced and warnings reported on stderr."""
-    from ocp_slosh.solvers.mpc import MPC
+def run_mpc(problem: Any, zeta: float, **opts: Any) -> Any:
+    """``run_mpc`` (MPC and closed-loop options) with the solver banners silenced and warnings
+    reported on stderr."""
+    import ocp_slosh as osl
 
     with reported_warnings(), quiet_stdout():
-        return MPC(problem, zeta, **opts).run(**closed_loop)
+        return osl.run_mpc(problem, zeta, **opts)
 
 
 def offline_failed(traj: Any) -> bool:
