@@ -9,7 +9,10 @@ translating (acceleration a of the free-surface centre, world) and rotating (ang
 w, world). The antisymmetric modes n = 1..M have wall shapes J1(xi_n r/R)/J1(xi_n) cos/sin of
 the azimuth, xi_n the zeros of J1' (1.8412, 5.3314, 8.5363, ...), and frequencies
 
-    omega_n^2 = (f_z xi_n / R) tanh(xi_n h / R)      (f_z: the effective gravity, g at rest).
+    omega_n^2 = (f_z xi_n / R) tanh(xi_n h / R)      (f_z: the effective gravity, g at rest;
+                                                     time-varying: a vertical acceleration
+                                                     retunes every mode, as it does the
+                                                     pendulum, by +-15 % along scenario A).
 
 Their wall elevations A_n (a horizontal 2-vector each: the elevation at the wall in the
 direction of A_n, relative to the container) obey, projected from the free-surface conditions,
@@ -180,7 +183,8 @@ def simulate_modes(
     k = np.clip(np.searchsorted(t, tau, side="right") - 1, 0, len(t) - 2)
     inside = (tau >= t[0]) & (tau < t[-1])
     w_term = np.where(inside[:, None], rot_xy[k], 0.0)
-    A = _integrate(tau, force, w_term, ms, K, container.g)  # (M, n_modes, 2)
+    gravity = np.interp(tau, t, f_z / container.g, left=1.0, right=1.0)  # f_z / g
+    A = _integrate(tau, force, w_term, gravity, ms, K, container.g)  # (M, n_modes, 2)
     static = -ms.remainder * Rr * force
     wall = A.sum(axis=1) + static
     elevation = np.linalg.norm(wall, axis=1)
@@ -195,18 +199,28 @@ def simulate_modes(
 
 
 def _integrate(
-    tau: np.ndarray, force: np.ndarray, w_term: np.ndarray, ms: ModeSet, K: np.ndarray, g: float
+    tau: np.ndarray,
+    force: np.ndarray,
+    w_term: np.ndarray,
+    gravity: np.ndarray,
+    ms: ModeSet,
+    K: np.ndarray,
+    g: float,
 ) -> np.ndarray:
-    """RK4 on (A, V) for all modes and both axes; force linear within a step, w_term held
-    (the value of the step's start sample interval); the rotational forcing per unit of
-    angular acceleration is K L / g (linear theory: f_z = g)."""
+    """RK4 on (A, V) for all modes and both axes; force and gravity (f_z / g at the samples)
+    linear within a step, w_term held (the value of the step's start sample interval).
+
+    The frequencies follow the effective gravity, omega_n(t)^2 = omega_n^2 f_z / g (a vertical
+    acceleration stiffens or softens every mode; the damping ratios stay), so the lateral
+    forcing omega_n(t)^2 R c_n f_xy / f_z = (omega_n^2 / g) R c_n f_xy and the rotational
+    forcing per unit of angular acceleration K L / g do not depend on f_z."""
     om2, c = ms.omega[:, None] ** 2, (2 * ms.damping * ms.omega)[:, None]
     KL = (K * ms.lever / g)[:, None]
     Kc = K[:, None]
 
-    def rhs(A, V, f, w):
+    def rhs(A, V, f, w, s):
         A_dot = V - KL * w
-        return A_dot, -c * A_dot - om2 * A - Kc * f
+        return A_dot, -c * np.sqrt(max(s, 0.0)) * A_dot - s * (om2 * A + Kc * f)
 
     A = np.zeros((len(ms.omega), 2))
     V = np.zeros_like(A)
@@ -215,11 +229,12 @@ def _integrate(
     for j in range(len(tau) - 1):
         h = tau[j + 1] - tau[j]
         f0, f1, w = force[j], force[j + 1], w_term[j]
-        fm = 0.5 * (f0 + f1)
-        a1, v1 = rhs(A, V, f0, w)
-        a2, v2 = rhs(A + h / 2 * a1, V + h / 2 * v1, fm, w)
-        a3, v3 = rhs(A + h / 2 * a2, V + h / 2 * v2, fm, w)
-        a4, v4 = rhs(A + h * a3, V + h * v3, f1, w)
+        s0, s1 = gravity[j], gravity[j + 1]
+        fm, sm = 0.5 * (f0 + f1), 0.5 * (s0 + s1)
+        a1, v1 = rhs(A, V, f0, w, s0)
+        a2, v2 = rhs(A + h / 2 * a1, V + h / 2 * v1, fm, w, sm)
+        a3, v3 = rhs(A + h / 2 * a2, V + h / 2 * v2, fm, w, sm)
+        a4, v4 = rhs(A + h * a3, V + h * v3, f1, w, s1)
         A = A + h / 6 * (a1 + 2 * a2 + 2 * a3 + a4)
         V = V + h / 6 * (v1 + 2 * v2 + 2 * v3 + v4)
         out[j + 1] = A

@@ -100,6 +100,33 @@ def test_translation_first_mode_equals_the_pendulum() -> None:
     )
 
 
+def _half_periods(t: np.ndarray, amplitude: np.ndarray, start: float, stop: float) -> float:
+    """Mean spacing [s] of the minima of |oscillation| in [start, stop]."""
+    inside = np.flatnonzero((t > start) & (t < stop))
+    a = amplitude[inside]
+    minima = inside[1:-1][(a[1:-1] < a[:-2]) & (a[1:-1] <= a[2:])]
+    return float(np.mean(np.diff(t[minima])))
+
+
+def test_vertical_acceleration_retunes_the_modes_like_the_pendulum() -> None:
+    """Accelerating upward at a_z, the effective gravity is g + a_z and the first mode
+    oscillates at omega_1 sqrt(1 + a_z / g) (closed form), as the pendulum does."""
+    c = Container(damping_ratio=0.0)
+    for a_z in (3.0, -3.0):
+        t = np.linspace(0.0, 3.0, 301)
+        x = np.stack([0.002 * _rest_to_rest(t, 0.3), 0 * t, 0.5 * a_z * t**2], axis=1)
+        rot = np.tile(np.eye(3), (t.size, 1, 1))
+        ref = simulate_modes(t, x, rot, c, hold=0.0, rate=4000.0)
+        pend = simulate_slosh(t, x, rot, c, hold=0.0, rate=4000.0)
+        expected = np.pi / (c.natural_frequency * np.sqrt(1 + a_z / G))
+        assert _half_periods(ref.t, ref.first_mode_mm, 0.5, 2.9) == pytest.approx(
+            expected, rel=2e-3
+        )
+        assert _half_periods(pend.t, pend.angle_deg, 0.5, 2.9) == pytest.approx(
+            expected, rel=2e-3
+        )
+
+
 def test_rotation_lever_is_the_stokes_zhukovsky_projection() -> None:
     """The rotational forcing's lever arm L_n = (2R/xi) tanh(xi h/2R) against a numerical
     projection of the series solution of the rotating cylinder's potential on the mode."""

@@ -8,6 +8,7 @@ import pytest
 
 import ocp_slosh as osl
 from ocp_slosh.liquid import simulate_slosh
+from ocp_slosh.liquid_modes import ModeSet, simulate_modes
 from ocp_slosh.solvers import RecedingQP
 
 
@@ -86,6 +87,31 @@ def test_slosh_aware_offline_cuts_motion_and_residual_slosh(problem_a: osl.Probl
     states = aware.info["pendulum_states"]  # t_0 .. t_{N+1}
     idx = [int(np.argmin(np.abs(sim.t - j * problem_a.dt))) for j in range(len(states))]
     assert np.max(np.abs(sim.r[idx] - states[:, :3])) < 1e-6
+    _check_against_the_reference(problem_a, {"quasi-static": quasi, "slosh-aware": aware})
+
+
+def _check_against_the_reference(problem: osl.Problem, plans: dict) -> None:
+    """Issue 15: the independent multimodal reference and the planners' pendulum agree on the
+    peak during the motion within 15 %, or the difference is what the higher modes add."""
+    c = problem.container
+    weight = ModeSet.of(c).weight[0]
+    for label, traj in plans.items():
+        pend = simulate_slosh(traj.t, traj.x, traj.R, c)
+        ref = simulate_modes(traj.t, traj.x, traj.R, c, modes=3)
+        motion, pm = ref.t <= ref.t_arrival, pend.t <= pend.t_arrival
+        peak_pend = pend.angle_deg[pm].max()
+        first = np.degrees(np.arctan(ref.first_mode_mm[motion].max() / 1e3 / c.radius / weight))
+        higher_mm = ref.modes_mm[motion][:, 1:].max(axis=0).sum()
+        higher = np.degrees(np.arctan(higher_mm / 1e3 / c.radius))
+        full = ref.angle_deg[motion].max()
+        print(f"{label}: pendulum {peak_pend:.3f}, reference {full:.3f} (first mode as a plane "
+              f"{first:.3f}, modes 2-3 up to {higher:.3f}) deg")  # fmt: skip
+        assert abs(first - peak_pend) <= 0.15 * peak_pend
+        assert abs(full - peak_pend) <= 0.15 * peak_pend + higher
+    quasi = plans["quasi-static"]  # where the first mode dominates: within 15 % in full
+    pend = simulate_slosh(quasi.t, quasi.x, quasi.R, c).max_angle_motion_deg
+    full = simulate_modes(quasi.t, quasi.x, quasi.R, c).max_angle_motion_deg
+    assert abs(full - pend) <= 0.15 * pend
 
 
 def _short_robust_transcription(problem_a):
