@@ -2,9 +2,10 @@
 multimodal reference, and under a deliberately wrong model (frequency, damping, fill).
 
 For problems A and B at zeta = 0.3: the greedy receding QP, the quasi-static offline plan and
-(A) the slosh-aware offline plan. Writes benchmarks/results/liquid_fidelity.md/.json and the
-figure docs/liquid_robustness_A.png (residual slosh against the frequency error, by the
-reference). Run: ``python benchmarks/liquid_fidelity.py`` (about 2 min).
+(A) the slosh-aware offline plan and the robust one (frequency_uncertainty=0.2). Writes
+benchmarks/results/liquid_fidelity.md/.json and the figure docs/liquid_robustness_A.png
+(residual slosh against the frequency error, by the reference). Run:
+``python benchmarks/liquid_fidelity.py`` (about 4 min).
 """
 
 from __future__ import annotations
@@ -39,6 +40,10 @@ def plans(name: str) -> dict[str, osl.Trajectory]:
         out["slosh-aware"] = osl.plan_offline(
             problem, 0.3, warm_start=out["offline"], slosh_model=True
         )
+        out["robust (+-20 %)"] = osl.plan_offline(
+            problem, 0.3, warm_start=out["slosh-aware"], slosh_model=True,
+            frequency_uncertainty=0.2,
+        )  # fmt: skip
     return out
 
 
@@ -132,6 +137,18 @@ def report(res: dict) -> str:
             for label, row in res["A"].items()]  # fmt: skip
     lines += [markdown_table(head, body), "", "![residual against frequency error]"
               "(../../docs/liquid_robustness_A.png)"]  # fmt: skip
+    lines += ["", "## Against the quasi-static offline plan, problem A (reference, x0.8 ... x1.2)",
+              ""]  # fmt: skip
+    base = res["A"]["offline"]
+    body = []
+    for label, row in res["A"].items():
+        ratio = max(row["frequency"][s]["residual"] / base["frequency"][s]["residual"]
+                    for s in FREQUENCY_SCALES)  # fmt: skip
+        mean_m = row["pendulum"]["mean_m"] / base["pendulum"]["mean_m"]
+        body.append([label, f"{100 * ratio:.1f} %", f"{100 * mean_m:.1f} %"])
+    lines.append(markdown_table(
+        ["plan", "max residual / offline's at the same frequency", "mean manipulability / "
+         "offline's"], body))  # fmt: skip
     return "\n".join(lines)
 
 
