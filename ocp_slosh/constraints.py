@@ -14,7 +14,11 @@ Families, for a discrete trajectory q_0..q_N with container positions x_k and ro
    Target: the specific force a_k + g e_z (``tilt="quasi-static"``, eq. 1) or the start axis
    (``tilt="none"``);
 5. ``yaw``: the rotation about the container axis relative to the start stays within its
-   tolerance, unless ``free_yaw``.
+   tolerance, unless ``free_yaw``;
+6. ``joint_acceleration``: |u_k - u_{k-1}| / dt at most the problem's
+   ``joint_acceleration_limit`` per joint, for k = 0..N with the arm at rest before t_0 and
+   after t_N (u_{-1} = u_N = 0), so that an arm can follow the plan (off, and 0, when the
+   problem sets no limit: the paper has none).
 
 The online QP takes the next-step form of these functions (linearized), the offline NLP the
 whole-horizon form; :meth:`ConstraintSet.violations` measures any trajectory against them.
@@ -109,6 +113,7 @@ class ConstraintSet:
             if acceleration_bounds is None
             else bool(acceleration_bounds)
         )
+        self.joint_acceleration_limit = problem.joint_acceleration_limit  # None: family off
         self.tilt_tolerance = np.radians(opts["tilt_tolerance_deg"])
         self.yaw_tolerance = np.radians(opts["yaw_tolerance_deg"])
         self.g = G
@@ -128,14 +133,23 @@ class ConstraintSet:
         free_yaw: bool | None = None,
         acceleration_bounds: bool | None = None,
         offline: bool = False,
+        solver: str | None = None,
     ) -> ConstraintSet:
         """The set a solver imposes, with its arguments checked: ``problem`` must be a
         :class:`~ocp_slosh.problem.Problem`; an ``offline`` solver has no ``tilt="dynamic"``
-        (the online observer's law; offline the pendulum is a model of the NLP instead)."""
+        (the online observer's law; offline the pendulum is a model of the NLP instead).
+        ``solver``: the name of a solver that does not impose family 6, which then refuses a
+        problem with a ``joint_acceleration_limit`` (NotImplementedError) rather than ignore
+        it; None: the solver imposes it."""
         from .problem import Problem  # noqa: PLC0415 - the core's problem type, at run time
 
         if not isinstance(problem, Problem):
             raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
+        if solver is not None and problem.joint_acceleration_limit is not None:
+            raise NotImplementedError(
+                f"{solver} does not impose options.joint_acceleration_limit (constraint family "
+                "6); plan with plan_offline (HorizonNLP), or set the option to None"
+            )
         if offline and tilt_mode(tilt) == "dynamic":
             raise NotImplementedError(
                 "tilt='dynamic' is an online option; offline use slosh_model=True"
@@ -328,7 +342,8 @@ class ConstraintSet:
         Units: joint position rad, joint velocity rad/s, velocity corridor m/s, acceleration
         corridor m/s^2, tilt deg (angle between the axis and the target beyond the tilt
         tolerance, t_0..t_N), put-down deg (the same at rest after arrival), yaw deg (beyond
-        the yaw tolerance). Never NaN: a non-finite trajectory is an error."""
+        the yaw tolerance), joint acceleration rad/s^2. Never NaN: a non-finite trajectory is
+        an error."""
         for name, arr in (("q", q), ("u", u), ("x", x), ("R", R)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"trajectory {name} has non-finite entries")
@@ -350,7 +365,21 @@ class ConstraintSet:
         out["tilt"] = float(excess_deg[:-1].max())
         out["put_down"] = float(excess_deg[-1])
         out["yaw"] = float(np.degrees(excess[7].max()))
+        limit = self.joint_acceleration_limit
+        out["joint_acceleration"] = (
+            0.0
+            if limit is None
+            else float(max(0.0, np.max(np.abs(joint_accelerations(u, self.grid.dt)) - limit)))
+        )
         return out
+
+
+def joint_accelerations(u: np.ndarray, dt: float) -> np.ndarray:
+    """(u_k - u_{k-1}) / dt [rad/s^2] for k = 0..N, shape (N+1, n), the arm at rest before
+    the first held velocity and after the last (u_{-1} = u_N = 0)."""
+    u = np.asarray(u, dtype=float).reshape(len(u), -1)
+    rest = np.zeros((1, u.shape[1]))
+    return np.diff(np.vstack([rest, u, rest]), axis=0) / dt
 
 
 #: the options a trajectory was solved with, as recorded in ``traj.info``, that decide which

@@ -23,7 +23,8 @@ corridor acceleration tilts the specific force by 0.12 degrees; 0.05 degrees of 
 put-down is far below what a person can see or the liquid feels (the slosh metrics quantify
 that separately); joint limits allow round-off only, and so do the joint torque limits (the
 ``"torque"`` family: inverse dynamics along the trajectory, :mod:`ocp_slosh.dynamics`; 0 for a
-robot whose model has no effort limits).
+robot whose model has no effort limits); the joint-acceleration family allows 1e-4 rad/s^2,
+a velocity change of 1e-6 rad/s per 10 ms step (round-off of the command).
 """
 
 from __future__ import annotations
@@ -42,6 +43,7 @@ FAMILIES: dict[str, tuple[str, float]] = {
     "put_down": ("deg", 0.05),
     "yaw": ("deg", 0.05),
     "torque": ("Nm", 1e-6),
+    "joint_acceleration": ("rad/s^2", 1e-4),
 }
 TOLERANCES: dict[str, float] = {name: tol for name, (_, tol) in FAMILIES.items()}
 UNITS: dict[str, str] = {name: unit for name, (unit, _) in FAMILIES.items()}

@@ -7,7 +7,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .constraints import constraint_violations, solved_with
+from .constraints import constraint_violations, joint_accelerations, solved_with
 from .contract import Verdict, judge
 from .discretization import acceleration
 from .dynamics import TorqueSummary, torque_summary
@@ -51,6 +51,8 @@ class Metrics:
     torque_margin: float = float("nan")  # min of 1 - |tau|/tau_max (NaN: no effort limits)
     peak_torque: list[float] = field(default_factory=list)  # max |tau| per joint [Nm]
     peak_torque_ratio: list[float] = field(default_factory=list)  # peak / tau_max per joint
+    # max |u_k - u_{k-1}| / dt over joints and k = 0..N, from rest and back to rest [rad/s^2]
+    peak_joint_acceleration: float = float("nan")
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-friendly dict."""
@@ -74,6 +76,7 @@ class Metrics:
         ("joint_position_margin", "joint position margin [rad]", "{:.3f}"),
         ("joint_velocity_margin", "joint velocity margin", "{:.3f}"),
         ("torque_margin", "torque margin", "{:.3f}"),
+        ("peak_joint_acceleration", "peak joint acceleration [rad/s^2]", "{:.1f}"),
     )
 
 
@@ -217,6 +220,7 @@ def evaluate(
         torque_margin=torques.margin,
         peak_torque=torques.peak.tolist(),
         peak_torque_ratio=torques.ratio.tolist(),
+        peak_joint_acceleration=float(np.max(np.abs(joint_accelerations(traj.u, problem.dt)))),
     )
 
 

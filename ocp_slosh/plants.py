@@ -3,10 +3,17 @@ command does to the robot.
 
 * :class:`IdealPlant`: q_{k+1} = q_k + dt u_k (perfect velocity tracking, no dynamics).
 * :class:`MujocoPlant`: the robot's URDF in MuJoCo (inertias, gravity), driven by a joint-level
-  controller at ``rate`` Hz beneath the command: the reference q_ref integrates the commanded
-  velocity, and tau = bias(q, qdot) + M(q) [Kp (q_ref - q) + Kd (u - qdot)] (gravity, Coriolis
-  and inertia feed-forward), saturated at the joints' torque limits. Needs the ``sim`` extra
-  (``pip install "ocp-slosh[sim]"``, MuJoCo).
+  controller at ``rate`` Hz beneath the command. Its reference velocity v_ref is the command
+  ramped linearly from the previous one over the control step (``reference="ramp"``, the
+  default: a first-order hold, as robot drivers interpolate setpoints; a_ref = (u_k - u_{k-1})
+  / dt) or held (``reference="hold"``: v_ref = u_k, a_ref = 0, a velocity step at every
+  command); q_ref integrates v_ref, and tau = bias(q, qdot) + M(q) [a_ref + Kp (q_ref - q) +
+  Kd (v_ref - qdot)] (gravity, Coriolis and inertia feed-forward), saturated at the joints'
+  torque limits. The ramp reaches each command at the end of its step: at the samples the
+  reference is the ideal plant's path half a step later, q_ref(t_k) = (q_{k-1} + q_k) / 2,
+  which the tracker follows closely (measured: benchmarks/tracking.py); the held reference is
+  the ideal path itself, which no arm can follow through the velocity steps. Needs the ``sim``
+  extra (``pip install "ocp-slosh[sim]"``, MuJoCo).
 
 Units SI (rad, rad/s, Nm). A plant has ``reset(q0)``, ``advance(u, dt) -> q`` (the true joint
 positions after one control step), ``peak_torque_ratio`` (MuJoCo: max |tau|/tau_max per joint)
@@ -27,6 +34,8 @@ if TYPE_CHECKING:
     from .container import Container
 
 PLANTS = ("ideal", "mujoco")
+REFERENCES = ("ramp", "hold")  # the MuJoCo tracker's reference between two commands
+MUJOCO_OPTIONS = ("rate", "bandwidth", "reference")  # MujocoPlant's keywords
 
 
 class IdealPlant:
@@ -62,6 +71,9 @@ class MujocoPlant:
             dt seconds takes ceil(dt rate) substeps of equal length.
         bandwidth: natural frequency of the tracking error [rad/s] (critically damped:
             Kp = bandwidth^2, Kd = 2 bandwidth).
+        reference: ``"ramp"`` (the command interpolated linearly from the previous one over
+            the step, its acceleration fed forward) or ``"hold"`` (the command held: a
+            velocity step at every command); see the module.
 
     Records per control step (:meth:`record`): the applied torque of the substep with the
     largest |tau| per joint (signed) [Nm], how many substeps clipped each joint at its limit,
@@ -76,8 +88,12 @@ class MujocoPlant:
         container: Container | None = None,
         rate: float = 1000.0,
         bandwidth: float = 30.0,
+        reference: str = "ramp",
     ) -> None:
+        if reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
         mujoco = _import_mujoco()
+        self.reference = reference
         self.model = mujoco_model(robot, container)
         self.data = mujoco.MjData(self.model)
         self._mujoco = mujoco
@@ -97,6 +113,7 @@ class MujocoPlant:
         self._mujoco.mj_forward(self.model, self.data)
         self.q_ref = np.array(q0, dtype=float)
         n = self.robot.nq
+        self.u_prev = np.zeros(n)  # the arm starts at rest
         self.peak_torque_ratio = np.zeros(n)
         self._torques: list[np.ndarray] = []
         self._saturated = np.zeros(n, dtype=int)
@@ -110,11 +127,18 @@ class MujocoPlant:
         m.opt.timestep = h
         M, idx = self._M, self._index
         applied = np.zeros((steps, len(idx)))
+        ramp = self.reference == "ramp"
+        u_prev = self.u_prev if ramp else u
+        a_ref = (u - u_prev) / dt
         for i in range(steps):
-            self.q_ref = self.q_ref + h * u
+            v0, v1 = u_prev + a_ref * (i * h), u_prev + a_ref * ((i + 1) * h)
             q, qd = d.qpos[idx], d.qvel[idx]
             _full_inertia(mj, m, d, M)
-            accel = self.kp * (self.q_ref - q) + self.kd * (u - qd)
+            if ramp:  # the tracker aims at the reference at the substep's start
+                accel = a_ref + self.kp * (self.q_ref - q) + self.kd * (v0 - qd)
+            else:  # the held command's reference, as before the ramp existed
+                accel = self.kp * (self.q_ref + h * u - q) + self.kd * (u - qd)
+            self.q_ref = self.q_ref + 0.5 * h * (v0 + v1)
             demand = d.qfrc_bias[idx] + M[self._block] @ accel
             tau = np.clip(demand, -self.effort, self.effort)
             self._excess = np.maximum(self._excess, np.abs(demand) - self.effort)
@@ -124,6 +148,7 @@ class MujocoPlant:
             d.qfrc_applied[idx] = tau
             mj.mj_step(m, d)
         self._substeps += steps
+        self.u_prev = np.array(u, dtype=float)
         peak = applied[np.argmax(np.abs(applied), axis=0), np.arange(len(idx))]
         self._torques.append(peak)
         self.peak_torque_ratio = np.maximum(self.peak_torque_ratio, np.abs(peak) / self.effort)
@@ -198,6 +223,12 @@ def make_plant(
     """The plant called ``name`` ("ideal" or "mujoco") for ``robot`` carrying ``container``."""
     if name not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {name!r}")
+    allowed = () if name == "ideal" else MUJOCO_OPTIONS
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"plant {name!r} takes the options {list(allowed)}, got unknown {unknown}"
+        )
     if name == "ideal":
         return IdealPlant(robot)
     return MujocoPlant(robot, container, **options)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
@@ -21,6 +21,9 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "regularization": 0.002,  # weight of mean ||u||^2 [1/(rad/s)^2] in the shared objective
     "free_yaw": False,  # leave the rotation about the container axis free
     "max_start_tilt_deg": 1.0,  # largest angle of the container axis at q0 from upright [deg]
+    # family 6 of the shared set: |u_k - u_{k-1}| / dt per joint [rad/s^2], at rest before
+    # t_0 and after t_N; None: not imposed (the paper has no joint-acceleration bound)
+    "joint_acceleration_limit": None,
 }
 
 
@@ -89,6 +92,9 @@ class Problem:
             if not isinstance(self.options[key], (bool, np.bool_)):
                 raise ValueError(f"options.{key} must be true or false, got {self.options[key]!r}")
             self.options[key] = bool(self.options[key])
+        self.options["joint_acceleration_limit"] = _acceleration_limit(
+            self.options["joint_acceleration_limit"], self.robot.nq
+        )
         tilt = self.start_tilt_deg
         if tilt > self.options["max_start_tilt_deg"]:
             raise ValueError(
@@ -98,6 +104,19 @@ class Problem:
                 f"{self.options['max_start_tilt_deg']:g} deg; choose an upright q0 or raise "
                 "max_start_tilt_deg to allow this start"
             )
+
+    def with_options(self, **options: Any) -> Problem:
+        """A copy of this problem with ``options`` changed (checked as in the constructor),
+        e.g. ``problem.with_options(joint_acceleration_limit=10.0)``."""
+        return replace(self, options={**self.options, **options})
+
+    @property
+    def joint_acceleration_limit(self) -> np.ndarray | None:
+        """Per-joint bound on |u_k - u_{k-1}| / dt [rad/s^2] (the arm at rest before t_0 and
+        after t_N), or None when the problem imposes none (option
+        ``joint_acceleration_limit``)."""
+        limit = self.options["joint_acceleration_limit"]
+        return None if limit is None else np.array(limit, dtype=float)
 
     @property
     def start_tilt_deg(self) -> float:
@@ -134,3 +153,22 @@ class Problem:
     @property
     def m_max(self) -> float:
         return self.robot.max_manipulability()
+
+
+def _acceleration_limit(value: object, n: int) -> list[float] | None:
+    """The option ``joint_acceleration_limit``: None, one positive number for every joint or
+    ``n`` of them [rad/s^2]; stored as a list (TOML- and JSON-friendly)."""
+    if value is None:
+        return None
+    expected = (
+        f"options.joint_acceleration_limit must be a positive number or {n} of them [rad/s^2]"
+    )
+    if isinstance(value, (bool, np.bool_, str)):
+        raise ValueError(f"{expected}, got {short_repr(value)}")
+    try:
+        arr = np.broadcast_to(np.asarray(value, dtype=float), (n,))
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{expected}, got {short_repr(value)}") from err
+    if not np.all(np.isfinite(arr) & (arr > 0)):
+        raise ValueError(f"{expected}, got {short_repr(value)}")
+    return [float(v) for v in arr]

@@ -10,6 +10,7 @@ controller is judged by the same rule.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import Any, Protocol
 
 import numpy as np
@@ -38,6 +39,7 @@ def simulate(
     seed: int = 0,
     q0: np.ndarray | None = None,
     warn: bool = True,
+    plant_options: Mapping[str, Any] | None = None,
 ) -> Trajectory:
     """Close the loop around ``controller`` on ``problem`` for its N steps.
 
@@ -51,6 +53,8 @@ def simulate(
         seed: seed of the noise generator.
         q0: start configuration (default: the problem's).
         warn: warn when the run's status is not ``success``.
+        plant_options: keywords of the plant (MuJoCo: ``rate``, ``bandwidth``, ``reference``
+            of :class:`ocp_slosh.plants.MujocoPlant`; the ideal plant takes none).
 
     Returns the trajectory of the plant (true joint positions; ``traj.u`` their mean velocity
     over each step); ``info`` holds the controller's options, the ``command`` (N, n) [rad/s]
@@ -61,7 +65,7 @@ def simulate(
     """
     if plant not in PLANTS:
         raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
-    model = make_plant(plant, problem.robot, problem.container)
+    model = make_plant(plant, problem.robot, problem.container, **dict(plant_options or {}))
     noise = positive(noise, "noise", allow_zero=True)
     latency = whole(latency, "latency", what="a whole number of steps")
     rng = np.random.default_rng(seed)

@@ -43,9 +43,11 @@ def initial_guess(
         "free_yaw": nlp.free_yaw,
         "acceleration_bounds": nlp.constraints.acceleration_bounds,
     }
+    # the greedy step imposes no joint-acceleration limit: its rollout is only a start
+    greedy_problem = nlp.problem.with_options(joint_acceleration_limit=None)
     if warm_start is None or warm_start == "online":
         online = RecedingQP(
-            nlp.problem, nlp.zeta, manipulability=nlp.manipulability, **same_set
+            greedy_problem, nlp.zeta, manipulability=nlp.manipulability, **same_set
         ).run(warn=False)
         return online.q, "online", online
     if isinstance(warm_start, str):
@@ -54,7 +56,7 @@ def initial_guess(
                 f"warm_start must be None, 'online', 'reference' or a "
                 f"Trajectory, got {warm_start!r}"
             )
-        ref = RecedingQP(nlp.problem, 0.0, manipulability=False, **same_set).run(warn=False)
+        ref = RecedingQP(greedy_problem, 0.0, manipulability=False, **same_set).run(warn=False)
         return ref.q, "reference", None
     if isinstance(warm_start, Trajectory):
         shape = (nlp.problem.N + 1, nlp.problem.robot.nq)

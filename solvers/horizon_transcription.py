@@ -42,9 +42,11 @@ class HorizonTranscription:
 
     Attributes: ``x`` (decision variables: vec(Q), then vec(S) with the liquid model),
     ``objective`` (J, to be maximized), ``g`` (constraint rows: the shared stage rows step by
-    step, the joint velocities, then the liquid model's rows), their bounds ``lbx``, ``ubx``,
-    ``lbg``, ``ubg``; ``keep`` and ``scale`` say which stage rows are in ``g`` and how they
-    are scaled, ``n_base`` counts the rows before the liquid model's.
+    step, the joint velocities, with a joint-acceleration limit the velocity changes
+    u_k - u_{k-1} [rad/s] (k = 0..N, from and to rest), then the liquid model's rows), their
+    bounds ``lbx``, ``ubx``, ``lbg``, ``ubg``; ``keep`` and ``scale`` say which stage rows
+    are in ``g`` and how they are scaled, ``n_base`` counts the rows before the liquid
+    model's.
 
     ``slosh_bounds_deg``: None, or the liquid model with its bounds (surface angle during the
     motion, residual slosh amplitude after arrival) [deg]. ``frequency_scales``: one pendulum
@@ -74,6 +76,13 @@ class HorizonTranscription:
         g_parts.append(ca.vec(U))
         lbg.append(-vmax)
         ubg.append(vmax)
+        amax = problem.joint_acceleration_limit  # family 6: from rest and back to rest
+        if amax is not None:
+            rest = ca.DM.zeros(n, 1)
+            dU = ca.horzcat(U, rest) - ca.horzcat(rest, U)  # u_k - u_{k-1}, k = 0..N
+            g_parts.append(ca.vec(dU))
+            lbg.append(-np.tile(amax * dt, N + 1))
+            ubg.append(np.tile(amax * dt, N + 1))
         self.objective = self._objective(Q, U)
         variables = [ca.vec(Q)]
         lbx, ubx = [np.tile(problem.robot.lower, N)], [np.tile(problem.robot.upper, N)]

@@ -88,6 +88,12 @@ class MPC:
             prediction (previous start + dt u) to the measured joints; 1: the measurement
             itself. A small gain filters measurement noise and latency (the command's joint
             box always comes from the measurement).
+        command_lag: how many control steps [0, 1] the measured joints lag the commanded
+            integration q + dt u: 0 for the ideal plant; 0.5 for a drive that ramps each
+            command over its step (the MuJoCo plant's default ``reference="ramp"``, which
+            reaches q_k + dt (u_{k-1} + u_k) / 2). Measured on A, zeta 0.3, MuJoCo: with 0 the
+            estimator reads the drive's lag as an error and the residual slosh moves 0.43 deg
+            (13 %) off the ideal rollout's; with 0.5, 0.01 deg.
         slosh_model: the liquid observer in the window (not implemented yet).
         compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`).
     """
@@ -108,6 +114,7 @@ class MPC:
         init: str = "rest",
         warmup: int = 30,
         measurement_gain: float = 0.1,
+        command_lag: float = 0.0,
         slosh_model: bool = False,
         compiled: bool = False,
     ) -> None:
@@ -126,6 +133,9 @@ class MPC:
         self.measurement_gain = positive(measurement_gain, "measurement_gain")
         if self.measurement_gain > 1.0:
             raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")
+        self.command_lag = positive(command_lag, "command_lag", allow_zero=True)
+        if self.command_lag > 1.0:
+            raise ValueError(f"command_lag must be in [0, 1] control steps, got {command_lag!r}")
         self.slosh_model = False
         self.horizon = horizon
         shapes = ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
@@ -195,6 +205,14 @@ class MPC:
             off[3:6, stages >= H] = True
             off[:10, stages >= H + 1] = True
         lo[off], hi[off] = -np.inf, np.inf
+        lo, hi = lo.ravel(order="F"), hi.ravel(order="F")
+        limit = self.constraints.joint_acceleration_limit
+        if limit is not None:  # family 6: the window's velocity changes, and its stop
+            rate = np.tile((limit * self.problem.dt)[:, None], (1, H + 1))
+            if k + H < N:  # the window ends before t_f: no stop after it
+                rate[:, -1] = np.inf
+            lo = np.concatenate([lo, -rate.ravel(order="F")])
+            hi = np.concatenate([hi, rate.ravel(order="F")])
         mask = (k + np.arange(H) < N).astype(float)
         nodes = np.array(sch.nodes)
         vub = np.tile(self._vmax[:, None], (1, len(nodes))) * (k + nodes < N)
@@ -203,8 +221,8 @@ class MPC:
             "W2": W2,
             "weights": sch.sample_weights(N - k),
             "mask": mask,
-            "lo": lo.ravel(order="F"),
-            "hi": hi.ravel(order="F"),
+            "lo": lo,
+            "hi": hi,
             "vub": vub.ravel(order="F"),
         }
 
@@ -218,6 +236,7 @@ class MPC:
         self._history = np.tile(prob.x0[:, None], (1, 4))
         self._q_model = prob.q0.copy()  # the model's joints (see ``measurement_gain``)
         self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
+        self._u_prev = np.zeros(n)  # the arm is at rest before the first command
         tic = time.perf_counter()
         self._reference = None
         if self.init != "rest":
@@ -279,6 +298,7 @@ class MPC:
             x_next, slack = out["x_next"].copy(), float(out["slack"].max())
         self._history = np.column_stack([self._history[:, 1:], x_next])
         self._q_model = q_hat + prob.dt * u
+        self._u_prev = u
         self._next_k = k + 1
         self.last = {
             "k": k,
@@ -295,10 +315,12 @@ class MPC:
     def _estimate(self, q: np.ndarray, k: int) -> np.ndarray:
         """The joints the window starts from: the measurement at the first step, then the
         model's prediction (previous estimate + dt u) moved ``measurement_gain`` of the way
-        to the measurement."""
-        if k == 0 or self.measurement_gain == 1.0:
+        to the measurement, which is compared with where the drive is expected to be,
+        ``command_lag`` steps of the previous command behind the prediction."""
+        if k == 0:
             return q
-        return self._q_model + self.measurement_gain * (q - self._q_model)
+        expected = self._q_model - self.command_lag * self.problem.dt * self._u_prev
+        return self._q_model + self.measurement_gain * (q - expected)
 
     def _guess(self, k: int) -> np.ndarray:
         """The plan to linearize at, one column per step of the window in use: the previous
@@ -337,6 +359,7 @@ class MPC:
             d["W2"],
             d["weights"],
             d["mask"],
+            self._u_prev,
             v_bar,
             d["lo"],
             d["hi"],
@@ -376,6 +399,7 @@ class MPC:
             "init": self.init,
             "warmup": self.warmup,
             "measurement_gain": self.measurement_gain,
+            "command_lag": self.command_lag,
             "slosh_model": self.slosh_model,
             "compiled": self.compiled,
             "build_time": self.build_time,

@@ -13,7 +13,9 @@ x_{k+H} from the planned joints, padded with x_{k+H} beyond the window (exact on
 window reaches t_f: the steps after t_f are frozen at u = 0, so the padded stages are the
 rest after arrival, the put-down stage). Every row of the first ``fine`` + 2 stages, then one
 stage every ``block`` steps. Rows whose positions lie beyond the window are switched off by
-their bounds (:class:`WindowNumbers`). Joint limits on the objective's samples.
+their bounds (:class:`WindowNumbers`). Joint limits on the objective's samples. With the
+problem's joint-acceleration limit (family 6), the window's velocity changes from the
+previous command and back to rest after t_f, as rows of their own (a fifth slack family).
 
 QP of one iteration at the guess v_bar (variables dv and one slack per row family, the
 family's L-infinity violation, with a large penalty): the rows and the manipulability
@@ -97,10 +99,12 @@ class WindowSymbols:
     W2: Any
     weights: Any  #: objective weight of each sample (fine steps it stands for)
     mask: Any  #: 1 for the steps before t_f, 0 after (H)
+    u_prev: Any  #: the previous command u_{k-1} [rad/s] (n)
     v: Any  #: node values (n x nodes)
 
     def inputs(self) -> list[Any]:
-        return [self.q, self.history, self.W1, self.W2, self.weights, self.mask, self.v]
+        return [self.q, self.history, self.W1, self.W2, self.weights, self.mask, self.u_prev,
+                self.v]  # fmt: skip
 
 
 def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> dict[str, Any]:
@@ -114,6 +118,7 @@ def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> di
         W2=ca.SX.sym("W2", 4, nS),
         weights=ca.SX.sym("weights", len(sch.samples)),
         mask=ca.SX.sym("mask", H),
+        u_prev=ca.SX.sym("u_prev", n),
         v=ca.SX.sym("v", n, nb),
     )
     U = (s.v @ ca.DM(sch.basis.T)) * ca.repmat(s.mask.T, n, 1)  # n x H
@@ -134,12 +139,16 @@ def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> di
         X = ca.horzcat(*[position(i + j) for j in range(5)])
         R = R_k if i <= 1 else fk[i - 1][1]
         rows.append(stage(X, R, s.W1[:, c], s.W2[:, c]))
+    all_rows = ca.vec(ca.horzcat(*rows))
+    if cs.joint_acceleration_limit is not None:  # family 6: u_k - u_{k-1}, .., 0 - u_{k+H-1}
+        rates = ca.horzcat(U, ca.SX.zeros(n, 1)) - ca.horzcat(s.u_prev, U)
+        all_rows = ca.vertcat(all_rows, ca.vec(rates))
     m = ca.vertcat(*[kin.manipulability(Q[h]) for h in sch.samples])
     w_u = problem.options["regularization"]
     objective = ca.dot(s.weights, m) / problem.m_max - w_u * ca.sumsqr(U)
     return {
         "symbols": s,
-        "rows": ca.horzcat(*rows),
+        "rows": all_rows,
         "objective": objective,
         "Q": ca.horzcat(*[Q[h] for h in sch.samples]),
         "U": U,
@@ -147,13 +156,15 @@ def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> di
 
 
 def qp_function(problem: Problem, cs: ConstraintSet, sch: Schedule, rho: float) -> ca.Function:
-    """``window_qp(q, history, W1, W2, weights, mask, v_bar) -> (H, g, A_rows, r, A_q,
-    q_samples)``: the QP data of one iteration at ``v_bar`` (dense; the caller adds the
-    slacks and bounds, :func:`qp_matrices`)."""
+    """``window_qp(q, history, W1, W2, weights, mask, u_prev, v_bar) -> (H, g, A_rows, r,
+    A_q, q_samples)``: the QP data of one iteration at ``v_bar`` (dense; the caller adds the
+    slacks and bounds). The rows r: the stage rows (11 per selected stage, column-major),
+    then with a joint-acceleration limit the velocity changes of the window, n (H + 1):
+    u_k - u_{k-1}, ..., u_{k+H-1} - u_{k+H-2}, 0 - u_{k+H-1} (the stop after the window)."""
     e = window_expressions(problem, cs, sch)
     s = e["symbols"]
     v = ca.vec(s.v)
-    rows = ca.vec(e["rows"])
+    rows = e["rows"]
     A = ca.jacobian(rows, v)
     grad = ca.gradient(-e["objective"], v)
     Bt = np.kron(sch.basis.T @ sch.basis, np.eye(problem.robot.nq))
@@ -163,18 +174,23 @@ def qp_function(problem: Problem, cs: ConstraintSet, sch: Schedule, rho: float) 
         "window_qp",
         s.inputs(),
         [Hq, grad, A, rows, ca.jacobian(Qs, v), Qs, e["U"]],
-        ["q", "history", "W1", "W2", "weights", "mask", "v"],
+        ["q", "history", "W1", "W2", "weights", "mask", "u_prev", "v"],
         ["H", "g", "A", "r", "Aq", "Qs", "U"],
         {"cse": True},
     )
 
 
-def family_matrix(n_stages: int) -> np.ndarray:
-    """(11 S, families): 1 where a row (column-major over stages) belongs to a family."""
+def family_matrix(n_stages: int, rate_rows: int = 0) -> np.ndarray:
+    """(11 S + rate_rows, families): 1 where a row (column-major over stages) belongs to a
+    family; the joint-acceleration rows, if any, are one more family (a fifth slack)."""
     E = np.zeros((N_ROWS, len(FAMILIES)))
     for f, rows in enumerate(FAMILIES.values()):
         E[list(rows), f] = 1.0
-    return np.tile(E, (n_stages, 1))
+    E = np.tile(E, (n_stages, 1))
+    if rate_rows:
+        E = np.block([[E, np.zeros((len(E), 1))],
+                      [np.zeros((rate_rows, E.shape[1])), np.ones((rate_rows, 1))]])  # fmt: skip
+    return E
 
 
 def fused_function(
@@ -191,14 +207,16 @@ def fused_function(
     planned position after it; one MX Function, so a control step is one call."""
     n, dt = problem.robot.nq, problem.dt
     nS, nb, nsm = len(sch.stages), len(sch.nodes), len(sch.samples)
-    nv, nf, nr = n * nb, len(FAMILIES), N_ROWS * nS
+    nr = qp_data.size_out("r")[0]
+    rate_rows = nr - N_ROWS * nS  # the joint-acceleration rows (0 without a limit)
+    nv, nf = n * nb, len(FAMILIES) + (rate_rows > 0)
     flat = [ca.MX.sym(nm, qp_data.nnz_in(i)) for i, nm in enumerate(qp_data.name_in())]
     ins = [ca.reshape(f, qp_data.size_in(i)) for i, f in enumerate(flat)]  # vectors in
     lo, hi = ca.MX.sym("lo", nr), ca.MX.sym("hi", nr)
     qlo, qhi = ca.MX.sym("qlo", n * nsm), ca.MX.sym("qhi", n * nsm)
     vlb, vub = ca.MX.sym("vlb", nv), ca.MX.sym("vub", nv)
     box = ca.MX.sym("box", 2 * n)
-    E = ca.DM(family_matrix(nS))
+    E = ca.DM(family_matrix(nS, rate_rows))
     qp = None
     v = ca.vec(ins[-1])
     slack = ca.MX.zeros(nf)

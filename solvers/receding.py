@@ -134,8 +134,9 @@ class RecedingQP:
         compiled: bool = False,
     ) -> None:
         self.constraints = ConstraintSet.for_solver(
-            problem, zeta, tilt, free_yaw, acceleration_bounds
-        )
+            problem, zeta, tilt, free_yaw, acceleration_bounds, solver="RecedingQP"
+        )  # family 6 refused: measured, the myopic step's catch-up then oscillates at the
+        # rate limit and loses the tilt (A, zeta 0.3, 20 rad/s^2: 69 deg beyond the cone)
         self.problem, self.zeta, self.tilt = problem, self.constraints.zeta, self.constraints.tilt
         self._plugin_options = plugin_options(solver, solver_options)
         opts = variant_options(
@@ -366,13 +367,13 @@ class RecedingQP:
 
 
 #: keyword options of run_receding that belong to the closed loop, not the controller
-CLOSED_LOOP = ("plant", "noise", "latency", "seed", "q0", "warn")
+CLOSED_LOOP = ("plant", "plant_options", "noise", "latency", "seed", "q0", "warn")
 
 
 def run_receding(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
     """Roll out the receding QP on ``problem`` (see :class:`RecedingQP` for its options); the
-    closed-loop keywords ``plant``, ``noise``, ``latency``, ``seed``, ``q0``, ``warn`` go to
-    :func:`ocp_slosh.simulate.simulate`."""
+    closed-loop keywords ``plant``, ``plant_options``, ``noise``, ``latency``, ``seed``, ``q0``,
+    ``warn`` go to :func:`ocp_slosh.simulate.simulate`."""
     closed = {k: options.pop(k) for k in CLOSED_LOOP if k in options}
     check_options(RecedingQP, options, "run_receding")
     return RecedingQP(problem, zeta, **options).run(**closed)

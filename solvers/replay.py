@@ -26,9 +26,13 @@ class PlanReplay:
         problem: the problem the plan solves (its grid).
         plan: the planned trajectory (N+1 samples on the problem's grid).
         gain: proportional gain on the joint position error [1/s] (0: pure feed-forward).
+            Default 5, by measurement (benchmarks/tracking.py): on MuJoCo, whose drive ramps
+            each command over its step and so runs half a step behind the plan, gain 10
+            pushed against that lag and moved B's slosh 0.5 deg (11 %) off the plan; gain 0
+            drifts with any disturbance; 5 keeps A and B within 5 % and 1 mm.
     """
 
-    def __init__(self, problem: Problem, plan: Trajectory, gain: float = 10.0) -> None:
+    def __init__(self, problem: Problem, plan: Trajectory, gain: float = 5.0) -> None:
         if not isinstance(plan, Trajectory):
             raise ValueError(f"plan must be an ocp_slosh.Trajectory, got {type(plan).__name__}")
         plan.check_matches(problem)

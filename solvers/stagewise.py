@@ -114,6 +114,7 @@ class StagewiseNLP:
         self.tilt = tilt_mode(tilt)
         if self.tilt == "dynamic":
             raise NotImplementedError("tilt='dynamic' is an online option")
+        ConstraintSet.for_solver(problem, self.zeta, solver="StagewiseNLP")  # no family 6
         self.constraints = ConstraintSet(
             problem,
             self.zeta,

@@ -290,3 +290,40 @@ def test_unknown_options_are_named(problem_a) -> None:
     ctl = RecedingQP(problem_a, 0.1)
     with pytest.raises(ValueError, match="not on the control grid"):
         ctl.step(problem_a.q0, float("nan"))
+
+
+def test_joint_acceleration_family_against_a_hand_computation(problem_a) -> None:
+    """Family 6 on a made-up trajectory: every velocity change, from rest at t_0 and back to
+    rest after t_N, counted by hand; off (0) when the problem sets no limit."""
+    rng = np.random.default_rng(6)
+    n, N, dt = problem_a.robot.nq, problem_a.N, problem_a.dt
+    u = 0.05 * rng.standard_normal((N, n))
+    q = problem_a.q0 + dt * np.vstack([np.zeros(n), np.cumsum(u, axis=0)])
+    traj = osl.Trajectory.from_joints(problem_a.robot, problem_a.grid.t, q)
+    worst = 0.0
+    for k in range(N + 1):
+        before = u[k - 1] if k >= 1 else np.zeros(n)
+        after = u[k] if k < N else np.zeros(n)
+        for j in range(n):
+            worst = max(worst, abs(after[j] - before[j]) / dt)
+    limited = problem_a.with_options(joint_acceleration_limit=2.0)
+    m = osl.evaluate(traj, limited)
+    assert m.peak_joint_acceleration == pytest.approx(worst, rel=1e-9)
+    assert m.violations["joint_acceleration"] == pytest.approx(worst - 2.0, rel=1e-9)
+    per_joint = limited.with_options(joint_acceleration_limit=[2.0] * (n - 1) + [1e6])
+    assert osl.evaluate(traj, per_joint).violations["joint_acceleration"] <= worst - 2.0
+    assert osl.evaluate(traj, problem_a).violations["joint_acceleration"] == 0.0
+
+
+def test_joint_acceleration_limit_is_checked_and_refused_where_not_imposed(problem_a) -> None:
+    for bad in (-1.0, 0.0, float("nan"), "fast", [1.0, 2.0], True):
+        with pytest.raises(ValueError, match="joint_acceleration_limit must be a positive"):
+            problem_a.with_options(joint_acceleration_limit=bad)
+    limited = problem_a.with_options(joint_acceleration_limit=10.0)
+    assert np.all(limited.joint_acceleration_limit == 10.0)
+    for build in (
+        lambda: RecedingQP(limited, 0.3),
+        lambda: osl.solvers.StagewiseNLP(limited, 0.3),
+    ):
+        with pytest.raises(NotImplementedError, match="does not impose"):
+            build()

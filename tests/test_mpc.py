@@ -172,3 +172,25 @@ def test_measurement_gain_filters_noise_and_leaves_an_exact_model_alone(problem)
     for bad in (0.0, 1.5, float("nan")):
         with pytest.raises(ValueError, match="measurement_gain"):
             MPC(problem, 0.3, **SMALL, measurement_gain=bad)
+
+
+def test_command_lag_lets_the_estimator_expect_the_drives_half_step(to_end):
+    """MuJoCo's drive ramps each command over its step, so the joints trail the commanded
+    integration by half a step of the previous command. Told so (command_lag=0.5), the MPC on
+    MuJoCo commands nearly what it commands on the ideal plant; not told, it reads the lag as
+    an error and corrects it."""
+    c = to_end
+    ideal = c.run(warn=False).info["command"]
+    gaps = {}
+    try:
+        for lag in (0.0, 0.5):
+            c.command_lag = lag
+            physical = c.run(plant="mujoco", warn=False).info["command"]
+            gaps[lag] = float(np.max(np.abs(physical - ideal)))
+    finally:
+        c.command_lag = 0.0
+    print(f"max |u_mujoco - u_ideal| [rad/s]: lag 0 {gaps[0.0]:.4f}, lag 0.5 {gaps[0.5]:.4f}")
+    assert gaps[0.5] < 0.5 * gaps[0.0]
+    for bad in (-0.1, 1.5, float("nan")):
+        with pytest.raises(ValueError, match="command_lag"):
+            MPC(c.problem, 0.1, horizon=6, fine=3, block=3, command_lag=bad)

@@ -51,20 +51,65 @@ def test_plant_names_are_checked(problem_a) -> None:
 
 
 def test_offline_plan_replayed_on_both_plants(problem_a) -> None:
+    """Issue 16: a plan an arm can follow (joint accelerations within 10 rad/s^2, from and to
+    rest) tracked on MuJoCo leaves the slosh of its ideal rollout within 0.1 deg or 10 %."""
     from ocp_slosh.solvers.replay import PlanReplay
 
+    problem = problem_a.with_options(joint_acceleration_limit=10.0)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        plan = osl.plan_offline(problem_a, 0.3)
-        ideal = PlanReplay(problem_a, plan).run()
-        physical = PlanReplay(problem_a, plan).run(plant="mujoco")
+        plan = osl.plan_offline(problem, 0.3)
+        ideal = PlanReplay(problem, plan).run()
+        physical = PlanReplay(problem, plan).run(plant="mujoco")
     assert np.max(np.abs(ideal.q - plan.q)) < 1e-9  # the ideal plant reproduces the plan
-    assert ideal.info["status"] == "success"
-    assert np.max(np.abs(physical.q - plan.q)) < 0.05
-    assert osl.evaluate(physical, problem_a).arrival_error_mm <= 2.0
+    assert ideal.info["status"] == "success" and plan.info["status"] == "success"
+    du = np.diff(np.vstack([np.zeros(7), plan.u, np.zeros(7)]), axis=0) / problem.dt
+    assert np.max(np.abs(du)) <= 10.0 + 1e-4  # family 6, by its own finite differences
+    assert np.max(np.abs(physical.q - plan.q)) < 0.02
+    m, m_ideal = osl.evaluate(physical, problem), osl.evaluate(ideal, problem)
+    print(
+        f"A zeta=0.3, 10 rad/s^2 plan on MuJoCo: arrival {m.arrival_error_mm:.3f} mm, slosh "
+        f"{m.max_slosh_deg:.3f} / {m.residual_slosh_deg:.3f} deg against the ideal "
+        f"{m_ideal.max_slosh_deg:.3f} / {m_ideal.residual_slosh_deg:.3f}"
+    )
+    assert m.arrival_error_mm <= 2.0
+    for got, want in ((m.max_slosh_deg, m_ideal.max_slosh_deg),
+                      (m.residual_slosh_deg, m_ideal.residual_slosh_deg)):  # fmt: skip
+        assert abs(got - want) <= max(0.1, 0.1 * want)
     assert np.all(physical.info["plant_peak_torque_ratio"] <= 1.0)
     with pytest.raises(ValueError, match="plan must be"):
-        PlanReplay(problem_a, plan.q)
+        PlanReplay(problem, plan.q)
+
+
+def test_ramp_drive_follows_the_first_order_hold_of_the_commands(problem_a) -> None:
+    """The drive ramps each command over its step: at the samples the arm is where the
+    linear interpolation of the commands puts it, q_k + dt (u_{k-1} + u_k) / 2 (closed form),
+    moving at the command; the held drive lags a velocity step instead."""
+    n, dt = problem_a.robot.nq, problem_a.dt
+    k = np.arange(60)
+    commands = 0.3 * np.sin(2 * np.pi * 1.5 * k * dt)[:, None] * np.linspace(1, 0.4, n)
+    for drive in ("ramp", "hold"):
+        plant = MujocoPlant(problem_a.robot, problem_a.container, reference=drive)
+        plant.reset(problem_a.q0)
+        expected, previous, worst = problem_a.q0.copy(), np.zeros(n), 0.0
+        for u in commands:
+            q = plant.advance(u, dt)
+            expected = expected + dt * (0.5 * (previous + u) if drive == "ramp" else u)
+            previous = u
+            worst = max(worst, float(np.max(np.abs(q - expected))))
+        if drive == "ramp":
+            assert worst < 2e-4
+            assert np.max(np.abs(plant.data.qvel[:n] - commands[-1])) < 2e-3
+        else:
+            assert worst > 5 * 2e-4  # the velocity steps it cannot follow
+    with pytest.raises(ValueError, match="reference must be one of"):
+        MujocoPlant(problem_a.robot, reference="cubic")
+    with pytest.raises(ValueError, match="takes the options"):
+        osl.simulate(problem_a, RecedingQP(problem_a, 0.3), plant_options={"rate": 2000.0})
+    with pytest.raises(ValueError, match="unknown"):
+        osl.simulate(
+            problem_a, RecedingQP(problem_a, 0.3), plant="mujoco", plant_options={"gains": 1}
+        )
 
 
 def test_mujoco_model_carries_the_payload_of_pinocchio(iiwa, problem_a) -> None:

@@ -144,7 +144,9 @@ def test_online_violation_of_the_exact_set_is_measured(problem_a: osl.Problem, r
         "put_down",
         "yaw",
         "torque",
+        "joint_acceleration",
     }
+    assert m.violations["joint_acceleration"] == 0.0  # family 6 is off: A sets no limit
     assert m.violations["torque"] == 0.0  # within the iiwa's torque limits (issue 16)
     # linearization leaves a small, nonzero residual, reported in its unit (m/s^2)
     assert m.worst_family == "acceleration_corridor"

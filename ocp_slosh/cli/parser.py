@@ -241,7 +241,7 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
 
 
 def _add_closed_loop(p: argparse.ArgumentParser) -> None:
-    """--plant, --noise, --latency, --seed: the closed loop of a controller run."""
+    """--plant, --drive, --noise, --latency, --seed: the closed loop of a controller run."""
     p.add_argument(
         "--plant",
         choices=("ideal", "mujoco"),
@@ -249,6 +249,13 @@ def _add_closed_loop(p: argparse.ArgumentParser) -> None:
         help="plant of the closed loop: ideal velocity integration (default) or the iiwa 7 "
         "in MuJoCo under a 1 kHz torque-level tracker (needs the sim extra); MuJoCo runs "
         "also write STEM_tracking.png (commanded vs tracked velocities, torques vs limits)",
+    )
+    p.add_argument(
+        "--drive",
+        choices=("ramp", "hold"),
+        default=None,
+        help="MuJoCo only: the joint drive's reference between two commands, the command "
+        "ramped over its step (default) or held (a velocity step at every command)",
     )
     p.add_argument(
         "--noise",
@@ -293,8 +300,16 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
 
 
 def _add_mpc_options(p: argparse.ArgumentParser) -> None:
-    """--horizon, --fine, --block, --rho, --warmup, --mode, --iterations, --init: options of
-    the MPC (its own defaults when not given)."""
+    """--command-lag, --horizon, --fine, --block, --rho, --warmup, --mode, --iterations,
+    --init: options of the MPC (its own defaults when not given)."""
+    p.add_argument(
+        "--command-lag",
+        type=nonnegative_float,
+        default=None,
+        metavar="STEPS",
+        help="MPC: control steps the measured joints lag the commanded integration (default: "
+        "0.5 on MuJoCo with the ramped drive, 0 otherwise)",
+    )
     p.add_argument(
         "--horizon",
         type=horizon_value,
@@ -365,9 +380,9 @@ def _add_track_command(sub: _Subparsers) -> None:
     p.add_argument(
         "--gain",
         type=nonnegative_float,
-        default=10.0,
+        default=5.0,
         metavar="1/S",
-        help="position feedback gain of the replay [1/s] (0: feed-forward only; default: 10)",
+        help="position feedback gain of the replay [1/s] (0: feed-forward only; default: 5)",
     )
     _add_closed_loop(p)
     _add_outputs(p)

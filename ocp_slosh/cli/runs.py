@@ -41,23 +41,36 @@ def online_options(args: argparse.Namespace) -> dict[str, Any]:
 
 def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
     """``plant``, ``noise``, ``latency``, ``seed`` of :func:`ocp_slosh.simulate.simulate` that
-    the arguments set to other than the defaults (the commands with a closed loop)."""
-    opts = {}
+    the arguments set to other than the defaults (the commands with a closed loop), and
+    ``plant_options`` for ``--drive``."""
+    opts: dict[str, Any] = {}
     for name in ("plant", "noise", "latency", "seed"):
         if getattr(args, name, None) not in (None, "ideal", 0, 0.0):
             opts[name] = getattr(args, name)
+    drive = getattr(args, "drive", None)
+    if drive is not None:
+        if opts.get("plant") != "mujoco":
+            raise ValueError(f"--drive {drive} needs --plant mujoco (the ideal plant has no drive)")
+        opts["plant_options"] = {"reference": drive}
     return opts
 
 
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
     --warmup, --mode, --iterations, --init that were given (the MPC's own defaults
-    otherwise), and the closed loop of :func:`closed_loop_options`."""
+    otherwise), ``command_lag`` (given, or 0.5 on MuJoCo's ramped drive), and the closed loop
+    of :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
     for name in ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init"):
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
-    return {**opts, **closed_loop_options(args)}
+    loop = closed_loop_options(args)
+    lag = getattr(args, "command_lag", None)
+    if lag is None and loop.get("plant") == "mujoco":  # the ramped drive, unless --drive hold
+        lag = 0.0 if loop.get("plant_options", {}).get("reference") == "hold" else 0.5
+    if lag is not None:
+        opts["command_lag"] = lag
+    return {**opts, **loop}
 
 
 def offline_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -129,6 +142,8 @@ def closed_loop_tags(args: argparse.Namespace) -> list[str]:
     ``["mujoco", "noise0.001", "lat1"]``."""
     loop = closed_loop_options(args)
     tags = [loop["plant"]] if "plant" in loop else []
+    if "plant_options" in loop:
+        tags.append(loop["plant_options"]["reference"])
     if "noise" in loop:
         tags.append(f"noise{loop['noise']:g}")
     if "latency" in loop:
