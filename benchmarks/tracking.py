@@ -1,15 +1,18 @@
 """Tracking on a physics engine (issue 16): plans and controllers on MuJoCo against the ideal plant.
 
 For problems A and B at zeta = 0.3: the greedy receding QP as the controller in the loop, its
-rollout replayed as a plan (``ocp-slosh track``) and the offline plan replayed; each on the
-ideal plant and on MuJoCo (the iiwa 7 with the glass's payload under the 1 kHz tracker), without
-and with measurement noise 1e-3 rad plus one step of latency. Reported: status, arrival [mm],
-peak / residual slosh [deg] against the plan's own (ideal plant, no noise), max |q - q_plan|
-[rad], peak |tau|/tau_max per joint (MuJoCo: applied; ideal plant: RNEA) and the substeps that
-saturated. Then the saturation case: A's motion in 0.5 s (docs/scenario_a_0.5s.toml; greedy
-plan, which RNEA flags) tracked on MuJoCo. Writes benchmarks/results/tracking.md/.json and
+rollout replayed as a plan (``ocp-slosh track``), the offline plan replayed (the paper's set,
+and with a joint-acceleration limit of 10 rad/s^2, from and to rest) and the MPC in the loop
+(both sets; on MuJoCo's ramped drive told its half-step lag, ``command_lag=0.5``); each on
+the ideal plant and on MuJoCo (the iiwa 7 with the glass's payload under the 1 kHz tracker,
+the command ramped over its step; also held), without and with measurement noise 1e-3 rad
+plus one step of latency. Reported: status, arrival [mm], peak / residual slosh [deg]
+against the plan's own (ideal plant, no noise), max |q - q_plan| [rad], peak |tau|/tau_max
+per joint (MuJoCo: applied; ideal plant: RNEA) and the substeps that saturated. Then the
+saturation case: A's motion in 0.5 s (docs/scenario_a_0.5s.toml; greedy plan, which RNEA
+flags) tracked on MuJoCo. Writes benchmarks/results/tracking.md/.json and
 docs/tracking_A_offline_mujoco.png, docs/tracking_saturation_A_0.5s.png. Run:
-``python benchmarks/tracking.py`` (about 20 s).
+``python benchmarks/tracking.py`` (about 6 min: the MPC's windows build for a minute each).
 """
 
 from __future__ import annotations
@@ -31,9 +34,12 @@ from ocp_slosh.report import fmt, markdown_table, write_json, write_markdown  # 
 from ocp_slosh.solvers.replay import PlanReplay  # noqa: E402
 
 ZETA = 0.3
+ACCELERATION_LIMIT = 10.0  # rad/s^2, the problems' joint_acceleration_limit of the smooth runs
+LIMITED = f"{ACCELERATION_LIMIT:g} rad/s^2"
 LOOPS = {  # label -> simulate() keywords
     "ideal": {},
     "mujoco": {"plant": "mujoco"},
+    "mujoco, held command": {"plant": "mujoco", "plant_options": {"reference": "hold"}},
     "ideal, noise+latency": {"noise": 1e-3, "latency": 1},
     "mujoco, noise+latency": {"plant": "mujoco", "noise": 1e-3, "latency": 1},
 }
@@ -61,21 +67,34 @@ def row(problem: osl.Problem, traj: osl.Trajectory, plan: osl.Trajectory, ref: o
 
 def study(name: str) -> dict:
     problem = load(name)
+    smooth = problem.with_options(joint_acceleration_limit=ACCELERATION_LIMIT)
     greedy = osl.run_receding(problem, ZETA)
     offline = osl.plan_offline(problem, ZETA, warm_start=greedy)
+    limited = osl.plan_offline(smooth, ZETA, warm_start=greedy)
     out: dict = {}
-    for label, plan in (("greedy plan", greedy), ("offline plan", offline)):
-        ref = osl.evaluate(plan, problem)
-        out[label] = {k: row(problem, PlanReplay(problem, plan).run(**kw), plan, ref)
+    plans = (("greedy plan", problem, greedy), ("offline plan", problem, offline),
+             (LIMITED + " offline plan", smooth, limited))  # fmt: skip
+    for label, prob, plan in plans:
+        ref = osl.evaluate(plan, prob)
+        out[label] = {k: row(prob, PlanReplay(prob, plan).run(**kw), plan, ref)
                       for k, kw in LOOPS.items()}  # fmt: skip
-        if label == "offline plan" and name == "A":
-            traj = PlanReplay(problem, plan).run(plant="mujoco")
-            plot_tracking(traj, problem, DOCS / "tracking_A_offline_mujoco.png")
+        if label.startswith(LIMITED) and name == "A":
+            traj = PlanReplay(prob, plan).run(plant="mujoco")
+            plot_tracking(traj, prob, DOCS / "tracking_A_offline_mujoco.png")
     ref = osl.evaluate(greedy, problem)
     out["greedy controller"] = {
         k: row(problem, osl.run_receding(problem, ZETA, **kw), greedy, ref)
         for k, kw in LOOPS.items()
     }
+    for label, prob in (("MPC", problem), (LIMITED + " MPC", smooth)):
+        mpc = osl.solvers.MPC(prob, ZETA)
+        ideal = mpc.run(warn=False)
+        ref = osl.evaluate(ideal, prob)
+        out[label] = {}
+        for k, kw in LOOPS.items():  # the MPC is told the ramped drive's half-step lag
+            ramped = kw.get("plant") == "mujoco" and "plant_options" not in kw
+            mpc.command_lag = 0.5 if ramped else 0.0
+            out[label][k] = row(prob, mpc.run(warn=False, **kw), ideal, ref)
     return out
 
 
@@ -95,6 +114,15 @@ def saturation() -> dict:
         "tracked_message": tracked.info["status_message"],
         "substeps": tracked.info["plant_substeps"],
     }
+
+
+def meets(r: dict) -> bool:
+    """Issue 16's criterion for one MuJoCo run (see the report)."""
+    close = True
+    for k in ("peak", "residual"):
+        ideal = r[f"{k}_deg"] - r[f"{k}_vs_plan_deg"]
+        close = close and abs(r[f"{k}_vs_plan_deg"]) <= max(0.1, 0.1 * ideal)
+    return close and r["arrival_mm"] <= 2.0 and max(r["torque_ratio"]) <= 1.0
 
 
 def _ratios(values: list[float]) -> str:
@@ -126,6 +154,17 @@ def report(res: dict) -> str:
                              _counts(r["saturated_substeps"])])  # fmt: skip
     lines += [markdown_table(head, body), "", "![A offline on MuJoCo]"
               "(../../docs/tracking_A_offline_mujoco.png)", ""]  # fmt: skip
+    lines += ["## Issue 16's criterion on MuJoCo (no noise): arrival <= 2 mm, peak and residual "
+              "slosh within 0.1 deg or 10 % of the ideal rollout, torques within limits", ""]
+    body = []
+    for name in ("A", "B"):
+        for run, loops in res[name].items():
+            r = loops["mujoco"]
+            body.append([name, run, fmt(r["arrival_mm"], 3),
+                         f"{r['peak_vs_plan_deg']:+.2f} / {r['residual_vs_plan_deg']:+.2f}",
+                         f"{max(r['torque_ratio']):.2f}", "yes" if meets(r) else "no"])  # fmt: skip
+    lines += [markdown_table(["problem", "run", "arrival [mm]", "slosh vs ideal [deg]",
+                              "max tau/tau_max", "meets"], body), ""]  # fmt: skip
     s = res["saturation"]
     t = s["tracked"]
     lines += ["## Saturation: A's motion in 0.5 s (greedy plan, zeta = 0.3)", "",
