@@ -139,6 +139,22 @@ def test_plan_runs_the_offline_nlp(coarse_toml, tmp_path, capsys) -> None:
     assert "warm start: online" in err
 
 
+def test_plan_and_receding_with_the_joint_acceleration_family(tmp_path, capsys) -> None:
+    """docs/scenario_a_smooth.toml sets joint_acceleration_limit: ``plan`` imposes it (its own
+    finite differences from and to rest stay within 10 rad/s^2), ``receding`` refuses it in
+    one line."""
+    toml = Path(__file__).resolve().parents[1] / "docs" / "scenario_a_smooth.toml"
+    rc = main(["plan", "--problem", str(toml), "--zeta", "0.3", "--out", str(tmp_path)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    traj = Trajectory.load(tmp_path / "plan_A-smooth_zeta0.3.npz")
+    du = np.diff(np.vstack([np.zeros(7), np.diff(traj.q, axis=0) / 0.01, np.zeros(7)]), axis=0)
+    assert np.max(np.abs(du)) / 0.01 <= 10.0 + 1e-4
+    rc = main(["receding", "--problem", str(toml), "--out", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert rc != 0 and "joint_acceleration_limit" in err and len(err.strip().splitlines()) == 1
+
+
 def test_plan_without_manipulability(tmp_path, capsys) -> None:
     """The paper's reference offline: ``--no-manipulability`` reaches HorizonNLP."""
     rc = main(

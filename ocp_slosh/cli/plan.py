@@ -28,7 +28,9 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
         return None
     if args.warm_start == "online":
         tic = time.perf_counter()
-        online = run_online(problem, args.zeta, **online_options(args))
+        # the greedy step imposes no joint-acceleration limit: its rollout is only a start
+        greedy_problem = problem.with_options(joint_acceleration_limit=None)
+        online = run_online(greedy_problem, args.zeta, **online_options(args))
         progress(
             f"warm start: online receding QP, {time.perf_counter() - tic:.2f} s, "
             f"status {online.info.get('status')}"
