@@ -233,6 +233,7 @@ class HorizonNLP:
             "manipulability": self.manipulability,
             "free_yaw": self.free_yaw,
             "acceleration_bounds": self.constraints.acceleration_bounds,
+            "joint_acceleration_limit": prob.options["joint_acceleration_limit"],
             "hessian": self.hessian,
             "solver_status": str(stats.get("return_status", "unknown")),
             "solver_success": bool(stats.get("success", False)),

@@ -388,6 +388,7 @@ class MPC:
             "tilt": "quasi-static",
             "free_yaw": self.constraints.free_yaw,
             "acceleration_bounds": self.constraints.acceleration_bounds,
+            "joint_acceleration_limit": self.problem.options["joint_acceleration_limit"],
             "horizon": self.horizon,
             "fine": sch.fine,
             "block": sch.block,
