@@ -1,18 +1,19 @@
 """Joint torques along a trajectory: inverse dynamics by Pinocchio's RNEA (numeric).
 
-Discretization: the joint velocity u_k is held over [t_k, t_{k+1}). At each sample t_k the
-torque is ``rnea(q_k, qdot_k, qddot_k)`` with the central differences of that
-piecewise-constant velocity at the interior samples 0 < k < N:
+Discretization: the joint velocity u_k is held over [t_k, t_{k+1}), the arm at rest before
+t_0 and after t_N (u_{-1} = u_N = 0, as for the container's acceleration and constraint
+family 6). At each sample t_k, k = 0..N, the torque is ``rnea(q_k, qdot_k, qddot_k)`` with
+the central differences of that piecewise-constant velocity:
 
 * qdot_k = (u_{k-1} + u_k) / 2, i.e. (q_{k+1} - q_{k-1}) / (2 dt);
 * qddot_k = (u_k - u_{k-1}) / dt, i.e. (q_{k+1} - 2 q_k + q_{k-1}) / dt^2,
 
-and at the ends qdot_0 = u_0, qdot_N = u_{N-1} with the acceleration of the neighbouring
-sample (qddot_0 = qddot_1, qddot_N = qddot_{N-1}). The ideal plant's jumps from rest to u_0
-and from u_{N-1} back to rest are left out: their differences scale as 1/dt and measure the
-step more than the arm, and a tracking controller smooths them out (padded with rest, as the
-container's acceleration is, the offline plan of problem B at zeta 0.3, whose first step sets
-joint 2 moving at 2.7 rad/s, would need 192 Nm = 1.09 x the limit at t_0).
+so the start from rest and the stop count: an arm that ramps each command over its step (the
+MuJoCo plant's drive) performs exactly qddot_k during step k. Until this rule the two end
+samples took their neighbour's acceleration, on the argument that a tracking controller
+smooths the jumps out; the ramped drive does not, and the offline plans of problem B on the
+paper's set (whose first step sets joint 2 moving at 2.7 rad/s) need 1.05-1.12 x joint 2's
+limit at t_0, which MuJoCo confirms by saturating there.
 
 The payload (the glass and its liquid, ``Container.payload_mass``) is a point mass at the
 liquid's centre, half the fill height below the container frame
@@ -39,12 +40,10 @@ if TYPE_CHECKING:
 
 def joint_derivatives(u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """(qdot, qddot) at the N+1 samples from the N held velocities ``u`` (module docstring)."""
-    u = np.asarray(u, dtype=float)
-    up = np.vstack([u[:1], u, u[-1:]])  # u_0, u_0 .. u_{N-1}, u_{N-1}: no jump from rest
-    qdd = (up[1:] - up[:-1]) / dt
-    if len(u) >= 2:  # the end samples take the acceleration of their interval's neighbour
-        qdd[0], qdd[-1] = qdd[1], qdd[-2]
-    return 0.5 * (up[:-1] + up[1:]), qdd
+    u = np.asarray(u, dtype=float).reshape(len(u), -1)
+    rest = np.zeros((1, u.shape[1]))
+    up = np.vstack([rest, u, rest])  # at rest before t_0 and after t_N
+    return 0.5 * (up[:-1] + up[1:]), (up[1:] - up[:-1]) / dt
 
 
 def loaded_robot(robot: Robot, container: Container | None) -> Robot:

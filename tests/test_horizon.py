@@ -10,16 +10,21 @@ from ocp_slosh.objective import shared_objective
 from ocp_slosh.solvers import HorizonNLP, SolverError
 
 CASES = [("A", 0.1), ("A", 0.3), ("B", 0.1), ("B", 0.3)]
+#: B's plans on the paper's set start a null-space motion at the full velocity limit in one
+#: step, beyond joint 2's torque (test_b_on_the_papers_set_needs_more_torque_than_joint_2_has);
+#: with the joint-acceleration family (6) they are within every limit
+SMOOTH = 10.0
 
 
 @pytest.fixture(scope="module")
 def solved(problem_a, problem_b, rollouts):
     """Online, offline warm-started from it, offline cold-started, per case."""
-    problems = {"A": problem_a, "B": problem_b}
+    problems = {"A": problem_a, "B": problem_b.with_options(joint_acceleration_limit=SMOOTH)}
+    online_problems = {"A": problem_a, "B": problem_b}  # the greedy step has no family 6
     out = {}
     for name, zeta in CASES:
         prob = problems[name]
-        online = rollouts.get(prob, zeta)
+        online = rollouts.get(online_problems[name], zeta)
         nlp = HorizonNLP(prob, zeta)  # built once, solved twice
         out[name, zeta] = (
             prob,
@@ -69,6 +74,25 @@ def test_cold_and_warm_start_agree_or_are_distinct_optima(solved, name: str, zet
         assert distance > 0.05
     # both are feasible for the exact set
     assert max(osl.evaluate(cold, prob).violations.values()) <= 1e-6
+
+
+def test_b_on_the_papers_set_needs_more_torque_than_joint_2_has(problem_b, iiwa) -> None:
+    """Without family 6 the offline plan of B sets joint 2 moving at ~2.7 rad/s in its first
+    step: from rest in 10 ms, more torque than joint 2 has (RNEA by hand at t_0), and the
+    verdict says so."""
+    import pinocchio as pin
+
+    plan = osl.plan_offline(problem_b, 0.1, on_failure="return")
+    assert plan.info["solver_success"] and plan.info["status"] == "torque_violated"
+    c = problem_b.container
+    loaded = iiwa.with_payload(c.payload_mass, -c.fill_height / 2)
+    u0 = plan.u[0]
+    tau0 = pin.rnea(loaded.model, loaded.model.createData(), plan.q[0], u0 / 2, u0 / problem_b.dt)
+    excess = np.abs(tau0) - iiwa.effort_limit
+    assert excess.max() > 0 and int(np.argmax(excess)) == 1  # joint 2
+    m = osl.evaluate(plan, problem_b)
+    assert m.violations["torque"] == pytest.approx(excess.max(), rel=1e-9)
+    assert max(v for k, v in m.violations.items() if k != "torque") <= 1e-6
 
 
 def test_zero_corridor_gives_the_reference_path(problem_a: osl.Problem) -> None:

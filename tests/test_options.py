@@ -47,10 +47,13 @@ def other_arm(request) -> osl.Problem:
 
 def test_other_arms_through_both_solvers(other_arm: osl.Problem) -> None:
     """Both solvers run on panda and ur5 and are judged by the same evaluate; the offline
-    plan meets the exact set, and it does at least as well as the online step."""
+    plan, with the joint-acceleration family (without it ur5's plan starts in one step beyond
+    a joint's torque: 1.04 x), meets the exact set, and it does at least as well as the
+    online step (which has no family 6)."""
     online = quiet(osl.run_receding, other_arm, 0.05)
-    offline = quiet(osl.plan_offline, other_arm, 0.05, warm_start=online, on_failure="return")
-    m_on, m_off = osl.evaluate(online, other_arm), osl.evaluate(offline, other_arm)
+    smooth = other_arm.with_options(joint_acceleration_limit=10.0)
+    offline = quiet(osl.plan_offline, smooth, 0.05, warm_start=online, on_failure="return")
+    m_on, m_off = osl.evaluate(online, other_arm), osl.evaluate(offline, smooth)
     print(
         f"{other_arm.name}: online {m_on.status} J={m_on.objective:.4f}; offline "
         f"{m_off.status} ({offline.info['solver_status']}) J={m_off.objective:.4f}"

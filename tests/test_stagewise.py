@@ -20,11 +20,15 @@ def test_stagewise_backend_reaches_the_reference_plan(name, zeta, rollouts) -> N
         warnings.simplefilter("ignore")
         reference = osl.plan_offline(problem, zeta, warm_start=online)
         fast = StagewiseNLP(problem, zeta, compiled=False).solve(online)
-    assert fast.info["status"] == "success" and fast.info["solver_success"]
+    assert fast.info["solver_success"] and fast.info["status"] == reference.info["status"]
     assert fast.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
     assert np.max(np.abs(fast.q - reference.q)) < 1e-5
     judged = osl.evaluate(fast, problem)  # the exact set, independently of the solver
-    assert judged.status == "success" and max(judged.violations.values()) <= 1e-6
+    imposed = {k: v for k, v in judged.violations.items() if k != "torque"}
+    assert max(imposed.values()) <= 1e-6  # every family the NLPs impose
+    # torques are judged, not imposed: A's plan is within the limits; B's (the paper's set)
+    # starts a null-space motion in one step and exceeds joint 2's limit at t_0
+    assert (judged.status == "success") == (name == "A")
 
 
 def test_stagewise_rejects_bad_options(problem_a) -> None:
