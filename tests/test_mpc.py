@@ -194,3 +194,22 @@ def test_command_lag_lets_the_estimator_expect_the_drives_half_step(to_end):
     for bad in (-0.1, 1.5, float("nan")):
         with pytest.raises(ValueError, match="command_lag"):
             MPC(c.problem, 0.1, horizon=6, fine=3, block=3, command_lag=bad)
+
+
+def test_joint_acceleration_rows_hold_the_family_in_the_loop(to_end):
+    """With a joint-acceleration limit the window carries the velocity changes (and the stop
+    after t_f) as rows: the closed loop's own finite differences, from and to rest, stay
+    within the limit that the unlimited MPC exceeds."""
+    plain = to_end.run(warn=False)
+    peak = float(np.max(np.abs(np.diff(
+        np.vstack([np.zeros(7), plain.u, np.zeros(7)]), axis=0)))) / to_end.problem.dt  # fmt: skip
+    limit = 0.5 * peak
+    problem = to_end.problem.with_options(joint_acceleration_limit=limit)
+    c = MPC(problem, 0.1, horizon="to_end", fine=5, block=4, rho=1.0)
+    traj = c.run(warn=False)
+    du = np.diff(np.vstack([np.zeros(7), traj.u, np.zeros(7)]), axis=0) / problem.dt
+    print(f"peak joint acceleration: unlimited {peak:.2f}, limited {np.abs(du).max():.3f} "
+          f"(limit {limit:.2f}) rad/s^2")  # fmt: skip
+    assert np.abs(du).max() <= limit * (1 + 1e-3)
+    assert osl.evaluate(traj, problem).violations["joint_acceleration"] <= 1e-3 * limit
+    assert traj.info["joint_acceleration_limit"] == [limit] * 7
