@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
-from .discretization import padded_history
+from .discretization import joint_accelerations, padded_history
 from .minjerk import scaling
 from .tilt import G, specific_force, twist_angle
 
@@ -372,14 +372,6 @@ class ConstraintSet:
             else float(max(0.0, np.max(np.abs(joint_accelerations(u, self.grid.dt)) - limit)))
         )
         return out
-
-
-def joint_accelerations(u: np.ndarray, dt: float) -> np.ndarray:
-    """(u_k - u_{k-1}) / dt [rad/s^2] for k = 0..N, shape (N+1, n), the arm at rest before
-    the first held velocity and after the last (u_{-1} = u_N = 0)."""
-    u = np.asarray(u, dtype=float).reshape(len(u), -1)
-    rest = np.zeros((1, u.shape[1]))
-    return np.diff(np.vstack([rest, u, rest]), axis=0) / dt
 
 
 #: the options a trajectory was solved with, as recorded in ``traj.info``, that decide which

@@ -114,6 +114,20 @@ def padded_history(x: np.ndarray) -> np.ndarray:
     return np.vstack([x[:1], x[:1], x, x[-1:]])
 
 
+def rest_padded_velocities(u: np.ndarray) -> np.ndarray:
+    """The N held joint velocities ``u`` with the arm at rest before t_0 and after t_N:
+    u_{-1} = 0, u_0 .. u_{N-1}, u_N = 0, shape (N+2, n) [rad/s]."""
+    u = np.asarray(u, dtype=float).reshape(len(u), -1)
+    rest = np.zeros((1, u.shape[1]))
+    return np.vstack([rest, u, rest])
+
+
+def joint_accelerations(u: np.ndarray, dt: float) -> np.ndarray:
+    """(u_k - u_{k-1}) / dt [rad/s^2] for k = 0..N, shape (N+1, n), from rest and back to
+    rest (:func:`rest_padded_velocities`)."""
+    return np.diff(rest_padded_velocities(u), axis=0) / dt
+
+
 def acceleration(x: np.ndarray, dt: float) -> np.ndarray:
     """Central-difference accelerations a_k at every sample, rest before/after: (N+1, 3)."""
     xp = np.vstack([x[:1], x, x[-1:]])

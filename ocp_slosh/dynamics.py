@@ -33,6 +33,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 import pinocchio as pin
 
+from .discretization import joint_accelerations, rest_padded_velocities
+
 if TYPE_CHECKING:
     from .container import Container
     from .robot import Robot
@@ -40,10 +42,8 @@ if TYPE_CHECKING:
 
 def joint_derivatives(u: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """(qdot, qddot) at the N+1 samples from the N held velocities ``u`` (module docstring)."""
-    u = np.asarray(u, dtype=float).reshape(len(u), -1)
-    rest = np.zeros((1, u.shape[1]))
-    up = np.vstack([rest, u, rest])  # at rest before t_0 and after t_N
-    return 0.5 * (up[:-1] + up[1:]), (up[1:] - up[:-1]) / dt
+    up = rest_padded_velocities(u)  # at rest before t_0 and after t_N
+    return 0.5 * (up[:-1] + up[1:]), joint_accelerations(u, dt)
 
 
 def loaded_robot(robot: Robot, container: Container | None) -> Robot:

@@ -7,9 +7,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .constraints import constraint_violations, joint_accelerations, solved_with
+from .constraints import constraint_violations, solved_with
 from .contract import Verdict, judge
-from .discretization import acceleration
+from .discretization import acceleration, joint_accelerations
 from .dynamics import TorqueSummary, torque_summary
 from .liquid import SloshResult, simulate_slosh
 from .liquid_model import LiquidModel
