@@ -18,7 +18,7 @@ import numpy as np
 from .contract import warn_unless_success
 from .metrics import verdict
 from .objective import shared_objective
-from .plants import PLANTS, make_plant
+from .plants import make_plant
 from .problem import Problem
 from .trajectory import Trajectory
 from .validation import positive, whole
@@ -63,8 +63,6 @@ def simulate(
     and the verdict (``status``, ``status_message``, ...). On MuJoCo the ``"torque"`` family
     also counts the torque the tracker demanded beyond a joint's limit (saturation).
     """
-    if plant not in PLANTS:
-        raise ValueError(f"plant must be one of {PLANTS}, got {plant!r}")
     model = make_plant(plant, problem.robot, problem.container, **dict(plant_options or {}))
     noise = positive(noise, "noise", allow_zero=True)
     latency = whole(latency, "latency", what="a whole number of steps")

@@ -114,13 +114,13 @@ class StagewiseNLP:
         self.tilt = tilt_mode(tilt)
         if self.tilt == "dynamic":
             raise NotImplementedError("tilt='dynamic' is an online option")
-        ConstraintSet.for_solver(problem, self.zeta, solver="StagewiseNLP")  # no family 6
-        self.constraints = ConstraintSet(
+        self.constraints = ConstraintSet.for_solver(
             problem,
             self.zeta,
             self.tilt,
             free_yaw=free_yaw,
             acceleration_bounds=acceleration_bounds,
+            solver="StagewiseNLP",  # it does not impose family 6: refused
         )
         self.free_yaw = self.constraints.free_yaw
         self.manipulability, self.slosh_model = True, False  # the shared objective, no liquid
