@@ -131,10 +131,11 @@ class HorizonNLP:
         self.slosh_hessian = slosh_hessian
         self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
         self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
-        self.frequency_uncertainty = _checked_uncertainty(frequency_uncertainty, self.slosh_model)
+        self.frequency_uncertainty = checked_uncertainty(frequency_uncertainty, self.slosh_model)
         u = self.frequency_uncertainty
         self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
         self.on_failure = on_failure
+        self.method = "horizon_nlp"
         self._options = _ipopt_options(hessian, max_iter, max_wall_time, print_level, tol)
         self._options.update(_prefixed(ipopt_options))
         with options_named_on_build_error("horizon NLP", "ipopt_options", ipopt_options):
@@ -170,6 +171,18 @@ class HorizonNLP:
         """Joint positions (N+1, n) to start from, a label and the online trajectory if any."""
         return horizon_start.initial_guess(self, warm_start)
 
+    def quasi_static_planner(self) -> HorizonNLP:
+        """The same planner without the liquid model (the slosh-aware plan's default start)."""
+        return HorizonNLP(
+            self.problem,
+            self.zeta,
+            tilt=self.tilt,
+            manipulability=self.manipulability,
+            free_yaw=self.free_yaw,
+            acceleration_bounds=self.constraints.acceleration_bounds,
+            on_failure="raise",
+        )
+
     def pendulum_states(self, q: np.ndarray) -> np.ndarray:
         """Pendulum states (N+2, 6) at t_0..t_{N+1} along joint positions ``q`` (N+1, n),
         with the discretization of the NLP (and of simulate_slosh)."""
@@ -190,62 +203,86 @@ class HorizonNLP:
         tic = time.perf_counter()
         sol = self._solver(x0=np.concatenate(x0), lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
         elapsed = time.perf_counter() - tic
-        x_opt = np.asarray(sol["x"]).ravel()
-        n_q = prob.N * prob.robot.nq
-        q = np.vstack([prob.q0, x_opt[:n_q].reshape(prob.N, prob.robot.nq)])
-        traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
-        traj.info = info = self._solve_info(traj, q_init, label, elapsed)
-        if self.slosh_model:
-            nominal = n_q + 6 * (prob.N + 2) * self.frequency_scales.index(1.0)
-            info["slosh_model"] = True
-            info["frequency_uncertainty"] = self.frequency_uncertainty
-            info["pendulum_states"] = x_opt[nominal : nominal + 6 * (prob.N + 2)].reshape(
-                prob.N + 2, 6
-            )
-        info.update(horizon_start.start_report(start_traj))
-        if np.all(np.isfinite(q)):
-            judged = verdict(traj, prob)
-        else:  # never seen; the verdict cannot measure a non-finite plan
-            judged = Verdict("solver_failed", "the solver returned a non-finite plan", None, 0.0)
-        info.update(judged.as_info())
-        if not info["solver_success"] and self.on_failure == "raise":
-            raise SolverError(
-                f"Ipopt did not solve the horizon NLP ({prob.name}, zeta={self.zeta}): "
-                f"status {info['solver_status']!r} after {info['iterations']} iterations, "
-                f"{elapsed:.1f} s; {info['status_message']}",
-                info["solver_status"],
-                info,
-            )
-        if warn:
-            warn_unless_success(judged, "HorizonNLP")
-        return traj
+        x_opt, stats = np.asarray(sol["x"]).ravel(), self._solver.stats()
+        return finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn)
 
-    def _solve_info(
-        self, traj: Trajectory, q_init: np.ndarray, label: str, elapsed: float
-    ) -> dict[str, Any]:
-        """The plan's settings, Ipopt's statistics and the objective at the start and the end."""
-        prob, stats = self.problem, self._solver.stats()
-        return {
-            "method": "horizon_nlp",
-            "solver": "ipopt",
-            "zeta": self.zeta,
-            "tilt": self.tilt,
-            "manipulability": self.manipulability,
-            "free_yaw": self.free_yaw,
-            "acceleration_bounds": self.constraints.acceleration_bounds,
-            "joint_acceleration_limit": prob.options["joint_acceleration_limit"],
-            "hessian": self.hessian,
-            "solver_status": str(stats.get("return_status", "unknown")),
-            "solver_success": bool(stats.get("success", False)),
-            "iterations": int(stats.get("iter_count", -1)),
-            "solve_time": elapsed,
-            "objective": shared_objective(prob, traj.q, traj.u),
-            "warm_start": label,
-            "start_objective": shared_objective(prob, q_init, np.diff(q_init, axis=0) / prob.dt),
-            "arrival_error": float(np.linalg.norm(traj.x[-1] - prob.xf)),
-            "n_variables": self.n_variables,
-            "n_constraints": self.n_constraints,
-        }
+def solve_info(
+    planner: Any,
+    stats: dict[str, Any],
+    traj: Trajectory,
+    q_init: np.ndarray,
+    label: str,
+    elapsed: float,
+) -> dict[str, Any]:
+    """The plan's settings, the solver's statistics and the objective at the start and the
+    end."""
+    prob = planner.problem
+    return {
+        "method": planner.method,
+        "solver": getattr(planner, "solver", "ipopt"),
+        "zeta": planner.zeta,
+        "tilt": planner.tilt,
+        "manipulability": planner.manipulability,
+        "free_yaw": planner.free_yaw,
+        "acceleration_bounds": planner.constraints.acceleration_bounds,
+        "joint_acceleration_limit": prob.options["joint_acceleration_limit"],
+        "hessian": planner.hessian,
+        "solver_status": str(stats.get("return_status", "unknown")),
+        "solver_success": bool(stats.get("success", False)),
+        "iterations": int(stats.get("iter_count", -1)),
+        "solve_time": elapsed,
+        "objective": shared_objective(prob, traj.q, traj.u),
+        "warm_start": label,
+        "start_objective": shared_objective(prob, q_init, np.diff(q_init, axis=0) / prob.dt),
+        "arrival_error": float(np.linalg.norm(traj.x[-1] - prob.xf)),
+        "n_variables": planner.n_variables,
+        "n_constraints": planner.n_constraints,
+    }
+
+
+def finished_plan(
+    planner: Any,
+    stats: dict[str, Any],
+    x_opt: np.ndarray,
+    q_init: np.ndarray,
+    label: str,
+    start_traj: Trajectory | None,
+    elapsed: float,
+    warn: bool,
+) -> Trajectory:
+    """The planned trajectory from the solver's statistics and x = (vec(Q), the pendulums'
+    vec(S)), with its info and the contract's verdict; SolverError if the solver failed and
+    the planner's ``on_failure`` is "raise"."""
+    prob = planner.problem
+    n_q = prob.N * prob.robot.nq
+    q = np.vstack([prob.q0, x_opt[:n_q].reshape(prob.N, prob.robot.nq)])
+    traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
+    traj.info = info = solve_info(planner, stats, traj, q_init, label, elapsed)
+    if planner.slosh_model:
+        nominal = n_q + 6 * (prob.N + 2) * planner.frequency_scales.index(1.0)
+        info["slosh_model"] = True
+        info["frequency_uncertainty"] = planner.frequency_uncertainty
+        info["pendulum_states"] = x_opt[nominal : nominal + 6 * (prob.N + 2)].reshape(
+            prob.N + 2, 6
+        )
+    info.update(horizon_start.start_report(start_traj))
+    if np.all(np.isfinite(q)):
+        judged = verdict(traj, prob)
+    else:  # never seen; the verdict cannot measure a non-finite plan
+        judged = Verdict("solver_failed", "the solver returned a non-finite plan", None, 0.0)
+    info.update(judged.as_info())
+    name = type(planner).__name__
+    if not info["solver_success"] and planner.on_failure == "raise":
+        raise SolverError(
+            f"Ipopt did not solve the horizon NLP ({prob.name}, zeta={planner.zeta}, {name}): "
+            f"status {info['solver_status']!r} after {info['iterations']} iterations, "
+            f"{elapsed:.1f} s; {info['status_message']}",
+            info["solver_status"],
+            info,
+        )
+    if warn:
+        warn_unless_success(judged, name)
+    return traj
 
 
 def _checked_solver_arguments(
@@ -309,7 +346,7 @@ def _prefixed(ipopt_options: dict[str, Any] | None) -> dict[str, Any]:
     }
 
 
-def _checked_uncertainty(value: object, slosh_model: bool) -> float:
+def checked_uncertainty(value: object, slosh_model: bool) -> float:
     u = positive(value, "frequency_uncertainty", allow_zero=True)
     if u >= 0.5:
         raise ValueError(f"frequency_uncertainty must lie in [0, 0.5), got {value!r}")

@@ -22,21 +22,12 @@ def initial_guess(
 ) -> tuple[np.ndarray, str, Any]:
     """Joint positions (N+1, n) to start ``nlp`` from, a label and the start's trajectory if
     any (see :meth:`HorizonNLP.solve` for ``warm_start``)."""
-    from .horizon import HorizonNLP  # noqa: PLC0415 - the planner refines its own plan
     from .receding import RecedingQP  # noqa: PLC0415 - sibling solver
 
     if nlp.slosh_model and warm_start is None:
         # refine the quasi-static plan: from the online rollout Ipopt struggles to find
         # the slosh-free region, from the quasi-static optimum it gets there directly
-        plain = HorizonNLP(
-            nlp.problem,
-            nlp.zeta,
-            tilt=nlp.tilt,
-            manipulability=nlp.manipulability,
-            free_yaw=nlp.free_yaw,
-            acceleration_bounds=nlp.constraints.acceleration_bounds,
-            on_failure="raise",
-        ).solve(None)
+        plain = nlp.quasi_static_planner().solve(None)
         return plain.q, "quasi-static offline", plain
     same_set = {
         "tilt": nlp.tilt,

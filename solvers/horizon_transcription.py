@@ -153,13 +153,8 @@ class HorizonTranscription:
         f = ca.Function("slosh_rows", [y, flag], [ca.substitute(rows_of_z, z, z_of_y)])
         Y, flags = slosh_inputs(N, q_all, s_all)
         G = f.map(N + 2)(Y, flags)
-        lo = np.zeros((SLOSH_ROWS, N + 2))
-        hi = np.zeros((SLOSH_ROWS, N + 2))
-        lo[6, :] = -np.inf
-        motion_deg, residual_deg = self.slosh_bounds_deg
-        hi[6, : N + 1] = 1 - np.cos(np.radians(motion_deg))
-        hi[6, N + 1] = 1 - np.cos(np.radians(residual_deg))
-        return ca.vec(G), lo.T.ravel(), hi.T.ravel()
+        lo, hi = slosh_bounds(N, *self.slosh_bounds_deg)  # (N+2, rows): interval by interval
+        return ca.vec(G), lo.ravel(), hi.ravel()
 
 
 def rest_state(problem: Problem) -> np.ndarray:
@@ -219,6 +214,23 @@ def slosh_pieces(problem: Problem, scale: float = 1.0) -> tuple[ca.SX, ca.SX, ca
     return y, flag, z_of_y, z, rows
 
 
+def slosh_bounds(N: int, motion_deg: float, residual_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (N+2, 7) of one pendulum's rows, interval by interval: dynamics = 0,
+    1 - cos(surface angle) <= the motion bound (j <= N), the residual energy <= the residual
+    bound (j = N+1)."""
+    lo = np.zeros((N + 2, SLOSH_ROWS))
+    hi = np.zeros((N + 2, SLOSH_ROWS))
+    lo[:, 6] = -np.inf
+    hi[: N + 1, 6] = 1 - np.cos(np.radians(motion_deg))
+    hi[N + 1, 6] = 1 - np.cos(np.radians(residual_deg))
+    return lo, hi
+
+
+def slosh_flags(N: int) -> np.ndarray:
+    """(1, N+2): 1 where an interval's bound is the surface angle, 0 for the residual energy."""
+    return np.array([[1.0] * (N + 1) + [0.0]])
+
+
 def slosh_inputs(N: int, q_all: ca.MX, s_all: ca.MX) -> tuple[ca.MX, np.ndarray]:
     """The inputs y of every interval's local rows (side by side) and their flags."""
     Y = ca.horzcat(
@@ -227,5 +239,4 @@ def slosh_inputs(N: int, q_all: ca.MX, s_all: ca.MX) -> tuple[ca.MX, np.ndarray]
             for sl in slosh_slots(N)
         ]
     )
-    flags = np.array([[1.0] * (N + 1) + [0.0]])
-    return Y, flags
+    return Y, slosh_flags(N)

@@ -35,6 +35,15 @@ Measured on this 2-core machine (issue 13):
 * MUMPS without scaling (``mumps_permuting_scaling=0, mumps_scaling=0``): 20-35 % less time
   at N=200 but 45 instead of 28 iterations at N=1000: not used.
 
+The joint-acceleration limit (constraint family 6) adds the velocity changes as linear rows
+(constant Jacobian); ``slosh_model=True`` adds the liquid model of the slosh-aware horizon NLP
+(one pendulum per frequency scale; :mod:`.stagewise_slosh`) as a second family of compiled
+local blocks. Both are tested against the horizon transcription row by row and against
+CasADi's own derivatives (``tests/test_stagewise.py``). Measured on A zeta=0.3 with the liquid
+model (session 6): Ipopt's iterates equal HorizonNLP's for four iterations, then round-off
+takes them elsewhere and they do not converge in 500 iterations (HorizonNLP: 65); a step
+costs ~130 ms (the pendulum's exact Hessian, 48 ms at -O1, is most of it). Not a default.
+
 ``solver="fatrop"`` builds the stage-wise transcription of :mod:`.stagewise_fatrop` (states
 (q_k, q_{k-1}, q_{k-2}, q_{k-3}), controls u_k, linear dynamics) for fatrop; it does not
 converge on the benchmark tasks (see that module).
@@ -50,15 +59,15 @@ import casadi as ca
 import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
-from ocp_slosh.contract import warn_unless_success
-from ocp_slosh.metrics import verdict
-from ocp_slosh.objective import shared_objective
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of, positive
 
 from . import horizon_start
-from .sparse_assembly import assemble, nonzeros
+from .horizon import checked_uncertainty, finished_plan
+from .horizon_transcription import SLOSH_ROWS, rest_state, slosh_bounds, slosh_flags
+from .sparse_assembly import LocalFamily, hessian_assembly, jacobian_assembly, nonzeros
+from .stagewise_slosh import slosh_input_table, slosh_local_functions
 
 #: scale of the smooth stage rows: velocity [m/s], acceleration * dt [m/s] (0: left out at
 #: zeta = 0, where the velocity rows imply them), tilt (axis x specific force)/g, yaw [rad]
@@ -67,6 +76,9 @@ ROWS = len(ROW_SCALE)
 HESSIANS = ("exact", "convex-objective")
 SOLVERS = ("ipopt", "fatrop")
 _FORM = "smooth"
+#: compiler flags of the pendulum's Functions: their Hessian is 5 MB of C (the RK4 interval
+#: map's curvature); -O1 compiles it in ~45 s and runs it 3.6x faster than the VM
+SLOSH_FLAGS = ("-O1", "-ffp-contract=off")
 
 
 class StagewiseNLP:
@@ -83,6 +95,10 @@ class StagewiseNLP:
         max_iter, max_wall_time, tol, print_level: Ipopt's (fatrop's) limits and output.
         solver_options: extra options for the solver (Ipopt names without prefix).
         cache_dir: folder of the compiled Functions (default: the codegen cache).
+        slosh_model, slosh_bound_deg, residual_bound_deg, frequency_uncertainty: the liquid
+            model and its bounds [deg], as for :class:`~ocp_slosh.solvers.HorizonNLP` (the
+            same rows, exact Hessian).
+        on_failure: ``"raise"`` (SolverError with Ipopt's status) or ``"return"``.
     """
 
     def __init__(
@@ -102,6 +118,11 @@ class StagewiseNLP:
         print_level: int = 0,
         solver_options: dict[str, Any] | None = None,
         cache_dir: str | Path | None = None,
+        slosh_model: bool = False,
+        slosh_bound_deg: float = 0.3,
+        residual_bound_deg: float = 0.15,
+        frequency_uncertainty: float = 0.0,
+        on_failure: str = "return",
     ) -> None:
         if not isinstance(problem, Problem):
             raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
@@ -120,10 +141,21 @@ class StagewiseNLP:
             self.tilt,
             free_yaw=free_yaw,
             acceleration_bounds=acceleration_bounds,
-            solver="StagewiseNLP",  # it does not impose family 6: refused
+            solver="StagewiseNLP(solver='fatrop')" if solver == "fatrop" else None,
         )
         self.free_yaw = self.constraints.free_yaw
-        self.manipulability, self.slosh_model = True, False  # the shared objective, no liquid
+        self.manipulability = True  # the shared objective
+        self.slosh_model = bool(slosh_model)
+        if self.slosh_model and solver == "fatrop":
+            raise NotImplementedError("StagewiseNLP(solver='fatrop') has no liquid model")
+        self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
+        self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
+        self.frequency_uncertainty = checked_uncertainty(frequency_uncertainty, self.slosh_model)
+        u = self.frequency_uncertainty
+        self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
+        one_of("on_failure", on_failure, ("raise", "return"))
+        self.on_failure = on_failure
+        self.method = "stagewise_nlp"
         self.compiled, self.threads, self.cache_dir = bool(compiled), threads, cache_dir
         self.tol = positive(tol, "tol")
         self.limits = {
@@ -192,17 +224,24 @@ class StagewiseNLP:
             "_sparsity": ca.Function("sw_sp", [y, lam, w_obj, w1, w2], [Jg, H]),
         }
 
-    def _compiled(self, funs: dict[str, ca.Function]) -> dict[str, ca.Function]:
+    def _compiled(
+        self, funs: dict[str, ca.Function], flags: tuple[str, ...] | None = None
+    ) -> dict[str, ca.Function]:
+        """The Functions compiled to C (cached; ``flags``: the compiler's, default
+        :data:`~ocp_slosh.solvers.codegen.DEFAULT_FLAGS`); the VM ones if compiling fails."""
         out = dict(funs)
-        self.compile_time = 0.0
+        self.compile_time = getattr(self, "compile_time", 0.0)  # summed over the families
         if not self.compiled:
             return out
-        from .codegen import compile_function  # noqa: PLC0415 - optional fast path
+        from .codegen import DEFAULT_FLAGS, compile_function  # noqa: PLC0415 - optional path
 
-        for key in ("rows", "jac", "hess", "manip"):
+        for key in [k for k in ("jac", "hess", "manip") if k in funs]:
             tic = time.perf_counter()
             f = compile_function(
-                funs[key], f"{funs[key].name()}_{self.problem.robot.nq}", self.cache_dir
+                funs[key],
+                f"{funs[key].name()}_{self.problem.robot.nq}",
+                self.cache_dir,
+                flags=flags or DEFAULT_FLAGS,
             )
             self.compile_time += time.perf_counter() - tic
             if f is not None:
@@ -213,43 +252,111 @@ class StagewiseNLP:
         return f.map(n, "thread", self.threads) if self.threads > 1 else f.map(n)
 
     # ------------------------------------------------------------------ the NLP for Ipopt
+    def _z_index(self) -> tuple[int, Any, Any]:
+        """Indexing of z = (q_0, the pendulum's rest state, x): the offset of x in z, and the
+        first z index of joint slot s (0..N) and of pendulum p's state column c of
+        s_all = [rest, s_0 .. s_{N+1}]."""
+        n, N = self.problem.robot.nq, self.problem.N
+        off = n + 6
+
+        def q_index(s: int) -> int:
+            return 0 if s == 0 else off + (s - 1) * n
+
+        def s_index(p: int, c: int) -> int:
+            return n if c == 0 else off + n * N + 6 * (N + 2) * p + 6 * (c - 1)
+
+        return off, q_index, s_index
+
+    def _families(self, funs: dict[str, ca.Function], plain: dict[str, ca.Function]):
+        """The local families: the shared stage rows, then one pendulum per frequency scale."""
+        n, N, K = self.problem.robot.nq, self.problem.N, self.K
+        off, q_index, s_index = self._z_index()
+        stage_in = np.array(
+            [np.concatenate([q_index(s) + np.arange(n) for s in self.slots[k]]) for k in range(K)]
+        )
+        w1, w2 = self.constraints.stage_parameters
+        families = [
+            LocalFamily("stage", funs, plain, stage_in, self.row_of, (w1, w2)),
+        ]
+        base = self.n_rows + self.n_linear
+        for p, scale in enumerate(self.frequency_scales if self.slosh_model else ()):
+            loc = slosh_local_functions(self.problem, scale)
+            table = slosh_input_table(N, n, q_index, lambda c, p=p: s_index(p, c))
+            rows = base + SLOSH_ROWS * (N + 2) * p + np.arange(SLOSH_ROWS * (N + 2))
+            families.append(
+                LocalFamily(
+                    f"pendulum x{scale:g}",
+                    self._compiled(loc, SLOSH_FLAGS),
+                    loc,
+                    table,
+                    rows.reshape(N + 2, SLOSH_ROWS),
+                    (slosh_flags(N),),
+                )
+            )
+        return off, families
+
     def _build_ipopt(self) -> None:
         prob = self.problem
-        n, N, K = prob.robot.nq, prob.N, self.K
+        n, N = prob.robot.nq, prob.N
         plain = self.local_functions()  # the VM versions: nlp f and g (differentiable)
         funs = self._compiled(plain)
-        Jsp, Hsp = (funs["_sparsity"].sparsity_out(i) for i in range(2))
-        n_x = n * N
+        n_q = n * N
+        n_s = 6 * (N + 2) * len(self.frequency_scales) if self.slosh_model else 0
+        n_x = n_q + n_s
         x = ca.MX.sym("x", n_x)
         p = ca.MX.sym("p", 0)
-        Yall = self._windows(x)
-        w1, w2 = self.constraints.stage_parameters
-        # rows: the stage rows (kept, stage by stage), then u_k = (q_{k+1} - q_k)/dt
-        D, c = self._velocity_map()
-        G, Jnz = self._mapped(funs["jac"], K)(Yall, w1, w2)
-        sel = (np.flatnonzero(self.keep.T.ravel())).tolist()  # column-major over (ROWS, K)
-        g = ca.vertcat(ca.vec(G)[sel], D @ x - c)
-        g_rows = ca.vec(plain["rows"].map(K)(Yall, w1, w2))[sel]
-        self._lbg = np.concatenate([self.lbg_rows, -np.tile(prob.robot.velocity_limit, N)])
-        self._ubg = np.concatenate([self.ubg_rows, np.tile(prob.robot.velocity_limit, N)])
-        n_g = self.n_rows + n_x
-        jac_sp, A_j, b_j = self._jacobian_assembly(Jsp, D, n_g, n_x)
-        jac = ca.sparsity_cast(ca.DM(A_j) @ ca.vec(Jnz) + ca.DM(b_j), jac_sp)
+        L, c_lin, lo_lin, hi_lin = self._linear_rows()
+        self.n_linear = L.size1()
+        off, families = self._families(funs, plain)
+        z = ca.vertcat(ca.DM(prob.q0), ca.DM(rest_state(prob)), x)
+        L_x = ca.horzcat(L, ca.DM(self.n_linear, n_s))
+        lin = L_x @ x - c_lin
+        g_parts, g_plain, jac_parts = [], [], []
+        for fam in families:
+            Y = fam.windows(z)
+            G, Jnz = self._mapped(fam.funs["jac"], fam.n_blocks)(Y, *fam.params)
+            sel = fam.selected_rows()
+            g_parts.append(ca.vec(G)[sel])
+            jac_parts.append(ca.vec(Jnz))
+            g_plain.append(ca.vec(fam.plain["rows"].map(fam.n_blocks)(Y, *fam.params))[sel])
+        # rows: the stage rows (kept, stage by stage), the linear rows, the pendulums' rows
+        g = ca.vertcat(g_parts[0], lin, *g_parts[1:])
+        g_nlp = ca.vertcat(g_plain[0], lin, *g_plain[1:])  # the same rows on the CasADi VM
+        lbg = [self.lbg_rows, lo_lin]
+        ubg = [self.ubg_rows, hi_lin]
+        for _ in families[1:]:
+            lo_s, hi_s = slosh_bounds(N, self.slosh_bound_deg, self.residual_bound_deg)
+            lbg.append(lo_s.ravel())
+            ubg.append(hi_s.ravel())
+        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        n_g = len(self._lbg)
+        Lr, Lc = (np.array(a) for a in L_x.sparsity().get_triplet())
+        const = (self.n_rows + Lr, Lc, np.array(L_x.nonzeros()))
+        jac_sp, A_j, b_j = jacobian_assembly(families, off, n_g, n_x, const)
+        jac = ca.sparsity_cast(ca.DM(A_j) @ ca.vertcat(*jac_parts) + ca.DM(b_j), jac_sp)
         # objective: mean m(q_k)/m_max - w_u mean ||u||^2, maximized: f = -J
+        D, c = self._velocity_map()
         w_m, w_u = 1.0 / (N * prob.m_max), prob.options["regularization"] / N
-        m, dm = self._mapped(funs["manip"], N)(ca.reshape(x, n, N))
-        U = D @ x - c
+        xq = x[:n_q]
+        m, dm = self._mapped(funs["manip"], N)(ca.reshape(xq, n, N))
+        U = D @ xq - c
         f = -w_m * ca.sum2(m) + w_u * ca.sumsqr(U)
-        grad = -w_m * ca.vec(dm) + 2 * w_u * (D.T @ U)
+        grad = ca.vertcat(-w_m * ca.vec(dm) + 2 * w_u * (D.T @ U), ca.DM(n_s, 1))
         # Hessian of lam_f f + lam_g' g
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
-        lam_idx = (self.row_of + 1).ravel().tolist()  # (K, ROWS) row-major -> reshape (ROWS, K)
-        lam_st = ca.reshape(ca.vertcat(0, lam_g)[lam_idx], ROWS, K)
         obj_mask = np.r_[0.0, np.ones(N), 0.0][None, :]
         w_obj = (0.0 if self.hessian == "convex-objective" else 1.0) * lam_f * w_m * ca.DM(obj_mask)
-        Hnz = self._mapped(funs["hess"], K)(Yall, lam_st, w_obj, w1, w2)
-        hess_sp, A_h, b_h = self._hessian_assembly(Hsp, D, n_x, 2 * w_u)
-        hess = ca.sparsity_cast(ca.DM(A_h) @ ca.vec(Hnz) + lam_f * ca.DM(b_h), hess_sp)
+        hess_parts = []
+        for fam in families:
+            extra = (w_obj, *fam.params) if fam.name == "stage" else fam.params
+            H_map = self._mapped(fam.funs["hess"], fam.n_blocks)
+            hess_parts.append(ca.vec(H_map(fam.windows(z), fam.multipliers(lam_g), *extra)))
+        reg = ca.triu(2 * w_u * (D.T @ D))
+        reg_r, reg_c = (np.array(a) for a in reg.sparsity().get_triplet())
+        hess_sp, A_h, b_h = hessian_assembly(
+            families, off, n_x, (reg_r, reg_c, np.array(reg.nonzeros()))
+        )
+        hess = ca.sparsity_cast(ca.DM(A_h) @ ca.vertcat(*hess_parts) + lam_f * ca.DM(b_h), hess_sp)
         options = self._ipopt_options()
         options["grad_f"] = ca.Function("grad_f", [x, p], [f, grad], ["x", "p"], ["f", "grad_f_x"])
         options["jac_g"] = ca.Function("jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
@@ -260,12 +367,37 @@ class StagewiseNLP:
             ["x", "p", "lam_f", "lam_g"],
             ["triu_hess_gamma_x_x"],
         )
-        f_vm = -w_m * ca.sum2(plain["manip"].map(N)(ca.reshape(x, n, N))[0]) + w_u * ca.sumsqr(U)
-        nlp = {"x": x, "f": f_vm, "g": ca.vertcat(g_rows, U)}
-        self._nlp = nlp
+        manip_vm = plain["manip"].map(N)(ca.reshape(xq, n, N))[0]
+        f_vm = -w_m * ca.sum2(manip_vm) + w_u * ca.sumsqr(U)
+        self._nlp = {"x": x, "f": f_vm, "g": g_nlp}  # differentiable: for tests and checks
+        self.derivatives = {k: options[k] for k in ("grad_f", "jac_g", "hess_lag")}
+        # Ipopt's f and g stay on the VM: CasADi differentiates them once (for the final
+        # multipliers), which the compiled Functions cannot (~7 % of a solve at N = 1000)
+        nlp = self._nlp
         self._solver = ca.nlpsol("stagewise_nlp", "ipopt", nlp, options)
-        self._lbx, self._ubx = np.tile(prob.robot.lower, N), np.tile(prob.robot.upper, N)
+        self._lbx = np.r_[np.tile(prob.robot.lower, N), np.full(n_s, -np.inf)]
+        self._ubx = np.r_[np.tile(prob.robot.upper, N), np.full(n_s, np.inf)]
         self.n_variables, self.n_constraints = n_x, n_g
+
+    def _linear_rows(self) -> tuple[ca.DM, np.ndarray, np.ndarray, np.ndarray]:
+        """The rows linear in q: L x_q - c within [lo, hi]: the joint velocities
+        u_k = (q_{k+1} - q_k)/dt [rad/s] and, with a joint-acceleration limit (family 6), the
+        velocity changes u_k - u_{k-1} [rad/s], k = 0..N, from and to rest."""
+        prob = self.problem
+        n, N, dt = prob.robot.nq, prob.N, prob.dt
+        D, c = self._velocity_map()
+        vmax = np.tile(prob.robot.velocity_limit, N)
+        amax = prob.joint_acceleration_limit
+        if amax is None:
+            return D, c, -vmax, vmax
+        # E (n (N+1) x n N): block k is u_k - u_{k-1} with u_{-1} = u_N = 0
+        r = np.r_[np.arange(n * N), np.arange(n, n * (N + 1))]
+        cc = np.r_[np.arange(n * N), np.arange(n * N)]
+        v = np.r_[np.ones(n * N), -np.ones(n * N)]
+        E = ca.DM.triplet(r.tolist(), cc.tolist(), ca.DM(v), n * (N + 1), n * N)
+        dmax = np.tile(np.broadcast_to(amax, (n,)) * dt, N + 1)
+        L = ca.vertcat(D, E @ D)
+        return L, np.r_[c, np.asarray(E @ c).ravel()], np.r_[-vmax, -dmax], np.r_[vmax, dmax]
 
     def _ipopt_options(self) -> dict[str, Any]:
         ipopt = {
@@ -281,13 +413,6 @@ class StagewiseNLP:
         }
         return {"print_time": False, "error_on_fail": False, "ipopt": ipopt}
 
-    def _windows(self, x: ca.MX) -> ca.MX:
-        """(5 n, K): column k is vec(q_{k-2}..q_{k+2}) of the clipped slots (q_0 constant)."""
-        n = self.problem.robot.nq
-        xa = ca.vertcat(ca.DM(self.problem.q0), x)  # slot s, joint i at s n + i
-        idx = (self.slots[:, :, None] * n + np.arange(n)).reshape(self.K, 5 * n)
-        return ca.reshape(xa[idx.ravel().tolist()], 5 * n, self.K)
-
     def _velocity_map(self) -> tuple[ca.DM, np.ndarray]:
         """u = D x - c for x = vec(q_1..q_N): u_k = (q_{k+1} - q_k)/dt, q_0 constant."""
         prob = self.problem
@@ -299,41 +424,6 @@ class StagewiseNLP:
         c = np.r_[prob.q0 / dt, np.zeros(n * N - n)]
         return D, c
 
-    def _var_of(self) -> np.ndarray:
-        """(K, 5 n): the variable index of each window entry (-1: the constant q_0)."""
-        n = self.problem.robot.nq
-        v = (self.slots[:, :, None] - 1) * n + np.arange(n)
-        v[np.broadcast_to(self.slots[:, :, None] == 0, v.shape)] = -1
-        return v.reshape(self.K, 5 * n)
-
-    def _jacobian_assembly(self, Jsp: ca.Sparsity, D: ca.DM, n_g: int, n_x: int):
-        lr, lc = (np.array(a) for a in Jsp.get_triplet())
-        var = self._var_of()
-        rows = self.row_of[:, lr]  # (K, nnz)
-        cols = var[:, lc]
-        src = np.arange(self.K * len(lr)).reshape(self.K, len(lr))
-        ok = (rows >= 0) & (cols >= 0)
-        Dr, Dc = (np.array(a) for a in D.sparsity().get_triplet())
-        const = (self.n_rows + Dr, Dc, np.array(D.nonzeros()))
-        return assemble(n_g, n_x, rows[ok], cols[ok], src[ok], self.K * len(lr), const)
-
-    def _hessian_assembly(self, Hsp: ca.Sparsity, D: ca.DM, n_x: int, w: float):
-        la, lb = (np.array(a) for a in Hsp.get_triplet())
-        var = self._var_of()
-        r, c = var[:, la], var[:, lb]
-        r, c = np.minimum(r, c), np.maximum(r, c)  # local triu -> global triu
-        src = np.arange(self.K * len(la)).reshape(self.K, len(la))
-        # a local off-diagonal entry whose two slots are the same variable counts twice
-        twice = (la != lb)[None, :] & (r == c)
-        ok = (r >= 0) & (c >= 0)
-        rr = np.r_[r[ok], r[ok & twice]]
-        cc = np.r_[c[ok], c[ok & twice]]
-        ss = np.r_[src[ok], src[ok & twice]]
-        reg = ca.triu(w * (D.T @ D))
-        reg_r, reg_c = (np.array(a) for a in reg.sparsity().get_triplet())
-        const = (reg_r, reg_c, np.array(reg.nonzeros()))
-        return assemble(n_x, n_x, rr, cc, ss, self.K * len(la), const)
-
     # ------------------------------------------------------------------ solve
     def initial_guess(self, warm_start: Trajectory | str | None) -> tuple[np.ndarray, str, Any]:
         """Joint positions (N+1, n) to start from, a label and the start's trajectory: None /
@@ -341,45 +431,46 @@ class StagewiseNLP:
         cold start) or a Trajectory; as for :class:`~ocp_slosh.solvers.HorizonNLP`."""
         return horizon_start.initial_guess(self, warm_start)
 
+    def quasi_static_planner(self) -> StagewiseNLP:
+        """The same planner without the liquid model (the slosh-aware plan's default start)."""
+        return StagewiseNLP(
+            self.problem,
+            self.zeta,
+            tilt=self.tilt,
+            free_yaw=self.free_yaw,
+            acceleration_bounds=self.constraints.acceleration_bounds,
+            compiled=self.compiled,
+            threads=self.threads,
+            cache_dir=self.cache_dir,
+            on_failure="raise",
+        )
+
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
-        """Solve from ``warm_start`` (see :meth:`initial_guess`); the status is the verdict of
+        """Solve from ``warm_start`` (see :meth:`initial_guess`; with the liquid model, None
+        starts from this planner's quasi-static plan); the status is the verdict of
         :mod:`ocp_slosh.contract` on the exact set, the solver's own in ``solver_status``."""
         prob = self.problem
-        q_init, label, _ = self.initial_guess(warm_start)
+        q_init, label, start_traj = self.initial_guess(warm_start)
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
         tic = time.perf_counter()
         if self.solver == "ipopt":
+            x0 = [q_init[1:].ravel()]
+            for scale in self.frequency_scales if self.slosh_model else ():
+                x0.append(horizon_start.pendulum_states(prob, q_init, scale).ravel())
             sol = self._solver(
-                x0=q_init[1:].ravel(), lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg
+                x0=np.concatenate(x0), lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg
             )
+            x_opt = np.asarray(sol["x"]).ravel()
             stats = self._solver.stats()
-            q = np.vstack([prob.q0, np.asarray(sol["x"]).reshape(prob.N, prob.robot.nq)])
         else:
             q, stats = self._fatrop.solve(q_init)
+            x_opt = q[1:].ravel()
         elapsed = time.perf_counter() - tic
-        traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
-        traj.info = {
-            "method": "stagewise_nlp",
-            "solver": self.solver,
-            "hessian": self.hessian,
-            "compiled": self.compiled,
-            "threads": self.threads,
-            "zeta": self.zeta,
-            "tilt": self.tilt,
-            "free_yaw": self.free_yaw,
-            "acceleration_bounds": self.constraints.acceleration_bounds,
-            "solver_status": str(stats.get("return_status", "unknown")),
-            "solver_success": bool(stats.get("success", False)),
-            "iterations": int(stats.get("iter_count", -1)),
-            "solve_time": elapsed,
-            "build_time": self.build_time,
-            "compile_time": getattr(self, "compile_time", 0.0),
-            "objective": shared_objective(prob, traj.q, traj.u),
-            "warm_start": label,
-            "n_variables": self.n_variables,
-            "n_constraints": self.n_constraints,
-        }
-        traj.info.update(verdict(traj, prob).as_info())
-        if warn:
-            warn_unless_success(verdict(traj, prob), "StagewiseNLP")
+        traj = finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn)
+        traj.info.update(
+            compiled=self.compiled,
+            threads=self.threads,
+            build_time=self.build_time,
+            compile_time=getattr(self, "compile_time", 0.0),
+        )
         return traj

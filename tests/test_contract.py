@@ -323,7 +323,7 @@ def test_joint_acceleration_limit_is_checked_and_refused_where_not_imposed(probl
     assert np.all(limited.joint_acceleration_limit == 10.0)
     for build in (
         lambda: RecedingQP(limited, 0.3),
-        lambda: osl.solvers.StagewiseNLP(limited, 0.3),
+        lambda: osl.solvers.StagewiseNLP(limited, 0.3, solver="fatrop"),
     ):
         with pytest.raises(NotImplementedError, match="does not impose"):
             build()

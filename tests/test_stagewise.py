@@ -12,10 +12,16 @@ import ocp_slosh as osl
 from ocp_slosh.solvers.stagewise import StagewiseNLP
 
 
-@pytest.mark.parametrize(("name", "zeta"), [("A", 0.3), ("B", 0.1)])
-def test_stagewise_backend_reaches_the_reference_plan(name, zeta, rollouts) -> None:
+@pytest.mark.parametrize(
+    ("name", "zeta", "joint_acceleration_limit"),
+    [("A", 0.3, None), ("B", 0.1, None), ("B", 0.1, 10.0)],
+)
+def test_stagewise_backend_reaches_the_reference_plan(
+    name, zeta, joint_acceleration_limit, rollouts
+) -> None:
     problem = osl.problems.load(name)
     online = rollouts.get(problem, zeta)
+    problem = problem.with_options(joint_acceleration_limit=joint_acceleration_limit)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         reference = osl.plan_offline(problem, zeta, warm_start=online)
@@ -26,9 +32,10 @@ def test_stagewise_backend_reaches_the_reference_plan(name, zeta, rollouts) -> N
     judged = osl.evaluate(fast, problem)  # the exact set, independently of the solver
     imposed = {k: v for k, v in judged.violations.items() if k != "torque"}
     assert max(imposed.values()) <= 1e-6  # every family the NLPs impose
-    # torques are judged, not imposed: A's plan is within the limits; B's (the paper's set)
-    # starts a null-space motion in one step and exceeds joint 2's limit at t_0
-    assert (judged.status == "success") == (name == "A")
+    # torques are judged, not imposed: A's plan is within the limits; B's on the paper's set
+    # starts a null-space motion in one step and exceeds joint 2's limit at t_0, which the
+    # joint-acceleration limit (family 6) prevents
+    assert (judged.status == "success") == (name == "A" or joint_acceleration_limit is not None)
 
 
 def test_stagewise_rejects_bad_options(problem_a) -> None:
@@ -36,3 +43,51 @@ def test_stagewise_rejects_bad_options(problem_a) -> None:
         StagewiseNLP(problem_a, 0.3, solver="snopt")
     with pytest.raises(ValueError, match="threads"):
         StagewiseNLP(problem_a, 0.3, threads=0)
+
+
+def test_assembled_derivatives_equal_casadis_with_pendulums_and_family_6(problem_a) -> None:
+    """The compiled-block assembly (constraint Jacobian, upper triangle of the Hessian of the
+    Lagrangian, objective gradient) against CasADi's own AD of the plain rows and objective, on
+    a short slosh-aware problem with three pendulums and a joint-acceleration limit."""
+    import casadi as ca
+
+    short = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 0.1, 0.0], t_f=0.3, dt=0.03)
+    short = short.with_options(joint_acceleration_limit=5.0)
+    nlp = StagewiseNLP(short, 0.1, compiled=False, slosh_model=True, frequency_uncertainty=0.2)
+    assert nlp.n_variables == 7 * short.N + 3 * 6 * (short.N + 2)
+    x, f, g = nlp._nlp["x"], nlp._nlp["f"], nlp._nlp["g"]
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+    hess = ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])
+    reference = ca.Function("ref", [x, lam_f, lam_g], [ca.gradient(f, x), ca.jacobian(g, x), hess])
+    rng = np.random.default_rng(5)
+    nq = short.robot.nq * short.N
+    xv = np.concatenate(
+        [
+            np.tile(short.q0, short.N) + 0.05 * rng.normal(size=nq),
+            0.1 * rng.normal(size=nlp.n_variables - nq),
+        ]
+    )
+    lf, lg = 0.7, rng.normal(size=g.numel())
+    grad_ref, jac_ref, hess_ref = (np.array(ca.densify(v)) for v in reference(xv, lf, lg))
+    d = nlp.derivatives
+    grad = np.array(d["grad_f"](xv, [])[1]).ravel()
+    jac = np.array(ca.densify(d["jac_g"](xv, [])[1]))
+    H = np.array(ca.densify(d["hess_lag"](xv, [], lf, lg)))
+    assert np.allclose(grad, grad_ref.ravel(), rtol=1e-9, atol=1e-12)
+    assert np.allclose(jac, jac_ref, rtol=1e-9, atol=1e-9)
+    assert np.allclose(H, hess_ref, rtol=1e-8, atol=1e-8 * np.abs(hess_ref).max())
+    # and the rows themselves (values and bounds) are the horizon transcription's, row by row
+    from ocp_slosh.solvers.horizon_transcription import HorizonTranscription
+
+    tr = HorizonTranscription(
+        short, nlp.constraints, slosh_bounds_deg=(0.3, 0.15), frequency_scales=(0.8, 1.0, 1.2)
+    )
+    rows = ca.Function("rows", [tr.x], [tr.g, -tr.objective])(xv)
+    assert np.allclose(
+        np.array(ca.Function("g", [x], [g])(xv)).ravel(),
+        np.array(rows[0]).ravel(),
+        rtol=1e-12,
+        atol=1e-12,
+    )
+    assert float(ca.Function("f", [x], [f])(xv)) == pytest.approx(float(rows[1]), rel=1e-12)
+    assert np.array_equal(nlp._lbg, tr.lbg) and np.array_equal(nlp._ubg, tr.ubg)

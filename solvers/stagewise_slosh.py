@@ -1,0 +1,77 @@
+"""The liquid model as a local family of :class:`~ocp_slosh.solvers.stagewise.StagewiseNLP`.
+
+The same rows as the slosh-aware horizon NLP (:mod:`ocp_slosh.solvers.horizon_transcription`,
+``slosh_pieces``): per interval j = 0..N+1 and per pendulum (one per frequency scale), the
+pendulum's dynamics s_j - Phi(s_{j-1}, a_{j-1}, a_j, w) = 0 (6 equalities, the exact
+discretization of :func:`~ocp_slosh.liquid.simulate_slosh`) and one bound: the surface angle
+relative to the container during the motion (j <= N), the residual energy as an equivalent
+amplitude after arrival (j = N+1). Each interval depends on the window
+y = (q_{j-2}, q_{j-1}, q_j, q_{j+1}, s_{j-1}, s_j) only, so its rows, their Jacobian and the
+Hessian of their Lagrangian term are small Functions of y, compiled once and mapped over the
+horizon like the stage rows.
+"""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ocp_slosh.problem import Problem
+
+from .horizon_transcription import SLOSH_ROWS, slosh_pieces, slosh_slots
+from .sparse_assembly import nonzeros
+
+
+def slosh_local_functions(problem: Problem, scale: float) -> dict[str, ca.Function]:
+    """Rows, rows with their Jacobian in y, and the Hessian of lam' rows (upper triangle) of
+    one interval of the pendulum whose first-mode frequency is ``scale`` times the glass's.
+
+    The derivatives go through the intermediate z (the pendulum's states, the pivot's
+    accelerations, the angular velocity, the axis; see ``slosh_pieces``): J_y = J_z(rows) J_y(z)
+    and H_y = J_y(z)' H_z(lam' rows) J_y(z) + H_y(mu' z), mu = J_z(rows)' lam. Differentiating
+    the composition directly gives an 11 MB C file for the Hessian (the RK4 interval map's
+    curvature crossed with four forward kinematics); split, both pieces stay small.
+    """
+    y, flag, z_of_y, z, rows_of_z = slosh_pieces(problem, scale)
+    lam = ca.SX.sym("lam", SLOSH_ROWS)
+    mu = ca.SX.sym("mu", z.numel())
+    tag = f"{int(round(scale * 1000)):04d}"
+    in_z = ca.Function(
+        f"sl_z_{tag}",
+        [z, flag, lam],
+        [
+            rows_of_z,
+            ca.jacobian(rows_of_z, z),
+            ca.hessian(ca.dot(lam, rows_of_z), z)[0],
+        ],
+    )
+    in_y = ca.Function(
+        f"sl_y_{tag}",
+        [y, mu],
+        [z_of_y, ca.jacobian(z_of_y, y), ca.hessian(ca.dot(mu, z_of_y), y)[0]],
+    )
+    zv, Jzy, _ = in_y(y, ca.DM.zeros(z.numel()))
+    rows, Jrz, _ = in_z(zv, flag, ca.DM.zeros(SLOSH_ROWS))
+    J = Jrz @ Jzy
+    _, Jrz_l, Hz = in_z(zv, flag, lam)
+    _, _, Hmu = in_y(y, Jrz_l.T @ lam)
+    H = ca.triu(Jzy.T @ Hz @ Jzy + Hmu)
+    return {
+        "rows": ca.Function(f"sl_rows_{tag}", [y, flag], [rows]),
+        "jac": ca.Function(f"sl_jac_{tag}", [y, flag], [rows, nonzeros(J)]),
+        "hess": ca.Function(f"sl_hess_{tag}", [y, lam, flag], [nonzeros(H)]),
+        "_sparsity": ca.Function(f"sl_sp_{tag}", [y, lam, flag], [J, H]),
+    }
+
+
+def slosh_input_table(N: int, n: int, q_index, s_index) -> np.ndarray:
+    """(N+2, 4 n + 12): for interval j, the index of every entry of its window y in the
+    planner's vector z of constants and variables; ``q_index(slot)`` and ``s_index(column)``
+    give the first index of joint slot ``slot`` (0..N) and of the state column of s_all =
+    [rest, s_0 .. s_{N+1}]."""
+    table = []
+    for sl in slosh_slots(N):
+        q_part = [q_index(s) + np.arange(n) for s in sl[:4]]
+        s_part = [s_index(c) + np.arange(6) for c in sl[4:]]
+        table.append(np.concatenate(q_part + s_part))
+    return np.array(table)
