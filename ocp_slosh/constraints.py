@@ -176,28 +176,40 @@ class ConstraintSet:
         )
 
     # ---------------------------------------------------------------- residuals
-    def velocity_residual(self, w1: Array, history: list[Array], x_next: Array) -> Array:
+    def velocity_residual(
+        self, w1: Array, history: list[Array], x_next: Array, xf: Array | None = None
+    ) -> Array:
         """Step velocity minus the corridor centre [m/s]; bounds +-``half_velocity``.
 
         ``w1``: the step's replan weights (``steps[k].w1``), ``history`` = [x_{k-2}, x_{k-1},
-        x_k] (rest-padded), ``x_next`` = x_{k+1}."""
-        return (x_next - _lin(w1, [*history, self.xf])) / self.grid.dt
+        x_k] (rest-padded), ``x_next`` = x_{k+1}; ``xf``: the goal [m] (default the
+        problem's)."""
+        xf = self.xf if xf is None else xf
+        return (x_next - _lin(w1, [*history, xf])) / self.grid.dt
 
     def acceleration_residual(
-        self, w1: Array, w2: Array, history: list[Array], x_next: Array, x_next2: Array
+        self,
+        w1: Array,
+        w2: Array,
+        history: list[Array],
+        x_next: Array,
+        x_next2: Array,
+        xf: Array | None = None,
     ) -> Array:
         """(x_{k+2} - 2 x_{k+1} + x_k)/dt^2 minus the corridor centre [m/s^2]."""
         a = (x_next2 - 2 * x_next + history[2]) / self.grid.dt**2
-        return a - self.acceleration_centre(w1, w2, history)
+        return a - self.acceleration_centre(w1, w2, history, xf)
 
     def velocity_centre(self, w1: Array, history: list[Array]) -> Array:
         """x_{k+1} of the replan from t_k towards x_f [m]: the velocity corridor's centre."""
         return _lin(w1, [*history, self.xf])
 
-    def acceleration_centre(self, w1: Array, w2: Array, history: list[Array]) -> Array:
+    def acceleration_centre(
+        self, w1: Array, w2: Array, history: list[Array], xf: Array | None = None
+    ) -> Array:
         """Acceleration at t_{k+1} of the replan from t_k towards x_f [m/s^2]: the centre of
         the acceleration corridor."""
-        X = [*history, self.xf]
+        X = [*history, self.xf if xf is None else xf]
         return (_lin(w2, X) - 2 * _lin(w1, X) + history[2]) / self.grid.dt**2
 
     def target_axis(self, a: Array) -> Array:
@@ -210,17 +222,19 @@ class ConstraintSet:
             return n / max(np.linalg.norm(n), 1e-9)
         return n / ca.fmax(ca.norm_2(n), 1e-9)
 
-    def yaw_residual(self, R: Array) -> Array:
-        """Rotation about the container axis relative to the start [rad]."""
-        return twist_angle(R, self.R0)
+    def yaw_residual(self, R: Array, R0: Array | None = None) -> Array:
+        """Rotation about the container axis relative to the start ``R0`` [rad] (default the
+        problem's start)."""
+        return twist_angle(R, self.R0 if R0 is None else R0)
 
     # ---------------------------------------------------------------- whole horizon
-    def specific_force(self, a: Array) -> Array:
+    def specific_force(self, a: Array, R0: Array | None = None) -> Array:
         """Un-normalized target direction [m/s^2] as a CasADi vector: a + g e_z
         (:func:`ocp_slosh.tilt.specific_force`), or g times the start axis when tilt is
-        "none"."""
+        "none" (``R0``: the start rotation, default the problem's)."""
         if self.tilt == "none":
-            return self.g * ca.DM(self.R0[:, 2])
+            start = self.R0 if R0 is None else R0
+            return self.g * (start[:, 2] if isinstance(start, ca.SX) else ca.DM(start[:, 2]))
         return specific_force(a if isinstance(a, (ca.SX, ca.MX)) else ca.DM(a), self.g)
 
     def tilt_cone_rows(self, z: Array, n: Array) -> tuple[Array, Array]:
@@ -242,12 +256,14 @@ class ConstraintSet:
     #: angle below 0.98 tol (the vertical component only adds a factor 1 + tilt^2/2)
     TILT_BOX = 0.69
 
-    def stage_function(self, form: str = "exact") -> ca.Function:
+    def stage_function(self, form: str = "exact", task_inputs: bool = False) -> ca.Function:
         """Constraints of one step as a CasADi Function.
 
         Inputs: X (3 x 5) = [x_{k-2}, x_{k-1}, x_k, x_{k+1}, x_{k+2}], R_k (3 x 3),
-        w1 (4), w2 (4). Outputs: velocity residual (3) [m/s], acceleration residual (3)
-        [m/s^2], then the tilt row(s) and the yaw [rad].
+        w1 (4), w2 (4); with ``task_inputs`` also the goal x_f (3) [m] and the start rotation
+        R_0 (3 x 3), which are otherwise the problem's constants (one compiled Function then
+        serves every task of a robot, grid and tolerances). Outputs: velocity residual (3)
+        [m/s], acceleration residual (3) [m/s^2], then the tilt row(s) and the yaw [rad].
 
         ``form="exact"``: one tilt row, 1 - cos(angle between axis and target). ``"smooth"``:
         four rows, c_i -/+ TILT_BOX sin(tol) n_z for the horizontal components c_i of
@@ -263,21 +279,21 @@ class ConstraintSet:
         w2 = ca.SX.sym("w2", 4)
         xs = [X[:, i] for i in range(5)]
         dt = self.grid.dt
-        g_vel = self.velocity_residual(w1, xs[:3], xs[3])
-        g_acc = self.acceleration_residual(w1, w2, xs[:3], xs[3], xs[4])
+        xf, R0 = (ca.SX.sym("xf", 3), ca.SX.sym("R0", 3, 3)) if task_inputs else (None, None)
+        g_vel = self.velocity_residual(w1, xs[:3], xs[3], xf)
+        g_acc = self.acceleration_residual(w1, w2, xs[:3], xs[3], xs[4], xf)
         a = (xs[3] - 2 * xs[2] + xs[1]) / dt**2
         if form == "exact":
             g_tilt = 1 - ca.dot(R[:, 2], self.target_axis(a))
         else:
-            c, margin = self.tilt_cone_rows(R[:, 2], self.specific_force(a))
+            c, margin = self.tilt_cone_rows(R[:, 2], self.specific_force(a, R0))
             g_tilt = ca.vertcat(c - margin, c + margin)
-        g_yaw = self.yaw_residual(R)
+        g_yaw = self.yaw_residual(R, R0)
+        inputs, names = [X, R, w1, w2], ["X", "R", "w1", "w2"]
+        if task_inputs:
+            inputs, names = [*inputs, xf, R0], [*names, "xf", "R0"]
         return ca.Function(
-            f"stage_{form}",
-            [X, R, w1, w2],
-            [ca.vertcat(g_vel, g_acc, g_tilt, g_yaw)],
-            ["X", "R", "w1", "w2"],
-            ["g"],
+            f"stage_{form}", inputs, [ca.vertcat(g_vel, g_acc, g_tilt, g_yaw)], names, ["g"]
         )
 
     @cached_property

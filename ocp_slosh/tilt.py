@@ -68,7 +68,7 @@ def desired_rotation(a: np.ndarray, R0: np.ndarray, g: float = G) -> np.ndarray:
     return minimal_rotation(R0[:, 2], z) @ R0
 
 
-def twist_angle(R: Array, R0: np.ndarray) -> Array:
+def twist_angle(R: Array, R0: Array) -> Array:
     """Rotation about the container axis of ``R`` relative to ``R0`` [rad] (swing-twist).
 
     Undo the swing (minimal rotation of R's axis back onto R0's axis); what remains is a
@@ -78,8 +78,10 @@ def twist_angle(R: Array, R0: np.ndarray) -> Array:
     if isinstance(R, np.ndarray):
         back = minimal_rotation(R[:, 2], z0) @ R[:, 0]
         return np.arctan2(z0 @ np.cross(x0, back), x0 @ back)
-    back = minimal_rotation(R[:, 2], ca.DM(z0)) @ R[:, 0]
-    return ca.atan2(ca.dot(ca.DM(z0), ca.cross(ca.DM(x0), back)), ca.dot(ca.DM(x0), back))
+    if not isinstance(R0, (ca.SX, ca.MX)):  # a symbolic R0 (a Function's input) stays as is
+        z0, x0 = ca.DM(z0), ca.DM(x0)
+    back = minimal_rotation(R[:, 2], z0) @ R[:, 0]
+    return ca.atan2(ca.dot(z0, ca.cross(x0, back)), ca.dot(x0, back))
 
 
 def axis_error(z: np.ndarray, a: np.ndarray, g: float = G) -> np.ndarray:

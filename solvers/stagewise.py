@@ -133,14 +133,13 @@ class StagewiseNLP:
         self.problem, self.solver, self.hessian = problem, solver, hessian
         self.zeta = check_zeta(zeta)
         self.tilt = tilt_mode(tilt)
-        if self.tilt == "dynamic":
-            raise NotImplementedError("tilt='dynamic' is an online option")
         self.constraints = ConstraintSet.for_solver(
             problem,
             self.zeta,
             self.tilt,
             free_yaw=free_yaw,
             acceleration_bounds=acceleration_bounds,
+            offline=True,
             solver="StagewiseNLP(solver='fatrop')" if solver == "fatrop" else None,
         )
         self.free_yaw = self.constraints.free_yaw
@@ -155,7 +154,8 @@ class StagewiseNLP:
         self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
         one_of("on_failure", on_failure, ("raise", "return"))
         self.on_failure = on_failure
-        self.method = "stagewise_nlp"
+        self.method = "horizon_nlp"  # the same NLP as HorizonNLP's; info["backend"] says whose
+        self.backend = "stagewise"
         self.compiled, self.threads, self.cache_dir = bool(compiled), threads, cache_dir
         self.tol = positive(tol, "tol")
         self.limits = {
@@ -198,18 +198,21 @@ class StagewiseNLP:
 
     # ------------------------------------------------------------------ local functions
     def local_functions(self) -> dict[str, ca.Function]:
-        """The per-step SX Functions (inputs: the window y = vec(q_{k-2}..q_{k+2}), w1, w2):
-        rows, rows and their Jacobian, the Hessian of lam' rows - w_obj m(q_k), and m(q) with
-        its gradient."""
+        """The per-step SX Functions (inputs: the window y = vec(q_{k-2}..q_{k+2}), w1, w2, the
+        goal x_f and the start rotation R_0): rows, rows and their Jacobian, the Hessian of
+        lam' rows - w_obj m(q_k), and m(q) with its gradient. The task (x_f, R_0, the corridor
+        weights) enters as inputs, so the compiled code is shared by every task with the same
+        robot, dt and tolerances."""
         prob, cs = self.problem, self.constraints
         kin, n = prob.robot.kinematics, prob.robot.nq
         Y = ca.SX.sym("Y", n, 5)
         y = ca.vec(Y)
         w1, w2 = ca.SX.sym("w1", 4), ca.SX.sym("w2", 4)
+        xf, R0 = ca.SX.sym("xf", 3), ca.SX.sym("R0", 3, 3)
+        task = [w1, w2, xf, R0]
         pos = [kin.fk(Y[:, i])[0] for i in range(5)]
-        g = cs.stage_function(_FORM)(ca.horzcat(*pos), kin.fk(Y[:, 2])[1], w1, w2) * ca.DM(
-            self.scale
-        )
+        stage = cs.stage_function(_FORM, task_inputs=True)
+        g = stage(ca.horzcat(*pos), kin.fk(Y[:, 2])[1], *task) * ca.DM(self.scale)
         lam, w_obj = ca.SX.sym("lam", ROWS), ca.SX.sym("w_obj")
         ell = ca.dot(lam, g) - w_obj * kin.manipulability(Y[:, 2])
         H = ca.triu(ca.hessian(ell, y)[0])
@@ -217,11 +220,11 @@ class StagewiseNLP:
         q = ca.SX.sym("q", n)
         m = kin.manipulability(q)
         return {
-            "rows": ca.Function("sw_rows", [y, w1, w2], [g]),
-            "jac": ca.Function("sw_jac", [y, w1, w2], [g, nonzeros(Jg)]),
-            "hess": ca.Function("sw_hess", [y, lam, w_obj, w1, w2], [nonzeros(H)]),
+            "rows": ca.Function("sw_rows", [y, *task], [g]),
+            "jac": ca.Function("sw_jac", [y, *task], [g, nonzeros(Jg)]),
+            "hess": ca.Function("sw_hess", [y, lam, w_obj, *task], [nonzeros(H)]),
             "manip": ca.Function("sw_manip", [q], [m, ca.gradient(m, q)]),
-            "_sparsity": ca.Function("sw_sp", [y, lam, w_obj, w1, w2], [Jg, H]),
+            "_sparsity": ca.Function("sw_sp", [y, lam, w_obj, *task], [Jg, H]),
         }
 
     def _compiled(
@@ -235,7 +238,7 @@ class StagewiseNLP:
             return out
         from .codegen import DEFAULT_FLAGS, compile_function  # noqa: PLC0415 - optional path
 
-        for key in [k for k in ("jac", "hess", "manip") if k in funs]:
+        for key in [k for k in ("rows", "jac", "hess", "manip") if k in funs]:
             tic = time.perf_counter()
             f = compile_function(
                 funs[key],
@@ -275,8 +278,10 @@ class StagewiseNLP:
             [np.concatenate([q_index(s) + np.arange(n) for s in self.slots[k]]) for k in range(K)]
         )
         w1, w2 = self.constraints.stage_parameters
+        xf = np.tile(np.reshape(self.problem.xf, (3, 1)), (1, K))
+        R0 = np.tile(self.problem.R0, (1, K))
         families = [
-            LocalFamily("stage", funs, plain, stage_in, self.row_of, (w1, w2)),
+            LocalFamily("stage", funs, plain, stage_in, self.row_of, (w1, w2, xf, R0)),
         ]
         base = self.n_rows + self.n_linear
         for p, scale in enumerate(self.frequency_scales if self.slosh_model else ()):
@@ -311,13 +316,14 @@ class StagewiseNLP:
         z = ca.vertcat(ca.DM(prob.q0), ca.DM(rest_state(prob)), x)
         L_x = ca.horzcat(L, ca.DM(self.n_linear, n_s))
         lin = L_x @ x - c_lin
-        g_parts, g_plain, jac_parts = [], [], []
+        g_parts, g_fast, g_plain, jac_parts = [], [], [], []
         for fam in families:
             Y = fam.windows(z)
             G, Jnz = self._mapped(fam.funs["jac"], fam.n_blocks)(Y, *fam.params)
             sel = fam.selected_rows()
             g_parts.append(ca.vec(G)[sel])
             jac_parts.append(ca.vec(Jnz))
+            g_fast.append(ca.vec(self._mapped(fam.funs["rows"], fam.n_blocks)(Y, *fam.params))[sel])
             g_plain.append(ca.vec(fam.plain["rows"].map(fam.n_blocks)(Y, *fam.params))[sel])
         # rows: the stage rows (kept, stage by stage), the linear rows, the pendulums' rows
         g = ca.vertcat(g_parts[0], lin, *g_parts[1:])
@@ -371,9 +377,9 @@ class StagewiseNLP:
         f_vm = -w_m * ca.sum2(manip_vm) + w_u * ca.sumsqr(U)
         self._nlp = {"x": x, "f": f_vm, "g": g_nlp}  # differentiable: for tests and checks
         self.derivatives = {k: options[k] for k in ("grad_f", "jac_g", "hess_lag")}
-        # Ipopt's f and g stay on the VM: CasADi differentiates them once (for the final
-        # multipliers), which the compiled Functions cannot (~7 % of a solve at N = 1000)
-        nlp = self._nlp
+        # Ipopt evaluates f and g from the compiled Functions too (its derivatives are given;
+        # no_nlp_grad: CasADi does not differentiate them, which compiled Functions cannot)
+        nlp = {"x": x, "f": f, "g": ca.vertcat(g_fast[0], lin, *g_fast[1:])}
         self._solver = ca.nlpsol("stagewise_nlp", "ipopt", nlp, options)
         self._lbx = np.r_[np.tile(prob.robot.lower, N), np.full(n_s, -np.inf)]
         self._ubx = np.r_[np.tile(prob.robot.upper, N), np.full(n_s, np.inf)]
@@ -411,7 +417,7 @@ class StagewiseNLP:
             "mu_oracle": "probing",
             **self.solver_options,
         }
-        return {"print_time": False, "error_on_fail": False, "ipopt": ipopt}
+        return {"print_time": False, "error_on_fail": False, "no_nlp_grad": True, "ipopt": ipopt}
 
     def _velocity_map(self) -> tuple[ca.DM, np.ndarray]:
         """u = D x - c for x = vec(q_1..q_N): u_k = (q_{k+1} - q_k)/dt, q_0 constant."""

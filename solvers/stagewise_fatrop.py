@@ -47,7 +47,10 @@ class FatropTranscription:
         gap = ca.horzcat(X[:, 1:], xN) - F  # x_{k+1} - F(x_k, u_k)
         w1, w2 = pl.constraints.stage_parameters
         win = ca.vertcat(q[3], q[2], q[1], q[0], q[0] + dt * U)[:, 1:]  # q_{k-3}..q_{k+1}
-        G_mid = rows_fun.map(N - 1)(win, w1[:, : N - 1], w2[:, : N - 1])
+        xf, R0 = np.reshape(prob.xf, (3, 1)), prob.R0
+        G_mid = rows_fun.map(N - 1)(
+            win, w1[:, : N - 1], w2[:, : N - 1], np.tile(xf, (1, N - 1)), np.tile(R0, (1, N - 1))
+        )
         lo, hi = self._row_bounds()
         g, lbg, ubg = (
             [gap[:, 0], V[:nx] - np.tile(prob.q0, 4)],
@@ -68,7 +71,7 @@ class FatropTranscription:
             (N + 1, [qN[1], qN[0], qN[0], qN[0], qN[0]]),
         ):
             kj = np.flatnonzero(pl.keep[:, j])
-            g.append(rows_fun(ca.vertcat(*w), w1[:, j], w2[:, j])[kj.tolist()])
+            g.append(rows_fun(ca.vertcat(*w), w1[:, j], w2[:, j], xf, R0)[kj.tolist()])
             lbg.append(lo[kj, j])
             ubg.append(hi[kj, j])
         m = prob.robot.kinematics.manipulability
