@@ -12,6 +12,8 @@ over N per backend, task and start summarizes the growth.
 
     python benchmarks/bench_backends.py                      # the full table (minutes)
     python benchmarks/bench_backends.py --tasks A:0.3 --N 200 --reps 3 --out ''
+    python benchmarks/bench_backends.py --slosh-aware --tasks A:0.3 --N 200 --reps 1 \
+        --out benchmarks/results/backends_slosh
 """
 
 from __future__ import annotations
@@ -54,8 +56,11 @@ def problem_with_n(base: Problem, N: int) -> Problem:
     return horizon_problem(base, base.t_f / N)
 
 
-def build(backend: str, problem: Problem, zeta: float) -> tuple[Any, float]:
-    """The backend's planner and its build time [s]."""
+def build(
+    backend: str, problem: Problem, zeta: float, extra: dict[str, Any] | None = None
+) -> tuple[Any, float]:
+    """The backend's planner (with ``extra`` options, e.g. the liquid model) and its build
+    time [s]."""
     import ocp_slosh.solvers as solvers  # noqa: PLC0415 - lazy package attribute
     from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: PLC0415
 
@@ -63,7 +68,11 @@ def build(backend: str, problem: Problem, zeta: float) -> tuple[Any, float]:
     cls = StagewiseNLP if cls_name == "StagewiseNLP" else getattr(solvers, cls_name)
     tic = time.perf_counter()
     planner = cls(
-        problem, zeta, **options, **({"on_failure": "return"} if cls_name == "HorizonNLP" else {})
+        problem,
+        zeta,
+        **options,
+        **(extra or {}),
+        **({"on_failure": "return"} if cls_name == "HorizonNLP" else {}),
     )
     return planner, time.perf_counter() - tic
 
@@ -121,13 +130,18 @@ def row_of(name: str, traj: Any, times: list[float], ref: Any, ref_time: float) 
 def run_case(task: str, zeta: float, N: int, args: argparse.Namespace) -> list[dict[str, Any]]:
     """All backends on one task at one N, warm and cold."""
     problem = problem_with_n(osl.problems.load(task), N)
+    extra = {"slosh_model": True} if args.slosh_aware else {}
     planners, build_times = {}, {}
     for name in args.backends:
         if name == "fatrop" and N > args.fatrop_max_n:
             continue
-        planners[name], build_times[name] = build(name, problem, zeta)
+        planners[name], build_times[name] = build(name, problem, zeta, extra)
     rows = []
-    for start_name, start in starts(problem, zeta, args.starts).items():
+    if args.slosh_aware:  # the slosh-aware NLP refines the quasi-static plan (its default)
+        start_of = {"quasi-static": osl.plan_offline(problem, zeta, backend="horizon")}
+    else:
+        start_of = starts(problem, zeta, args.starts)
+    for start_name, start in start_of.items():
         reps = {
             k: (args.reps if N <= args.reference_full_n or k != REFERENCE else 1) for k in planners
         }
@@ -268,6 +282,11 @@ def parse(argv: list[str]) -> argparse.Namespace:
         help="above this N HorizonNLP is solved once per start (it takes long)",
     )
     p.add_argument("--fatrop-max-n", type=int, default=200)
+    p.add_argument(
+        "--slosh-aware",
+        action="store_true",
+        help="the liquid model in every backend, started from the quasi-static plan",
+    )
     p.add_argument("--out", default=str(RESULTS / "backends"), help="'' for no files")
     p.add_argument("--from-json", default="", help="only rewrite the report of a results JSON")
     args = p.parse_args(argv)
@@ -299,6 +318,7 @@ def main(argv: list[str] | None = None) -> None:
             "backends": args.backends,
             "reps": args.reps,
             "reference_full_n": args.reference_full_n,
+            "slosh_aware": args.slosh_aware,
         },
     }
     rows: list[dict[str, Any]] = []

@@ -25,7 +25,7 @@ from ocp_slosh.objective import shared_objective
 from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import positive, whole
+from ocp_slosh.validation import one_of, positive, whole
 
 from . import horizon_start
 from .horizon_hessian import hessian_of_lagrangian
@@ -135,7 +135,7 @@ class HorizonNLP:
         u = self.frequency_uncertainty
         self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
         self.on_failure = on_failure
-        self.method = "horizon_nlp"
+        self.method, self.backend = "horizon_nlp", "horizon"
         self._options = _ipopt_options(hessian, max_iter, max_wall_time, print_level, tol)
         self._options.update(_prefixed(ipopt_options))
         with options_named_on_build_error("horizon NLP", "ipopt_options", ipopt_options):
@@ -219,6 +219,7 @@ def solve_info(
     prob = planner.problem
     return {
         "method": planner.method,
+        "backend": planner.backend,
         "solver": getattr(planner, "solver", "ipopt"),
         "zeta": planner.zeta,
         "tilt": planner.tilt,
@@ -355,9 +356,51 @@ def checked_uncertainty(value: object, slosh_model: bool) -> float:
     return u
 
 
+#: plan_offline's backends: "auto" picks StagewiseNLP where it solves the same NLP
+BACKENDS = ("auto", "horizon", "stagewise")
+#: HorizonNLP options that StagewiseNLP does not have (with the values it would need)
+_HORIZON_ONLY = {"manipulability": True, "hessian": "exact", "slosh_hessian": "exact"}
+
+
 def plan_offline(
-    problem: Problem, zeta: float = 0.0, warm_start: Trajectory | str | None = None, **options: Any
+    problem: Problem,
+    zeta: float = 0.0,
+    warm_start: Trajectory | str | None = None,
+    backend: str = "auto",
+    **options: Any,
 ) -> Trajectory:
-    """Plan the whole motion with the horizon NLP (see :class:`HorizonNLP` for options)."""
+    """Plan the whole motion with the horizon NLP (see :class:`HorizonNLP` for options).
+
+    ``backend``: ``"horizon"`` (:class:`HorizonNLP`, the reference), ``"stagewise"``
+    (:class:`~ocp_slosh.solvers.StagewiseNLP`: the same NLP with compiled per-step
+    derivatives, the same plan 3x faster; the first use of a robot, dt and tolerances compiles
+    for ~15 s, later ones load the cache) or ``"auto"`` (the default): stagewise for the
+    quasi-static NLP with the shared objective and an exact Hessian, horizon otherwise (the
+    liquid model, ``manipulability=False``, ``hessian="limited-memory"``, ``compiled``).
+    ``info["backend"]`` says which one planned.
+    """
     check_options(HorizonNLP, options, "plan_offline")
-    return HorizonNLP(problem, zeta, **options).solve(warm_start)
+    one_of("backend", backend, BACKENDS)
+    if backend == "auto":
+        backend = "stagewise" if _stagewise_solves(options) else "horizon"
+    if backend == "horizon":
+        return HorizonNLP(problem, zeta, **options).solve(warm_start)
+    from .stagewise import StagewiseNLP  # noqa: PLC0415 - sibling backend
+
+    if not _stagewise_solves({**options, "slosh_model": False}):
+        unsupported = {k: options[k] for k in _HORIZON_ONLY if k in options}
+        unsupported.update({k: options[k] for k in ("compiled",) if k in options})
+        raise ValueError(f"backend='stagewise' does not take {unsupported}; use 'horizon'")
+    options = dict(options)
+    for key in _HORIZON_ONLY:
+        options.pop(key, None)
+    options["solver_options"] = options.pop("ipopt_options", None)
+    options.setdefault("on_failure", "raise")
+    return StagewiseNLP(problem, zeta, **options).solve(warm_start)
+
+
+def _stagewise_solves(options: dict[str, Any]) -> bool:
+    """True if StagewiseNLP solves the NLP these plan_offline options ask for, as well."""
+    if options.get("slosh_model", False) or "compiled" in options:
+        return False  # the liquid model: measured not to converge on A (see StagewiseNLP)
+    return all(options.get(k, v) == v for k, v in _HORIZON_ONLY.items())

@@ -91,3 +91,23 @@ def test_assembled_derivatives_equal_casadis_with_pendulums_and_family_6(problem
     )
     assert float(ca.Function("f", [x], [f])(xv)) == pytest.approx(float(rows[1]), rel=1e-12)
     assert np.array_equal(nlp._lbg, tr.lbg) and np.array_equal(nlp._ubg, tr.ubg)
+
+
+def test_plan_offline_picks_the_backend_that_solves_the_same_nlp(problem_a) -> None:
+    """auto: the stage-wise backend for the quasi-static NLP with the shared objective (the
+    same plan as HorizonNLP's), HorizonNLP where the options ask for what only it has."""
+    short = osl.Problem(problem_a.robot, problem_a.q0, [0.05, 0.1, 0.0], t_f=0.4, dt=0.01)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        auto = osl.plan_offline(short, 0.1)
+        reference = osl.plan_offline(short, 0.1, backend="horizon")
+        plain = osl.plan_offline(short, 0.1, manipulability=False)
+    assert (auto.info["backend"], reference.info["backend"]) == ("stagewise", "horizon")
+    assert auto.info["method"] == reference.info["method"] == "horizon_nlp"
+    assert auto.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
+    assert auto.info["status"] == reference.info["status"]
+    assert plain.info["backend"] == "horizon" and plain.info["manipulability"] is False
+    with pytest.raises(ValueError, match="does not take"):
+        osl.plan_offline(short, 0.1, backend="stagewise", hessian="limited-memory")
+    with pytest.raises(ValueError, match="backend must be one of"):
+        osl.plan_offline(short, 0.1, backend="fatrop")

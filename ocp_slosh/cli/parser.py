@@ -188,6 +188,14 @@ def _add_run_options(p: argparse.ArgumentParser, offline: bool) -> None:
             action="store_true",
             help="offline NLP: include the liquid pendulum model",
         )
+        p.add_argument(
+            "--backend",
+            choices=("auto", "horizon", "stagewise"),
+            default="auto",
+            help="offline NLP backend: stagewise (compiled per-step derivatives, ~3x faster; "
+            "the first use compiles for ~15 s), horizon (the reference) or auto (stagewise "
+            "for the quasi-static NLP, horizon otherwise; default)",
+        )
 
 
 # ---------------------------------------------------------------------------- commands

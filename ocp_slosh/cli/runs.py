@@ -84,6 +84,8 @@ def offline_options(args: argparse.Namespace) -> dict[str, Any]:
         opts["free_yaw"] = args.free_yaw
     if getattr(args, "slosh_model", False):
         opts["slosh_model"] = True
+    if getattr(args, "backend", "auto") != "auto":
+        opts["backend"] = args.backend
     return opts
 
 
