@@ -69,8 +69,8 @@ from .horizon_transcription import SLOSH_ROWS, rest_state, slosh_bounds, slosh_f
 from .sparse_assembly import LocalFamily, hessian_assembly, jacobian_assembly, nonzeros
 from .stagewise_slosh import slosh_input_table, slosh_local_functions
 
-#: scale of the smooth stage rows: velocity [m/s], acceleration * dt [m/s] (0: left out at
-#: zeta = 0, where the velocity rows imply them), tilt (axis x specific force)/g, yaw [rad]
+#: scale of the smooth stage rows: velocity [m/s], acceleration * dt [m/s] (set from dt; at
+#: zeta = 0 left out, the velocity rows imply them), tilt (axis x specific force)/g, yaw [rad]
 ROW_SCALE = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0])
 ROWS = len(ROW_SCALE)
 HESSIANS = ("exact", "convex-objective")
@@ -181,10 +181,13 @@ class StagewiseNLP:
         N, dt = prob.N, prob.dt
         lo, hi = cs.bounds_for(_FORM)
         scale = ROW_SCALE.copy()
-        if self.zeta > 0:
-            scale[3:6] = dt
+        scale[3:6] = dt  # acceleration rows [m/s^2] * dt
+        # at zeta = 0 the acceleration rows repeat the velocity rows: left out by the mask, not
+        # by a zero scale, so that the compiled code is the same for every zeta
+        left_out = np.zeros(ROWS, dtype=bool)
+        left_out[3:6] = self.zeta == 0
         self.scale = scale
-        self.keep = (np.isfinite(lo) | np.isfinite(hi)) & (scale[:, None] > 0)  # (ROWS, K)
+        self.keep = (np.isfinite(lo) | np.isfinite(hi)) & ~left_out[:, None]  # (ROWS, K)
         self.K = cs.n_stages
         self.slots = np.array(
             [[min(max(k + j - 2, 0), N) for j in range(5)] for k in range(self.K)]
