@@ -8,7 +8,9 @@ Ipopt converges to the same KKT point. What differs is how the derivatives are c
 * every step k = 0..N+1 depends on the window q_{k-2}..q_{k+2} only (clipped to the motion;
   q_0 is a constant). One SX Function per step gives its rows, their Jacobian in the window,
   the Hessian of its Lagrangian term, and the manipulability with its gradient. These four
-  small Functions are independent of N; they are compiled to C once
+  small Functions are independent of N and of the task (the goal, the start rotation and
+  the corridor weights are inputs; zeta = 0 only masks rows): they are compiled to C once
+  per robot, dt and tolerances
   (:func:`~ocp_slosh.solvers.codegen.compile_function`, cached on disk: later builds load
   them in milliseconds) and mapped over the horizon (optionally in threads);
 * the global Jacobian and Hessian are assembled from the mapped local blocks by one constant
@@ -23,11 +25,12 @@ zeta=0.1, N=100..2000, warm and cold: see benchmarks/results/backends.md).
 Measured on this 2-core machine (issue 13):
 
 * the derivatives cost ~1/15 of HorizonNLP's (A, N=200, one solve of 24 iterations: Hessian
-  0.87 s -> 0.05 s, constraint Jacobian 0.35 s -> 0.02 s); what is left is
-  Ipopt with MUMPS on the KKT system (65-75 % of a solve), which grows faster than N (fronts
-  of the 5-step window), so the speed-up is ~3x at N=100..1000 and ~2x at N=2000;
-* first build of a (problem, dt): ~13 s, mostly compiling the local Hessian (650 kB of C);
-  later builds load the cached libraries (0.3-0.9 s);
+  0.87 s -> 0.05 s, constraint Jacobian 0.35 s -> 0.02 s; f and g are evaluated from the
+  compiled Functions too, ``no_nlp_grad``); what is left is Ipopt with MUMPS on the KKT
+  system (~80 % of a solve: the factorization of a banded system five steps wide), so the
+  speed-up is 3-5x (0.21-0.33x of the time at N=100..2000, session 6);
+* first build at a new dt: 9-20 s, mostly compiling the local Hessian (650 kB of C); later
+  builds load the cached libraries (0.2-0.9 s);
 * ``threads=2`` (mapped Functions in threads): no gain, MUMPS already runs 2 OpenMP threads;
 * ``hessian="convex-objective"`` (no curvature of the manipulability, the rows' curvature
   kept): does not converge in 500 iterations on A zeta=0.3 N=200 (J within 9e-9 but
