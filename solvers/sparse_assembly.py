@@ -53,6 +53,7 @@ class LocalFamily:
         self.inputs, self.row_table = np.asarray(inputs), np.asarray(row_table)
         self.params = tuple(params)
         self.n_blocks = self.inputs.shape[0]
+        self.threads: int | None = None  # threads of its mapped Functions (None: the planner's)
         self.jac_sparsity, self.hess_sparsity = (
             plain["_sparsity"].sparsity_out(i) for i in range(2)
         )

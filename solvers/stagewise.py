@@ -54,6 +54,7 @@ converge on the benchmark tasks (see that module).
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -257,8 +258,9 @@ class StagewiseNLP:
                 out[key] = f
         return out
 
-    def _mapped(self, f: ca.Function, n: int) -> ca.Function:
-        return f.map(n, "thread", self.threads) if self.threads > 1 else f.map(n)
+    def _mapped(self, f: ca.Function, n: int, threads: int | None = None) -> ca.Function:
+        threads = self.threads if threads is None else threads
+        return f.map(n, "thread", threads) if threads > 1 else f.map(n)
 
     # ------------------------------------------------------------------ the NLP for Ipopt
     def _z_index(self) -> tuple[int, Any, Any]:
@@ -294,16 +296,17 @@ class StagewiseNLP:
             loc = slosh_local_functions(self.problem, scale)
             table = slosh_input_table(N, n, q_index, lambda c, p=p: s_index(p, c))
             rows = base + SLOSH_ROWS * (N + 2) * p + np.arange(SLOSH_ROWS * (N + 2))
-            families.append(
-                LocalFamily(
-                    f"pendulum x{scale:g}",
-                    self._compiled(loc, SLOSH_FLAGS),
-                    loc,
-                    table,
-                    rows.reshape(N + 2, SLOSH_ROWS),
-                    (slosh_flags(N),),
-                )
+            pendulum = LocalFamily(
+                f"pendulum x{scale:g}",
+                self._compiled(loc, SLOSH_FLAGS),
+                loc,
+                table,
+                rows.reshape(N + 2, SLOSH_ROWS),
+                (slosh_flags(N),),
             )
+            # its Hessian is most of a step: two threads cut a solve by 20 % (A, 6.8 -> 5.4 s)
+            pendulum.threads = max(self.threads, min(2, os.cpu_count() or 1))
+            families.append(pendulum)
         return off, families
 
     def _build_ipopt(self) -> None:
@@ -325,7 +328,7 @@ class StagewiseNLP:
         g_parts, g_fast, g_plain, jac_parts = [], [], [], []
         for fam in families:
             Y = fam.windows(z)
-            G, Jnz = self._mapped(fam.funs["jac"], fam.n_blocks)(Y, *fam.params)
+            G, Jnz = self._mapped(fam.funs["jac"], fam.n_blocks, fam.threads)(Y, *fam.params)
             sel = fam.selected_rows()
             g_parts.append(ca.vec(G)[sel])
             jac_parts.append(ca.vec(Jnz))
@@ -353,7 +356,11 @@ class StagewiseNLP:
         m, dm = self._mapped(funs["manip"], N)(ca.reshape(xq, n, N))
         U = D @ xq - c
         f = -w_m * ca.sum2(m) + w_u * ca.sumsqr(U)
-        grad = ca.vertcat(-w_m * ca.vec(dm) + 2 * w_u * (D.T @ U), ca.DM(n_s, 1))
+        # dense: with the gradient structurally zero on the pendulum states, Ipopt's iterates
+        # left HorizonNLP's at iteration 5 and did not converge in 500 (A, liquid model; the
+        # values are equal, and HorizonNLP given this sparse gradient fails the same way);
+        # dense, both take the same 65 iterations
+        grad = ca.densify(ca.vertcat(-w_m * ca.vec(dm) + 2 * w_u * (D.T @ U), ca.DM(n_s, 1)))
         # Hessian of lam_f f + lam_g' g
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
         obj_mask = np.r_[0.0, np.ones(N), 0.0][None, :]
@@ -361,7 +368,7 @@ class StagewiseNLP:
         hess_parts = []
         for fam in families:
             extra = (w_obj, *fam.params) if fam.name == "stage" else fam.params
-            H_map = self._mapped(fam.funs["hess"], fam.n_blocks)
+            H_map = self._mapped(fam.funs["hess"], fam.n_blocks, fam.threads)
             hess_parts.append(ca.vec(H_map(fam.windows(z), fam.multipliers(lam_g), *extra)))
         reg = ca.triu(2 * w_u * (D.T @ D))
         reg_r, reg_c = (np.array(a) for a in reg.sparsity().get_triplet())

@@ -111,3 +111,23 @@ def test_plan_offline_picks_the_backend_that_solves_the_same_nlp(problem_a) -> N
         osl.plan_offline(short, 0.1, backend="stagewise", hessian="limited-memory")
     with pytest.raises(ValueError, match="backend must be one of"):
         osl.plan_offline(short, 0.1, backend="fatrop")
+
+
+def test_slosh_aware_stagewise_plan_is_the_horizon_nlps(problem_a) -> None:
+    """With the liquid model, both backends reach the same plan from the same start (a short
+    task; the stage-wise one on the VM, its derivatives checked above)."""
+    from ocp_slosh.solvers import HorizonNLP
+
+    # benchmarks/slosh_hessian.py's task: HorizonNLP converges on it in ~30 iterations
+    short = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 0.1, 0.0], t_f=1.0, dt=0.02)
+    bounds = {"slosh_bound_deg": 1.0, "residual_bound_deg": 0.5}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        quasi = osl.plan_offline(short, 0.1, backend="horizon")
+        ref = HorizonNLP(short, 0.1, slosh_model=True, **bounds).solve(quasi)
+        fast = StagewiseNLP(short, 0.1, compiled=False, slosh_model=True, **bounds).solve(quasi)
+    assert ref.info["solver_success"] and fast.info["solver_success"]
+    assert fast.info["objective"] == pytest.approx(ref.info["objective"], rel=1e-6)
+    assert fast.info["status"] == ref.info["status"]
+    assert np.allclose(fast.info["pendulum_states"], ref.info["pendulum_states"], atol=1e-6)
+    assert np.max(np.abs(fast.q - ref.q)) < 1e-5
