@@ -178,7 +178,12 @@ def pendulum_params(problem: Problem, scale: float = 1.0) -> np.ndarray:
     return np.array([c.g / omega**2, c.damping, omega])
 
 
-def slosh_pieces(problem: Problem, scale: float = 1.0) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
+def slosh_pieces(
+    problem: Problem,
+    scale: float = 1.0,
+    params: ca.SX | None = None,
+    pivot_offset: ca.SX | None = None,
+) -> tuple[ca.SX, ca.SX, ca.SX, ca.SX, ca.SX]:
     """Local rows of one interval j of the liquid model, through an intermediate z (the
     pendulum's frequency times ``scale``).
 
@@ -187,14 +192,15 @@ def slosh_pieces(problem: Problem, scale: float = 1.0) -> tuple[ca.SX, ca.SX, ca
     surface angle relative to the container, as 1 - cos) or, for j = N+1 (flag 0), the
     residual energy of the liquid E/(g l) = |rdot|^2/(2 w1^2) + 1 + r_z. Returned as
     (y, flag, z_of_y, z, rows): the rows are a function of z = (s_{j-1}, s_j, a_{j-1}, a_j, w,
-    axis_j) (24) only, and z of y only.
+    axis_j) (24) only, and z of y only. ``params`` (l, zeta, omega) and ``pivot_offset`` [m]:
+    symbols to leave the glass as inputs (default: the problem's, omega times ``scale``).
     """
     kin = problem.robot.kinematics
     n, dt = problem.robot.nq, problem.dt
     y = ca.SX.sym("y", 4 * n + 12)
     flag = ca.SX.sym("flag")
     qs = [y[i * n : (i + 1) * n] for i in range(4)]
-    d = problem.container.pivot_offset  # the pendulum's pivot on the container axis
+    d = problem.container.pivot_offset if pivot_offset is None else pivot_offset  # on the axis
     pos = [kin.fk(qi)[0] + d * kin.fk(qi)[1][:, 2] for qi in qs]  # pivot positions
     R_prev, R_new = kin.fk(qs[1])[1], kin.fk(qs[2])[1]
     z_of_y = ca.vertcat(
@@ -205,8 +211,8 @@ def slosh_pieces(problem: Problem, scale: float = 1.0) -> tuple[ca.SX, ca.SX, ca
         R_new[:, 2],
     )
     z = ca.SX.sym("z", 24)
-    params = pendulum_params(problem, scale)
-    phi = interval_step_function(dt)(z[0:6], z[12:15], z[15:18], z[18:21], ca.DM(params))
+    params = ca.DM(pendulum_params(problem, scale)) if params is None else params
+    phi = interval_step_function(dt)(z[0:6], z[12:15], z[15:18], z[18:21], params)
     r, rdot = z[6:9], z[9:12]
     surface = 1 + ca.dot(r, z[21:24])
     energy = ca.sumsqr(rdot) / (2 * params[2] ** 2) + 1 + r[2]

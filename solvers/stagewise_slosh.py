@@ -18,27 +18,35 @@ import numpy as np
 
 from ocp_slosh.problem import Problem
 
-from .horizon_transcription import SLOSH_ROWS, slosh_pieces, slosh_slots
+from .horizon_transcription import (
+    SLOSH_ROWS,
+    pendulum_params,
+    slosh_flags,
+    slosh_pieces,
+    slosh_slots,
+)
 from .sparse_assembly import nonzeros
 
 
-def slosh_local_functions(problem: Problem, scale: float) -> dict[str, ca.Function]:
+def slosh_local_functions(problem: Problem) -> dict[str, ca.Function]:
     """Rows, rows with their Jacobian in y, and the Hessian of lam' rows (upper triangle) of
-    one interval of the pendulum whose first-mode frequency is ``scale`` times the glass's.
+    one interval of the liquid's pendulum. Inputs after the window y (and lam): the flag
+    (surface angle or residual energy), the pendulum's (l, zeta, omega) and the pivot offset
+    [m], so that one compiled library serves every glass and frequency scale at a dt.
 
     The derivatives go through the intermediate z (the pendulum's states, the pivot's
     accelerations, the angular velocity, the axis; see ``slosh_pieces``): J_y = J_z(rows) J_y(z)
     and H_y = J_y(z)' H_z(lam' rows) J_y(z) + H_y(mu' z), mu = J_z(rows)' lam. Differentiating
     the composition directly gives an 11 MB C file for the Hessian (the RK4 interval map's
-    curvature crossed with four forward kinematics); split, both pieces stay small.
+    curvature crossed with four forward kinematics); split, it is 5 MB.
     """
-    y, flag, z_of_y, z, rows_of_z = slosh_pieces(problem, scale)
+    pend, d = ca.SX.sym("pendulum", 3), ca.SX.sym("pivot_offset")
+    y, flag, z_of_y, z, rows_of_z = slosh_pieces(problem, params=pend, pivot_offset=d)
     lam = ca.SX.sym("lam", SLOSH_ROWS)
     mu = ca.SX.sym("mu", z.numel())
-    tag = f"{int(round(scale * 1000)):04d}"
     in_z = ca.Function(
-        f"sl_z_{tag}",
-        [z, flag, lam],
+        "sl_z",
+        [z, flag, lam, pend],
         [
             rows_of_z,
             ca.jacobian(rows_of_z, z),
@@ -46,22 +54,31 @@ def slosh_local_functions(problem: Problem, scale: float) -> dict[str, ca.Functi
         ],
     )
     in_y = ca.Function(
-        f"sl_y_{tag}",
-        [y, mu],
+        "sl_y",
+        [y, mu, d],
         [z_of_y, ca.jacobian(z_of_y, y), ca.hessian(ca.dot(mu, z_of_y), y)[0]],
     )
-    zv, Jzy, _ = in_y(y, ca.DM.zeros(z.numel()))
-    rows, Jrz, _ = in_z(zv, flag, ca.DM.zeros(SLOSH_ROWS))
+    zv, Jzy, _ = in_y(y, ca.DM.zeros(z.numel()), d)
+    rows, Jrz, _ = in_z(zv, flag, ca.DM.zeros(SLOSH_ROWS), pend)
     J = Jrz @ Jzy
-    _, Jrz_l, Hz = in_z(zv, flag, lam)
-    _, _, Hmu = in_y(y, Jrz_l.T @ lam)
+    _, Jrz_l, Hz = in_z(zv, flag, lam, pend)
+    _, _, Hmu = in_y(y, Jrz_l.T @ lam, d)
     H = ca.triu(Jzy.T @ Hz @ Jzy + Hmu)
+    glass = [flag, pend, d]
     return {
-        "rows": ca.Function(f"sl_rows_{tag}", [y, flag], [rows]),
-        "jac": ca.Function(f"sl_jac_{tag}", [y, flag], [rows, nonzeros(J)]),
-        "hess": ca.Function(f"sl_hess_{tag}", [y, lam, flag], [nonzeros(H)]),
-        "_sparsity": ca.Function(f"sl_sp_{tag}", [y, lam, flag], [J, H]),
+        "rows": ca.Function("sl_rows", [y, *glass], [rows]),
+        "jac": ca.Function("sl_jac", [y, *glass], [rows, nonzeros(J)]),
+        "hess": ca.Function("sl_hess", [y, lam, *glass], [nonzeros(H)]),
+        "_sparsity": ca.Function("sl_sp", [y, lam, *glass], [J, H]),
     }
+
+
+def slosh_parameters(problem: Problem, scale: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The pendulum family's inputs after the window, one column per interval: the flags, the
+    pendulum (l, zeta, omega) with its frequency times ``scale``, the pivot offset [m]."""
+    N = problem.N
+    pend = np.tile(pendulum_params(problem, scale)[:, None], (1, N + 2))
+    return slosh_flags(N), pend, np.full((1, N + 2), problem.container.pivot_offset)
 
 
 def slosh_input_table(N: int, n: int, q_index, s_index) -> np.ndarray:
