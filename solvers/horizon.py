@@ -374,11 +374,11 @@ def plan_offline(
     ``backend``: ``"horizon"`` (:class:`HorizonNLP`, the reference), ``"stagewise"``
     (:class:`~ocp_slosh.solvers.StagewiseNLP`: the same NLP with compiled per-step
     derivatives, the same plan 3x faster; the first use of a robot, dt and tolerances compiles
-    for ~15 s, later ones load the cache) or ``"auto"`` (the default): stagewise for the
-    quasi-static NLP with the shared objective and an exact Hessian, horizon otherwise (the
-    liquid model, ``manipulability=False``, ``hessian="limited-memory"``, ``compiled``).
-    ``info["backend"]`` says which one planned.
-    """
+    for ~15 s, with the liquid model ~45 s more, later ones load the cache) or ``"auto"``
+    (the default): stagewise for the NLP with the shared objective and exact Hessians
+    (quasi-static or with the liquid model), horizon otherwise (``manipulability=False``,
+    ``hessian="limited-memory"``, ``slosh_hessian="gauss-newton"``, ``compiled``).
+    ``info["backend"]`` says which one planned."""
     check_options(HorizonNLP, options, "plan_offline")
     one_of("backend", backend, BACKENDS)
     if backend == "auto":
@@ -387,7 +387,7 @@ def plan_offline(
         return HorizonNLP(problem, zeta, **options).solve(warm_start)
     from .stagewise import StagewiseNLP  # noqa: PLC0415 - sibling backend
 
-    if not _stagewise_solves({**options, "slosh_model": False}):
+    if not _stagewise_solves(options):
         unsupported = {k: options[k] for k in _HORIZON_ONLY if k in options}
         unsupported.update({k: options[k] for k in ("compiled",) if k in options})
         raise ValueError(f"backend='stagewise' does not take {unsupported}; use 'horizon'")
@@ -401,6 +401,6 @@ def plan_offline(
 
 def _stagewise_solves(options: dict[str, Any]) -> bool:
     """True if StagewiseNLP solves the NLP these plan_offline options ask for, as well."""
-    if options.get("slosh_model", False) or "compiled" in options:
-        return False  # the liquid model: measured not to converge on A (see StagewiseNLP)
+    if "compiled" in options:  # HorizonNLP's own compiled Hessian
+        return False
     return all(options.get(k, v) == v for k, v in _HORIZON_ONLY.items())

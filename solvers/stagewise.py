@@ -42,10 +42,11 @@ The joint-acceleration limit (constraint family 6) adds the velocity changes as 
 (constant Jacobian); ``slosh_model=True`` adds the liquid model of the slosh-aware horizon NLP
 (one pendulum per frequency scale; :mod:`.stagewise_slosh`) as a second family of compiled
 local blocks. Both are tested against the horizon transcription row by row and against
-CasADi's own derivatives (``tests/test_stagewise.py``). Measured on A zeta=0.3 with the liquid
-model (session 6): Ipopt's iterates equal HorizonNLP's for four iterations, then round-off
-takes them elsewhere and they do not converge in 500 iterations (HorizonNLP: 65); a step
-costs ~130 ms (the pendulum's exact Hessian, 48 ms at -O1, is most of it). Not a default.
+CasADi's own derivatives, and the slosh-aware plan against HorizonNLP's on a short task
+(``tests/test_stagewise.py``). A zeta=0.3 with the liquid model (session 6): the same 65
+iterations to the same plan as HorizonNLP, 5.3-6.3 s against 23 s; the pendulum's exact
+Hessian (ten RK4 substeps per interval, 180k operations, -O1: 45 s to compile once per dt)
+is half of a step, mapped in two threads.
 
 ``solver="fatrop"`` builds the stage-wise transcription of :mod:`.stagewise_fatrop` (states
 (q_k, q_{k-1}, q_{k-2}, q_{k-3}), controls u_k, linear dynamics) for fatrop; it does not
@@ -69,9 +70,9 @@ from ocp_slosh.validation import one_of, positive
 
 from . import horizon_start
 from .horizon import checked_uncertainty, finished_plan
-from .horizon_transcription import SLOSH_ROWS, rest_state, slosh_bounds, slosh_flags
+from .horizon_transcription import SLOSH_ROWS, rest_state, slosh_bounds
 from .sparse_assembly import LocalFamily, hessian_assembly, jacobian_assembly, nonzeros
-from .stagewise_slosh import slosh_input_table, slosh_local_functions
+from .stagewise_slosh import slosh_input_table, slosh_local_functions, slosh_parameters
 
 #: scale of the smooth stage rows: velocity [m/s], acceleration * dt [m/s] (set from dt; at
 #: zeta = 0 left out, the velocity rows imply them), tilt (axis x specific force)/g, yaw [rad]
@@ -292,17 +293,19 @@ class StagewiseNLP:
             LocalFamily("stage", funs, plain, stage_in, self.row_of, (w1, w2, xf, R0)),
         ]
         base = self.n_rows + self.n_linear
+        if self.slosh_model:  # one set of pendulum Functions for every frequency scale
+            loc = slosh_local_functions(self.problem)
+            loc_funs = self._compiled(loc, SLOSH_FLAGS)
         for p, scale in enumerate(self.frequency_scales if self.slosh_model else ()):
-            loc = slosh_local_functions(self.problem, scale)
             table = slosh_input_table(N, n, q_index, lambda c, p=p: s_index(p, c))
             rows = base + SLOSH_ROWS * (N + 2) * p + np.arange(SLOSH_ROWS * (N + 2))
             pendulum = LocalFamily(
                 f"pendulum x{scale:g}",
-                self._compiled(loc, SLOSH_FLAGS),
+                loc_funs,
                 loc,
                 table,
                 rows.reshape(N + 2, SLOSH_ROWS),
-                (slosh_flags(N),),
+                slosh_parameters(self.problem, scale),
             )
             # its Hessian is most of a step: two threads cut a solve by 20 % (A, 6.8 -> 5.4 s)
             pendulum.threads = max(self.threads, min(2, os.cpu_count() or 1))

@@ -94,8 +94,8 @@ def test_assembled_derivatives_equal_casadis_with_pendulums_and_family_6(problem
 
 
 def test_plan_offline_picks_the_backend_that_solves_the_same_nlp(problem_a) -> None:
-    """auto: the stage-wise backend for the quasi-static NLP with the shared objective (the
-    same plan as HorizonNLP's), HorizonNLP where the options ask for what only it has."""
+    """auto: the stage-wise backend for the NLP with the shared objective and exact Hessians
+    (the same plan as HorizonNLP's), HorizonNLP where the options ask for what only it has."""
     short = osl.Problem(problem_a.robot, problem_a.q0, [0.05, 0.1, 0.0], t_f=0.4, dt=0.01)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
