@@ -82,8 +82,10 @@ HESSIANS = ("exact", "convex-objective")
 SOLVERS = ("ipopt", "fatrop")
 _FORM = "smooth"
 #: compiler flags of the pendulum's Functions: their Hessian is 5 MB of C (the RK4 interval
-#: map's curvature); -O1 compiles it in ~45 s and runs it 3.6x faster than the VM
-SLOSH_FLAGS = ("-O1", "-ffp-contract=off")
+#: map's curvature); -O1 -march=native compiles it in 30-45 s and runs it 3.8x faster than the
+#: VM (44 ms per mapped call at N = 200); -O2 -march=native runs 2.3x faster still but compiles
+#: for 5 min
+SLOSH_FLAGS = ("-O1", "-march=native", "-ffp-contract=off")
 
 
 class StagewiseNLP:
