@@ -381,6 +381,16 @@ def plan_offline(
     ``info["backend"]`` says which one planned."""
     check_options(HorizonNLP, options, "plan_offline")
     one_of("backend", backend, BACKENDS)
+    _checked_solver_arguments(  # named errors before either backend builds
+        problem,
+        options.get("hessian", "exact"),
+        options.get("on_failure", "raise"),
+        options.get("max_iter", 500),
+        options.get("max_wall_time", 120.0),
+        options.get("tol", 1e-8),
+        options.get("print_level", 0),
+        options.get("ipopt_options"),
+    )
     if backend == "auto":
         backend = "stagewise" if _stagewise_solves(options) else "horizon"
     if backend == "horizon":
@@ -390,17 +400,25 @@ def plan_offline(
     if not _stagewise_solves(options):
         unsupported = {k: options[k] for k in _HORIZON_ONLY if k in options}
         unsupported.update({k: options[k] for k in ("compiled",) if k in options})
+        casadi_keys = [k for k in options.get("ipopt_options") or {} if k in _CASADI_NLPSOL_KEYS]
+        if casadi_keys:
+            unsupported["ipopt_options"] = casadi_keys
         raise ValueError(f"backend='stagewise' does not take {unsupported}; use 'horizon'")
     options = dict(options)
     for key in _HORIZON_ONLY:
         options.pop(key, None)
-    options["solver_options"] = options.pop("ipopt_options", None)
+    ipopt = options.pop("ipopt_options", None) or {}
+    options["solver_options"] = {k.removeprefix("ipopt."): v for k, v in ipopt.items()}
     options.setdefault("on_failure", "raise")
-    return StagewiseNLP(problem, zeta, **options).solve(warm_start)
+    with options_named_on_build_error("stage-wise NLP", "ipopt_options", ipopt):
+        planner = StagewiseNLP(problem, zeta, **options)
+    return planner.solve(warm_start)
 
 
 def _stagewise_solves(options: dict[str, Any]) -> bool:
     """True if StagewiseNLP solves the NLP these plan_offline options ask for, as well."""
     if "compiled" in options:  # HorizonNLP's own compiled Hessian
         return False
+    if any(k in _CASADI_NLPSOL_KEYS for k in options.get("ipopt_options") or {}):
+        return False  # nlpsol options of HorizonNLP's own NLP
     return all(options.get(k, v) == v for k, v in _HORIZON_ONLY.items())

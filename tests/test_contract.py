@@ -279,6 +279,9 @@ def test_unknown_options_are_named(problem_a) -> None:
     for options, name in bad:
         with pytest.raises(ValueError, match=name):
             osl.solvers.HorizonNLP(problem_a, 0.1, **options)
+        for backend in ("auto", "horizon"):  # auto: the stage-wise backend names them too
+            with pytest.raises(ValueError, match=name):
+                osl.plan_offline(problem_a, 0.1, warm_start="reference", backend=backend, **options)
     for options, name in [
         ({"acceleration_smoothing": -1.0}, "acceleration_smoothing"),
         ({"acceleration_smoothing": float("nan")}, "acceleration_smoothing"),
