@@ -135,7 +135,7 @@ class HorizonNLP:
         u = self.frequency_uncertainty
         self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
         self.on_failure = on_failure
-        self.method, self.backend = "horizon_nlp", "horizon"
+        self.method, self.backend, self.solver = "horizon_nlp", "horizon", "ipopt"
         self._options = _ipopt_options(hessian, max_iter, max_wall_time, print_level, tol)
         self._options.update(_prefixed(ipopt_options))
         with options_named_on_build_error("horizon NLP", "ipopt_options", ipopt_options):
@@ -206,6 +206,7 @@ class HorizonNLP:
         x_opt, stats = np.asarray(sol["x"]).ravel(), self._solver.stats()
         return finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn)
 
+
 def solve_info(
     planner: Any,
     stats: dict[str, Any],
@@ -220,7 +221,7 @@ def solve_info(
     return {
         "method": planner.method,
         "backend": planner.backend,
-        "solver": getattr(planner, "solver", "ipopt"),
+        "solver": planner.solver,
         "zeta": planner.zeta,
         "tilt": planner.tilt,
         "manipulability": planner.manipulability,
@@ -263,9 +264,7 @@ def finished_plan(
         nominal = n_q + 6 * (prob.N + 2) * planner.frequency_scales.index(1.0)
         info["slosh_model"] = True
         info["frequency_uncertainty"] = planner.frequency_uncertainty
-        info["pendulum_states"] = x_opt[nominal : nominal + 6 * (prob.N + 2)].reshape(
-            prob.N + 2, 6
-        )
+        info["pendulum_states"] = x_opt[nominal : nominal + 6 * (prob.N + 2)].reshape(prob.N + 2, 6)
     info.update(horizon_start.start_report(start_traj))
     if np.all(np.isfinite(q)):
         judged = verdict(traj, prob)
@@ -391,18 +390,14 @@ def plan_offline(
         options.get("print_level", 0),
         options.get("ipopt_options"),
     )
+    unsupported = _horizon_only(options)
     if backend == "auto":
-        backend = "stagewise" if _stagewise_solves(options) else "horizon"
+        backend = "horizon" if unsupported else "stagewise"
     if backend == "horizon":
         return HorizonNLP(problem, zeta, **options).solve(warm_start)
     from .stagewise import StagewiseNLP  # noqa: PLC0415 - sibling backend
 
-    if not _stagewise_solves(options):
-        unsupported = {k: options[k] for k in _HORIZON_ONLY if k in options}
-        unsupported.update({k: options[k] for k in ("compiled",) if k in options})
-        casadi_keys = [k for k in options.get("ipopt_options") or {} if k in _CASADI_NLPSOL_KEYS]
-        if casadi_keys:
-            unsupported["ipopt_options"] = casadi_keys
+    if unsupported:
         raise ValueError(f"backend='stagewise' does not take {unsupported}; use 'horizon'")
     options = dict(options)
     for key in _HORIZON_ONLY:
@@ -415,10 +410,14 @@ def plan_offline(
     return planner.solve(warm_start)
 
 
-def _stagewise_solves(options: dict[str, Any]) -> bool:
-    """True if StagewiseNLP solves the NLP these plan_offline options ask for, as well."""
-    if "compiled" in options:  # HorizonNLP's own compiled Hessian
-        return False
-    if any(k in _CASADI_NLPSOL_KEYS for k in options.get("ipopt_options") or {}):
-        return False  # nlpsol options of HorizonNLP's own NLP
-    return all(options.get(k, v) == v for k, v in _HORIZON_ONLY.items())
+def _horizon_only(options: dict[str, Any]) -> dict[str, Any]:
+    """The plan_offline options only HorizonNLP solves (empty: StagewiseNLP solves the same
+    NLP): values of ``_HORIZON_ONLY`` other than StagewiseNLP's, ``compiled`` (HorizonNLP's
+    own compiled Hessian), CasADi nlpsol keys in ``ipopt_options`` (options of its own NLP)."""
+    out = {k: options[k] for k, v in _HORIZON_ONLY.items() if options.get(k, v) != v}
+    if "compiled" in options:
+        out["compiled"] = options["compiled"]
+    casadi_keys = [k for k in options.get("ipopt_options") or {} if k in _CASADI_NLPSOL_KEYS]
+    if casadi_keys:
+        out["ipopt_options"] = casadi_keys
+    return out
