@@ -342,13 +342,10 @@ class StagewiseNLP:
         # rows: the stage rows (kept, stage by stage), the linear rows, the pendulums' rows
         g = ca.vertcat(g_parts[0], lin, *g_parts[1:])
         g_nlp = ca.vertcat(g_plain[0], lin, *g_plain[1:])  # the same rows on the CasADi VM
-        lbg = [self.lbg_rows, lo_lin]
-        ubg = [self.ubg_rows, hi_lin]
-        for _ in families[1:]:
-            lo_s, hi_s = slosh_bounds(N, self.slosh_bound_deg, self.residual_bound_deg)
-            lbg.append(lo_s.ravel())
-            ubg.append(hi_s.ravel())
-        self._lbg, self._ubg = np.concatenate(lbg), np.concatenate(ubg)
+        lo_s, hi_s = slosh_bounds(N, self.slosh_bound_deg, self.residual_bound_deg)
+        pendulums = len(families) - 1  # the same bounds for every pendulum
+        self._lbg = np.concatenate([self.lbg_rows, lo_lin, *[lo_s.ravel()] * pendulums])
+        self._ubg = np.concatenate([self.ubg_rows, hi_lin, *[hi_s.ravel()] * pendulums])
         n_g = len(self._lbg)
         Lr, Lc = (np.array(a) for a in L_x.sparsity().get_triplet())
         const = (self.n_rows + Lr, Lc, np.array(L_x.nonzeros()))

@@ -192,9 +192,10 @@ def _add_run_options(p: argparse.ArgumentParser, offline: bool) -> None:
             "--backend",
             choices=("auto", "horizon", "stagewise"),
             default="auto",
-            help="offline NLP backend: stagewise (compiled per-step derivatives, ~3x faster; "
-            "the first use compiles for ~15 s), horizon (the reference) or auto (stagewise "
-            "for the quasi-static NLP, horizon otherwise; default)",
+            help="offline NLP backend: stagewise (compiled per-step derivatives, 3-6x "
+            "faster; the first use at a dt compiles for ~15 s, the liquid model ~45 s more), "
+            "horizon (the reference) or auto (stagewise unless an option needs horizon, "
+            "e.g. --no-manipulability; default)",
         )
 
 
