@@ -38,6 +38,7 @@ import os
 import platform
 import re
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -224,6 +225,7 @@ def compile_function(
     flags: tuple[str, ...] | list[str] = DEFAULT_FLAGS,
     compiler: str | None = None,
     timeout: float = 600.0,
+    max_source_bytes: int | None = None,
 ) -> ca.Function | None:
     """``f`` compiled to C and loaded with ``casadi.external``, or None to fall back.
 
@@ -233,7 +235,9 @@ def compile_function(
         cache_dir: folder for the sources and libraries (default :func:`cache_directory`).
         flags: compiler flags (``-fPIC -shared`` and the CasADi include/link flags are added).
         compiler: C compiler command (default :func:`find_compiler`).
-        timeout: seconds allowed for the compiler.
+        timeout: seconds allowed for the compiler (then it and its children are stopped).
+        max_source_bytes: do not compile a generated C source larger than this (None: no
+            limit): compile time grows faster than the size (see the MPC's windows).
 
     Returns None with a logged warning when no compiler is found or compiling/loading fails.
 
@@ -249,6 +253,12 @@ def compile_function(
     offenders = unsupported_functions(source)
     if offenders:
         raise CodegenUnsupportedError(name, offenders)
+    if max_source_bytes is not None and len(source) > max_source_bytes:
+        _fail(
+            f"the C source of {name!r} is {len(source) / 1e6:.1f} MB, above the limit of "
+            f"{max_source_bytes / 1e6:.1f} MB; it is not compiled"
+        )
+        return None
 
     cc = compiler or find_compiler()
     if cc is None or shutil.which(cc) is None:
@@ -324,6 +334,18 @@ def _writable_folder(folder: Path) -> Path:
     return folder
 
 
+def _stop_group(proc: subprocess.Popen) -> None:
+    """Kill ``proc`` and every process of its group (the compiler driver's children)."""
+    try:
+        if hasattr(os, "killpg"):
+            os.killpg(proc.pid, signal.SIGKILL)
+        else:  # pragma: no cover - Windows: no process groups here
+            proc.kill()
+    except ProcessLookupError:
+        pass
+    proc.communicate()
+
+
 def _compile(
     cc: str,
     flags: list[str],
@@ -344,14 +366,28 @@ def _compile(
     cmd = [cc, *flags, str(c_path), "-o", str(tmp_lib), *link]
     log.info("compile_function: %s", " ".join(cmd))
     try:
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, check=False)
+        # its own process group: on a timeout the driver's children (cc1, as, ld) are
+        # stopped too; subprocess.run would kill only the driver and leave cc1 running
+        proc = subprocess.Popen(
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            start_new_session=hasattr(os, "killpg"),
+        )
     except (OSError, subprocess.SubprocessError) as err:
         _fail(f"running {cc} failed: {err}")
+        return False
+    try:
+        stdout, stderr = proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        _stop_group(proc)
         tmp_lib.unlink(missing_ok=True)
+        _fail(f"{Path(cc).name} did not finish {c_path} in {timeout:g} s (stopped)")
         return False
     if proc.returncode != 0:
         tmp_lib.unlink(missing_ok=True)
-        tail = "\n".join((proc.stderr or proc.stdout).strip().splitlines()[-15:])
+        tail = "\n".join((stderr or stdout).strip().splitlines()[-15:])
         _fail(f"{Path(cc).name} failed on {c_path} (exit {proc.returncode}):\n{tail}")
         return False
     os.replace(tmp_lib, folder / f"{name}{suffix}")

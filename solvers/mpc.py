@@ -95,7 +95,10 @@ class MPC:
             estimator reads the drive's lag as an error and the residual slosh moves 0.43 deg
             (13 %) off the ideal rollout's; with 0.5, 0.01 deg.
         slosh_model: the liquid observer in the window (not implemented yet).
-        compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`).
+        compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`); windows
+            whose C source exceeds :data:`~ocp_slosh.solvers.mpc_window.MAX_STEP_SOURCE`
+            (the ``"to_end"`` ladder's, 31-35 MB at N = 200) stay on the VM with a warning;
+            ``describe()["compiled"]`` is True only if every window compiled.
     """
 
     def __init__(

@@ -39,6 +39,14 @@ class Window:
         return self.schedule.horizon
 
 
+#: the largest generated step source compiled [bytes]. Measured on a 2-core Xeon with gcc 12
+#: -O3: a window of H = 20 steps (3.0 MB of C) compiles in 40-60 s; the windows of
+#: ``horizon="to_end"`` for N = 200 are 9.7-34.5 MB, and the largest did not finish in the
+#: 600 s timeout, so those stay on the CasADi virtual machine (with a warning) instead of
+#: waiting up to 10 min per window
+MAX_STEP_SOURCE = 8_000_000
+
+
 def ladder(steps: int, fine: int, block: int) -> list[tuple[int, int, int]]:
     """(horizon, fine, block) of the windows of ``horizon="to_end"``: lengths N, ceil(N/2),
     ... down to about fine + 2 (no two within a step of each other), each with ``block``
@@ -71,7 +79,7 @@ def build_window(
         from .codegen import codegen_supported, compile_function  # noqa: PLC0415
 
         if codegen_supported(solver):
-            fc = compile_function(step)
+            fc = compile_function(step, max_source_bytes=MAX_STEP_SOURCE)
             if fc is not None:
                 vm, step, done = step, fc, True
     return Window(schedule, qp_data, step, BufferedCall(step, vm=vm), done)

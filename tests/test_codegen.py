@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import logging
+import os
 import subprocess
+import time
 
 import casadi as ca
 import numpy as np
@@ -214,3 +216,44 @@ def test_cache_directory_from_environment(tmp_path, monkeypatch):
 def test_bad_name_is_rejected(tmp_path):
     with pytest.raises(ValueError, match="C identifier"):
         compile_function(_nonlinear_function(), name="not a name", cache_dir=tmp_path)
+
+
+def test_source_above_the_size_limit_is_not_compiled(tmp_path, caplog):
+    f = _nonlinear_function()
+    size = len(codegen.generate_source(codegen._renamed(f, f.name())))
+    with caplog.at_level(logging.WARNING, logger="ocp_slosh.solvers.codegen"):
+        assert compile_function(f, cache_dir=tmp_path, max_source_bytes=size - 1) is None
+    assert f"{size / 1e6:.1f} MB" in caplog.text and "limit" in caplog.text
+    assert not list(tmp_path.rglob("*.c"))  # the compiler never ran
+
+
+def _process_alive(pid: int) -> bool:
+    """True if ``pid`` runs (a zombie waiting for its parent counts as stopped)."""
+    try:
+        with open(f"/proc/{pid}/status", encoding="utf-8") as fh:
+            state = next(line for line in fh if line.startswith("State:"))
+    except FileNotFoundError:
+        return False
+    return " Z " not in state and "zombie" not in state
+
+
+@pytest.mark.skipif(not hasattr(os, "killpg") or not os.path.isdir("/proc"), reason="POSIX /proc")
+def test_compiler_timeout_stops_its_children(tmp_path, caplog):
+    """A compiler driver that outlives the timeout is stopped with the processes it started
+    (gcc's cc1 kept compiling for minutes after subprocess.run killed only the driver)."""
+    pid_file = tmp_path / "child.pid"
+    fake = tmp_path / "slowcc"
+    fake.write_text(f"#!/bin/sh\nsleep 120 &\necho $! > {pid_file}\nwait\n")
+    fake.chmod(0o755)
+    with caplog.at_level(logging.WARNING, logger="ocp_slosh.solvers.codegen"):
+        result = compile_function(
+            _nonlinear_function(), cache_dir=tmp_path / "cache", compiler=str(fake), timeout=1.0
+        )
+    assert result is None
+    assert "did not finish" in caplog.text
+    child = int(pid_file.read_text())
+    for _ in range(50):  # SIGKILL is delivered asynchronously
+        if not _process_alive(child):
+            break
+        time.sleep(0.02)
+    assert not _process_alive(child)
