@@ -130,7 +130,7 @@ class MPC:
         self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)
-        self.iterations = int(iterations) if mode == "iterations" else 1
+        self.iterations = whole(iterations, "iterations", 1) if mode == "iterations" else 1
         self.budget = None if budget is None else float(budget)
         self.warmup = whole(warmup, "warmup", what="a whole number")
         self.measurement_gain = positive(measurement_gain, "measurement_gain")
@@ -379,6 +379,18 @@ class MPC:
         out = dict(zip(self.step_function.name_out(), self._call.out, strict=True))
         finite = all(np.isfinite(v).all() for v in out.values())
         return out, ok and finite, status if finite else f"non-finite QP solution ({status})"
+
+    def last_qp(self) -> dict[str, np.ndarray]:
+        """The QP the last step's first iteration solved, as dense arrays ``h, g, a, lba,
+        uba, lbx, ubx`` (CasADi's conic inputs; variables: the node steps and one slack per
+        row family), to measure QP solvers on the MPC's own QPs (benchmarks/mpc_qp.py)."""
+        if not self.last or self.last.get("status") == "done":
+            raise RuntimeError("last_qp() needs a step of the motion first")
+        qp = self._window.qp(*self._call.args)
+        return {
+            name: np.asarray(ca.densify(value))
+            for name, value in zip(self._window.qp.name_out(), qp, strict=True)
+        }
 
     # ------------------------------------------------------------------ rollout
     def describe(self) -> dict[str, Any]:

@@ -193,6 +193,56 @@ def family_matrix(n_stages: int, rate_rows: int = 0) -> np.ndarray:
     return E
 
 
+def _step_inputs(problem: Problem, qp_data: ca.Function, sch: Schedule) -> dict[str, Any]:
+    """The MX inputs of the fused step (QP-data inputs as vectors, then the bounds and the
+    command's joint box), by name."""
+    n, nsm = problem.robot.nq, len(sch.samples)
+    nr, nv = qp_data.size_out("r")[0], n * len(sch.nodes)
+    flat = {nm: ca.MX.sym(nm, qp_data.nnz_in(i)) for i, nm in enumerate(qp_data.name_in())}
+    sizes = {"lo": nr, "hi": nr, "qlo": n * nsm, "qhi": n * nsm, "vlb": nv, "vub": nv, "box": 2 * n}
+    return flat | {nm: ca.MX.sym(nm, size) for nm, size in sizes.items()}
+
+
+def _window_qp(
+    qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """The QP of one real-time iteration linearized at the nodes ``v`` (variables: the node
+    steps dv and one slack per row family): conic inputs h, g, a, lba, uba, lbx, ubx, and the
+    QP-data outputs by name."""
+    n, nb = qp_data.size_in("v")
+    nS = len(sch.stages)
+    nr = qp_data.size_out("r")[0]
+    rate_rows = nr - N_ROWS * nS  # the joint-acceleration rows (0 without a limit)
+    nf = len(FAMILIES) + (rate_rows > 0)
+    nsm = len(sch.samples)
+    ins = [ca.reshape(x[nm], qp_data.size_in(i)) for i, nm in enumerate(qp_data.name_in())]
+    d = dict(zip(qp_data.name_out(), qp_data(*ins[:-1], ca.reshape(v, n, nb)), strict=True))
+    E = ca.DM(family_matrix(nS, rate_rows))
+    A = ca.vertcat(
+        ca.horzcat(d["A"], -E), ca.horzcat(d["A"], E), ca.horzcat(d["Aq"], ca.MX(n * nsm, nf))
+    )
+    inf = ca.inf * ca.DM.ones(nr)
+    qp = {
+        "h": ca.diagcat(d["H"], 2 * SLACK_QUADRATIC * ca.MX.eye(nf)),
+        "g": ca.vertcat(d["g"], SLACK_LINEAR * ca.DM.ones(nf)),
+        "a": A,
+        "lba": ca.vertcat(-inf, x["lo"] - d["r"], x["qlo"] - d["Qs"]),
+        "uba": ca.vertcat(x["hi"] - d["r"], inf, x["qhi"] - d["Qs"]),
+        "lbx": ca.vertcat(x["vlb"] - v, ca.DM.zeros(nf)),
+        "ubx": ca.vertcat(x["vub"] - v, ca.inf * ca.DM.ones(nf)),
+    }
+    return qp, d
+
+
+def window_qp_function(problem: Problem, qp_data: ca.Function, sch: Schedule) -> ca.Function:
+    """``window_qp(<the fused step's inputs>) -> (h, g, a, lba, uba, lbx, ubx)``: the QP that
+    the step's first iteration solves, for measuring QP solvers on it (benchmarks)."""
+    x = _step_inputs(problem, qp_data, sch)
+    qp, _ = _window_qp(qp_data, sch, x, x["v"])
+    names = list(qp)
+    return ca.Function("window_qp", list(x.values()), [qp[k] for k in names], list(x), names)
+
+
 def fused_function(
     problem: Problem,
     qp_data: ca.Function,
@@ -206,47 +256,23 @@ def fused_function(
     command u = v[:, 0] clipped to ``box`` (2 n: the joint box of the command) and the
     planned position after it; one MX Function, so a control step is one call."""
     n, dt = problem.robot.nq, problem.dt
-    nS, nb, nsm = len(sch.stages), len(sch.nodes), len(sch.samples)
-    nr = qp_data.size_out("r")[0]
-    rate_rows = nr - N_ROWS * nS  # the joint-acceleration rows (0 without a limit)
-    nv, nf = n * nb, len(FAMILIES) + (rate_rows > 0)
-    flat = [ca.MX.sym(nm, qp_data.nnz_in(i)) for i, nm in enumerate(qp_data.name_in())]
-    ins = [ca.reshape(f, qp_data.size_in(i)) for i, f in enumerate(flat)]  # vectors in
-    lo, hi = ca.MX.sym("lo", nr), ca.MX.sym("hi", nr)
-    qlo, qhi = ca.MX.sym("qlo", n * nsm), ca.MX.sym("qhi", n * nsm)
-    vlb, vub = ca.MX.sym("vlb", nv), ca.MX.sym("vub", nv)
-    box = ca.MX.sym("box", 2 * n)
-    E = ca.DM(family_matrix(nS, rate_rows))
-    qp = None
-    v = ca.vec(ins[-1])
-    slack = ca.MX.zeros(nf)
+    nv = n * len(sch.nodes)
+    x = _step_inputs(problem, qp_data, sch)
+    conic = None
+    v = x["v"]
     for _ in range(iterations):
-        d = dict(zip(qp_data.name_out(), qp_data(*ins[:-1], ca.reshape(v, n, nb)), strict=True))
-        A = ca.vertcat(
-            ca.horzcat(d["A"], -E), ca.horzcat(d["A"], E), ca.horzcat(d["Aq"], ca.MX(n * nsm, nf))
-        )
-        if qp is None:
-            sp = {"h": ca.diagcat(d["H"], ca.MX.eye(nf)).sparsity(), "a": A.sparsity()}
-            qp = ca.conic("mpc_qp", plugin, sp, plugin_options)
-        inf = ca.inf * ca.DM.ones(nr)
-        sol = qp(
-            h=ca.diagcat(d["H"], 2 * SLACK_QUADRATIC * ca.MX.eye(nf)),
-            g=ca.vertcat(d["g"], SLACK_LINEAR * ca.DM.ones(nf)),
-            a=A,
-            lba=ca.vertcat(-inf, lo - d["r"], qlo - d["Qs"]),
-            uba=ca.vertcat(hi - d["r"], inf, qhi - d["Qs"]),
-            lbx=ca.vertcat(vlb - v, ca.DM.zeros(nf)),
-            ubx=ca.vertcat(vub - v, ca.inf * ca.DM.ones(nf)),
-        )
+        qp, d = _window_qp(qp_data, sch, x, v)
+        if conic is None:
+            sp = {"h": qp["h"].sparsity(), "a": qp["a"].sparsity()}
+            conic = ca.conic("mpc_qp", plugin, sp, plugin_options)
+        sol = conic(**qp)
         v = v + sol["x"][:nv]
         slack = sol["x"][nv:]
-    u = ca.fmin(ca.fmax(v[:n], box[:n]), box[n:])
-    U = qp_data(*ins[:-1], ca.reshape(v, n, nb))[6]
+    u = ca.fmin(ca.fmax(v[:n], x["box"][:n]), x["box"][n:])
+    ins = [ca.reshape(x[nm], qp_data.size_in(i)) for i, nm in enumerate(qp_data.name_in())]
+    U = qp_data(*ins[:-1], ca.reshape(v, n, len(sch.nodes)))[6]
     x_next = problem.robot.kinematics.fk(ins[0] + dt * u)[0]
     return ca.Function(
-        "mpc_step",
-        [*flat, lo, hi, qlo, qhi, vlb, vub, box],
-        [v, u, x_next, U, slack],
-        [*qp_data.name_in(), "lo", "hi", "qlo", "qhi", "vlb", "vub", "box"],
+        "mpc_step", list(x.values()), [v, u, x_next, U, slack], list(x),
         ["v_new", "u", "x_next", "U", "slack"],
-    )
+    )  # fmt: skip

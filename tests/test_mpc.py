@@ -213,3 +213,24 @@ def test_joint_acceleration_rows_hold_the_family_in_the_loop(to_end):
     assert np.abs(du).max() <= limit * (1 + 1e-3)
     assert osl.evaluate(traj, problem).violations["joint_acceleration"] <= 1e-3 * limit
     assert traj.info["joint_acceleration_limit"] == [limit] * 7
+
+
+def test_window_qp_is_the_qp_the_step_solves(problem):
+    """The window's exported QP, solved by a second QP solver (qpOASES), gives the nodes the
+    fused step (daqp) computed from the same inputs."""
+    import casadi as ca
+
+    c = MPC(problem, 0.3, **SMALL)
+    q = problem.q0.copy()
+    for k in range(3):  # a few steps, so the plan and the history are not the start's
+        q = q + problem.dt * c.step(q, k * problem.dt)
+    qp = c.last_qp()
+    solver = ca.conic(
+        "check", "qpoases", {"h": ca.DM(qp["h"]).sparsity(), "a": ca.DM(qp["a"]).sparsity()},
+        {"printLevel": "none"},
+    )  # fmt: skip
+    x = np.asarray(solver(**qp)["x"]).ravel()
+    names = c.step_function.name_in()
+    v_bar = np.asarray(c._call.args[names.index("v")]).ravel()
+    v_new = np.asarray(c._call.out[0]).ravel()
+    assert np.allclose(v_bar + x[: v_bar.size], v_new, atol=1e-6)
