@@ -203,26 +203,30 @@ def _step_inputs(problem: Problem, qp_data: ca.Function, sch: Schedule) -> dict[
     return flat | {nm: ca.MX.sym(nm, size) for nm, size in sizes.items()}
 
 
-def _window_qp(
-    qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any
-) -> tuple[dict[str, Any], dict[str, Any]]:
-    """The QP of one real-time iteration linearized at the nodes ``v`` (variables: the node
-    steps dv and one slack per row family): conic inputs h, g, a, lba, uba, lbx, ubx, and the
-    QP-data outputs by name."""
+def _qp_data_at(qp_data: ca.Function, x: dict[str, Any], v: Any) -> dict[str, Any]:
+    """The QP data (outputs by name) at the nodes ``v``, the other inputs from the step's."""
     n, nb = qp_data.size_in("v")
-    nS = len(sch.stages)
+    fixed = qp_data.name_in()[:-1]  # all but the nodes v
+    ins = [ca.reshape(x[nm], qp_data.size_in(i)) for i, nm in enumerate(fixed)]
+    return dict(zip(qp_data.name_out(), qp_data(*ins, ca.reshape(v, n, nb)), strict=True))
+
+
+def _window_qp(qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any) -> dict[str, Any]:
+    """The QP of one real-time iteration linearized at the nodes ``v`` (variables: the node
+    steps dv and one slack per row family): conic inputs h, g, a, lba, uba, lbx, ubx."""
+    n = qp_data.size_in("v")[0]
     nr = qp_data.size_out("r")[0]
-    rate_rows = nr - N_ROWS * nS  # the joint-acceleration rows (0 without a limit)
-    nf = len(FAMILIES) + (rate_rows > 0)
-    nsm = len(sch.samples)
-    ins = [ca.reshape(x[nm], qp_data.size_in(i)) for i, nm in enumerate(qp_data.name_in())]
-    d = dict(zip(qp_data.name_out(), qp_data(*ins[:-1], ca.reshape(v, n, nb)), strict=True))
-    E = ca.DM(family_matrix(nS, rate_rows))
+    rate_rows = nr - N_ROWS * len(sch.stages)  # the joint-acceleration rows (0 without)
+    E = ca.DM(family_matrix(len(sch.stages), rate_rows))
+    nf = E.shape[1]
+    d = _qp_data_at(qp_data, x, v)
     A = ca.vertcat(
-        ca.horzcat(d["A"], -E), ca.horzcat(d["A"], E), ca.horzcat(d["Aq"], ca.MX(n * nsm, nf))
+        ca.horzcat(d["A"], -E),
+        ca.horzcat(d["A"], E),
+        ca.horzcat(d["Aq"], ca.MX(n * len(sch.samples), nf)),
     )
     inf = ca.inf * ca.DM.ones(nr)
-    qp = {
+    return {
         "h": ca.diagcat(d["H"], 2 * SLACK_QUADRATIC * ca.MX.eye(nf)),
         "g": ca.vertcat(d["g"], SLACK_LINEAR * ca.DM.ones(nf)),
         "a": A,
@@ -231,14 +235,13 @@ def _window_qp(
         "lbx": ca.vertcat(x["vlb"] - v, ca.DM.zeros(nf)),
         "ubx": ca.vertcat(x["vub"] - v, ca.inf * ca.DM.ones(nf)),
     }
-    return qp, d
 
 
 def window_qp_function(problem: Problem, qp_data: ca.Function, sch: Schedule) -> ca.Function:
     """``window_qp(<the fused step's inputs>) -> (h, g, a, lba, uba, lbx, ubx)``: the QP that
     the step's first iteration solves, for measuring QP solvers on it (benchmarks)."""
     x = _step_inputs(problem, qp_data, sch)
-    qp, _ = _window_qp(qp_data, sch, x, x["v"])
+    qp = _window_qp(qp_data, sch, x, x["v"])
     names = list(qp)
     return ca.Function("window_qp", list(x.values()), [qp[k] for k in names], list(x), names)
 
@@ -261,7 +264,7 @@ def fused_function(
     conic = None
     v = x["v"]
     for _ in range(iterations):
-        qp, d = _window_qp(qp_data, sch, x, v)
+        qp = _window_qp(qp_data, sch, x, v)
         if conic is None:
             sp = {"h": qp["h"].sparsity(), "a": qp["a"].sparsity()}
             conic = ca.conic("mpc_qp", plugin, sp, plugin_options)
@@ -269,9 +272,8 @@ def fused_function(
         v = v + sol["x"][:nv]
         slack = sol["x"][nv:]
     u = ca.fmin(ca.fmax(v[:n], x["box"][:n]), x["box"][n:])
-    ins = [ca.reshape(x[nm], qp_data.size_in(i)) for i, nm in enumerate(qp_data.name_in())]
-    U = qp_data(*ins[:-1], ca.reshape(v, n, len(sch.nodes)))[6]
-    x_next = problem.robot.kinematics.fk(ins[0] + dt * u)[0]
+    U = _qp_data_at(qp_data, x, v)["U"]
+    x_next = problem.robot.kinematics.fk(x["q"] + dt * u)[0]
     return ca.Function(
         "mpc_step", list(x.values()), [v, u, x_next, U, slack], list(x),
         ["v_new", "u", "x_next", "U", "slack"],
