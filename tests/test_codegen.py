@@ -220,7 +220,7 @@ def test_bad_name_is_rejected(tmp_path):
 
 def test_source_above_the_size_limit_is_not_compiled(tmp_path, caplog):
     f = _nonlinear_function()
-    size = len(codegen.generate_source(codegen._renamed(f, f.name())))
+    size = len(codegen.generate_source(f))  # compile_function keeps f's own name
     with caplog.at_level(logging.WARNING, logger="ocp_slosh.solvers.codegen"):
         assert compile_function(f, cache_dir=tmp_path, max_source_bytes=size - 1) is None
     assert f"{size / 1e6:.1f} MB" in caplog.text and "limit" in caplog.text
