@@ -53,6 +53,12 @@ from .mpc_window import Window, build_window, ladder
 from .receding import CLOSED_LOOP, RecedingQP, plugin_options
 
 MODES = ("rti", "iterations")
+#: terminal=True: how close the end of a window that stops before t_f stays to the reference
+#: plan: positions [rad] and the last node's joint velocities [rad/s]. Measured on A zeta=0.3,
+#: H = 10: 1e-5 / 1e-3 and 1e-6 / 1e-4 meet the exact set, 1e-4 / 1e-2 leaves the tilt cone by
+#: 0.05 deg (H = 20: 2.7 deg): a looser end lets the window trade the reference's future for
+#: manipulability now, and the steps after the window pay for it
+TERMINAL_POSITION_TOL, TERMINAL_VELOCITY_TOL = 1e-5, 1e-3
 INITS = ("rest", "greedy", "offline")
 
 
@@ -95,6 +101,17 @@ class MPC:
             estimator reads the drive's lag as an error and the residual slosh moves 0.43 deg
             (13 %) off the ideal rollout's; with 0.5, 0.01 deg.
         slosh_model: the liquid observer in the window (not implemented yet).
+        terminal: end every window that stops before t_f on the ``init`` plan (positions
+            within :data:`TERMINAL_POSITION_TOL`, the last node's velocities within
+            :data:`TERMINAL_VELOCITY_TOL`), the classic terminal constraint: the reference's
+            tail is a feasible continuation of every window, which a short window on its own
+            lacks (A zeta=0.3, H = 20 without it: 160x a joint's torque limit and 83 deg of
+            slosh). The windows then track the reference and correct what the measurement
+            shows; the quality is the reference's, the offline solve in ``reset()``. With
+            ``horizon=10``, ``init="offline"`` and ``compiled=True`` it is the real-time
+            configuration the README recommends (p50 1.4-1.5 ms on A).
+        reference_options: keyword options of :func:`~ocp_slosh.solvers.plan_offline` for
+            ``init="offline"``, e.g. ``{"slosh_model": True}`` for a slosh-aware reference.
         compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`); windows
             whose C source exceeds :data:`~ocp_slosh.solvers.mpc_window.MAX_STEP_SOURCE`
             (the ``"to_end"`` ladder's, 31-35 MB at N = 200) stay on the VM with a warning;
@@ -120,6 +137,8 @@ class MPC:
         command_lag: float = 0.0,
         slosh_model: bool = False,
         compiled: bool = False,
+        terminal: bool = False,
+        reference_options: dict[str, Any] | None = None,
     ) -> None:
         one_of("mode", mode, MODES)
         one_of("init", init, INITS)
@@ -140,6 +159,18 @@ class MPC:
         if self.command_lag > 1.0:
             raise ValueError(f"command_lag must be in [0, 1] control steps, got {command_lag!r}")
         self.slosh_model = False
+        self.terminal = bool(terminal)
+        if self.terminal and init == "rest":
+            raise ValueError(
+                "terminal=True needs a reference plan to end the windows on: init 'greedy' or "
+                "'offline', got init='rest'"
+            )
+        if reference_options is not None and init != "offline":
+            raise ValueError(
+                f"reference_options are options of plan_offline, for init='offline', got "
+                f"init={init!r}"
+            )
+        self.reference_options = dict(reference_options or {})
         self.horizon = horizon
         shapes = ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
         self._safe = partial(problem.robot.safe_command, dt=problem.dt)  # the joint box
@@ -246,6 +277,8 @@ class MPC:
             self._reference = self._initial_plan()
         if self._reference is not None:
             self._plan = self._reference_window(0)
+            travel = np.cumsum(self._reference, axis=0) * prob.dt
+            self._reference_q = prob.q0 + np.vstack([np.zeros(n), travel])  # (N + 1, n)
         for _ in range(self.warmup):  # converge on the first window while at rest
             out, ok, _ = self._solve(prob.q0, 0, self._plan)
             if not ok:
@@ -262,7 +295,7 @@ class MPC:
         else:
             from .horizon import plan_offline  # noqa: PLC0415
 
-            traj = plan_offline(self.problem, self.zeta)
+            traj = plan_offline(self.problem, self.zeta, **self.reference_options)
         return np.asarray(traj.u)
 
     def _reference_window(self, k: int) -> np.ndarray:
@@ -316,12 +349,14 @@ class MPC:
         return u
 
     def _estimate(self, q: np.ndarray, k: int) -> np.ndarray:
-        """The joints the window starts from: the measurement at the first step, then the
-        model's prediction (previous estimate + dt u) moved ``measurement_gain`` of the way
-        to the measurement, which is compared with where the drive is expected to be,
-        ``command_lag`` steps of the previous command behind the prediction."""
-        if k == 0:
-            return q
+        """The joints the window starts from: the model's prediction (the problem's start
+        pose at the first step, then the previous estimate + dt u) moved ``measurement_gain``
+        of the way to the measurement, which is compared with where the drive is expected to
+        be, ``command_lag`` steps of the previous command behind the prediction. The first
+        step is no exception: taken raw, one noisy measurement at rest (1e-3 rad, A with the
+        terminal windows) asked for 0.07 rad/s in the first step and left the tilt cone by
+        50 deg; a start away from the problem's is approached at the gain's rate (the
+        command's joint box is always the measurement's)."""
         expected = self._q_model - self.command_lag * self.problem.dt * self._u_prev
         return self._q_model + self.measurement_gain * (q - expected)
 
@@ -355,6 +390,13 @@ class MPC:
         vub = d["vub"]
         vlb = -vub
         vlb[:n], vub[:n] = box[0], box[1]  # u_k: the command's joint box
+        if self.terminal and k + sch.horizon < self.problem.N:  # end on the reference
+            q_end = self._reference_q[k + sch.horizon]
+            qlo[-n:] = np.maximum(qlo[-n:], q_end - TERMINAL_POSITION_TOL)
+            qhi[-n:] = np.minimum(qhi[-n:], q_end + TERMINAL_POSITION_TOL)
+            u_end = self._reference[k + nodes[-1]]
+            vlb[-n:] = np.maximum(vlb[-n:], u_end - TERMINAL_VELOCITY_TOL)
+            vub[-n:] = np.minimum(vub[-n:], u_end + TERMINAL_VELOCITY_TOL)
         args = [
             q,
             self._history,
@@ -417,6 +459,8 @@ class MPC:
             "measurement_gain": self.measurement_gain,
             "command_lag": self.command_lag,
             "slosh_model": self.slosh_model,
+            "terminal": self.terminal,
+            "reference_options": self.reference_options,
             "compiled": self.compiled,
             "build_time": self.build_time,
         }

@@ -234,3 +234,58 @@ def test_window_qp_is_the_qp_the_step_solves(problem):
     v_bar = np.asarray(c._call.args[names.index("v")]).ravel()
     v_new = np.asarray(c._call.out[0]).ravel()
     assert np.allclose(v_bar + x[: v_bar.size], v_new, atol=1e-6)
+
+
+def test_terminal_needs_a_reference_plan(problem):
+    with pytest.raises(ValueError, match="terminal=True needs a reference plan"):
+        MPC(problem, 0.3, **SMALL, terminal=True)
+    with pytest.raises(ValueError, match="reference_options"):
+        MPC(problem, 0.3, **SMALL, init="greedy", reference_options={"slosh_model": True})
+
+
+def test_terminal_windows_end_on_the_reference(problem):
+    """With terminal=True every window that stops before t_f plans to be on the reference at
+    its end (positions integrated here from the plan's velocities and from the reference's),
+    also after a measurement 1e-3 rad off the model."""
+    from ocp_slosh.solvers.mpc import TERMINAL_POSITION_TOL
+
+    H, dt = 10, problem.dt
+    c = MPC(problem, 0.3, horizon=H, init="greedy", terminal=True, rho=1e3, warmup=0)
+    reference = np.asarray(osl.solvers.RecedingQP(problem, 0.3).run(warn=False).u)
+    q_ref = problem.q0 + dt * np.vstack([np.zeros(7), np.cumsum(reference, axis=0)])
+    q = problem.q0.copy()
+    for k in range(30):
+        measured = q + (1e-3 if k == 15 else 0.0)
+        u = c.step(measured, k * dt)
+        assert c.last["success"]
+        plan = c._plan  # u_k .. u_{k+H-1} as planned at step k
+        start = c._q_model - dt * u  # the window's start (the estimate)
+        end = start + dt * plan.sum(axis=1)
+        # + daqp's primal feasibility tolerance (1e-6, its default)
+        assert np.abs(end - q_ref[k + H]).max() <= TERMINAL_POSITION_TOL + 1e-6, k
+        q = q + dt * u
+
+
+def test_terminal_windows_track_the_offline_plan_within_the_exact_set(problem):
+    """Ten-step windows that end on the offline plan (the recommended configuration, on the
+    VM): the rollout meets the exact constraint set as judged by evaluate, arrives within
+    1 mm and keeps the offline plan's objective."""
+    offline = osl.plan_offline(problem, 0.3)
+    c = MPC(problem, 0.3, horizon=10, init="offline", terminal=True, rho=1e3, warmup=0)
+    traj = c.run(warn=False)
+    m = osl.evaluate(traj, problem)
+    assert m.status == "success", (m.worst_family, m.worst_violation)
+    assert m.arrival_error_mm <= 1.0 and traj.info["fallback_steps"] == 0
+    assert abs(m.objective - offline.info["objective"]) <= 1e-3
+    assert traj.info["terminal"] and c.last_reset_time > 0
+
+
+def test_the_first_measurement_is_filtered_like_the_others(problem, controller):
+    """At rest at the start, a measurement 1e-3 rad off moves the window's start by only the
+    gain's share of it (the model starts at the problem's start pose)."""
+    c = controller
+    c.reset()
+    offset = np.full(problem.robot.nq, 1e-3)
+    u = c.step(problem.q0 + offset, 0.0)
+    start = c._q_model - problem.dt * u
+    assert np.allclose(start, problem.q0 + c.measurement_gain * offset, atol=1e-12)
