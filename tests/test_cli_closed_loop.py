@@ -91,6 +91,8 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
         (["track", "PLAN", "--plant", "gazebo"], r"invalid choice: 'gazebo'"),
         (["track", "PLAN", "--gain", "-1"], r"--gain: expected a non-negative number"),
         (["mpc", "--horizon", "0"], r"--horizon: expected a whole number of steps >= 2 or 'to_end"),
+        (["mpc", "--terminal"], r"terminal=True needs a reference plan.*init='rest'"),
+        (["mpc", "--reference", "slosh-aware"], r"reference_options .* for init='offline'"),
         (["compare", "--methods", "greedy,nmpc"], r"methods of greedy,mpc,offline.*nmpc"),
     ],
 )
@@ -100,3 +102,15 @@ def test_bad_closed_loop_input_is_one_line(argv, pattern, saved_plan, tmp_path, 
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and "Traceback" not in err and re.search(pattern, lines[0]), err
+
+
+def test_mpc_options_of_the_real_time_configuration() -> None:
+    """The README's real-time flags reach the MPC as its keyword options."""
+    from ocp_slosh.cli.parser import build_parser
+    from ocp_slosh.cli.runs import mpc_options
+
+    argv = ["mpc", "--horizon", "10", "--init", "offline", "--terminal", "--rho", "1000"]
+    opts = mpc_options(build_parser().parse_args([*argv, "--reference", "slosh-aware"]))
+    assert opts["terminal"] is True and opts["init"] == "offline" and opts["horizon"] == 10
+    assert opts["rho"] == 1000 and opts["reference_options"] == {"slosh_model": True}
+    assert "terminal" not in mpc_options(build_parser().parse_args(["mpc"]))

@@ -310,7 +310,7 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
 
 def _add_mpc_options(p: argparse.ArgumentParser) -> None:
     """--command-lag, --horizon, --fine, --block, --rho, --warmup, --mode, --iterations,
-    --init: options of the MPC (its own defaults when not given)."""
+    --init, --terminal, --reference: options of the MPC (its own defaults when not given)."""
     p.add_argument(
         "--command-lag",
         type=nonnegative_float,
@@ -354,6 +354,21 @@ def _add_mpc_options(p: argparse.ArgumentParser) -> None:
         choices=("rest", "greedy", "offline"),
         default=None,
         help="MPC: the plan its first step is linearized at (default: the MPC's)",
+    )
+    p.add_argument(
+        "--terminal",
+        action="store_true",
+        default=None,
+        help="MPC: end every window that stops before t_f on the --init plan (needs --init "
+        "greedy or offline; the README's real-time configuration: --horizon 10 --init offline "
+        "--terminal --rho 1000)",
+    )
+    p.add_argument(
+        "--reference",
+        choices=("quasi-static", "slosh-aware"),
+        default=None,
+        help="MPC with --init offline: plan the reference with the liquid model (slosh-aware) "
+        "or without it (default: quasi-static)",
     )
 
 

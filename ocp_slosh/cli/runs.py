@@ -57,13 +57,16 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
-    --warmup, --mode, --iterations, --init that were given (the MPC's own defaults
-    otherwise), ``command_lag`` (given, or 0.5 on MuJoCo's ramped drive), and the closed loop
-    of :func:`closed_loop_options`."""
+    --warmup, --mode, --iterations, --init, --terminal, --reference that were given (the MPC's
+    own defaults otherwise), ``command_lag`` (given, or 0.5 on MuJoCo's ramped drive), and the
+    closed loop of :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
-    for name in ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init"):
+    names = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init", "terminal")
+    for name in names:
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
+    if getattr(args, "reference", None) == "slosh-aware":
+        opts["reference_options"] = {"slosh_model": True}
     loop = closed_loop_options(args)
     lag = getattr(args, "command_lag", None)
     if lag is None and loop.get("plant") == "mujoco":  # the ramped drive, unless --drive hold
