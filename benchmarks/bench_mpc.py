@@ -11,6 +11,8 @@ rollout interleaved with a greedy rollout (same load), VM and compiled.
 
     python benchmarks/bench_mpc.py            # both parts: A, B and two generated tasks
     python benchmarks/bench_mpc.py --quick    # A, zeta 0.3, fewer configurations
+    python benchmarks/bench_mpc.py --problems B+a10,T2+a10 --parts quality,noise \
+        --out benchmarks/results/mpc_family6     # with a joint-acceleration limit of 10 rad/s^2
 
 The generated tasks (not in the tests): ``ocp_slosh.problems.task_generator.generate(2,
 seed=14)``, other starts, directions, lengths and durations than A and B.
@@ -32,36 +34,77 @@ import numpy as np
 
 import ocp_slosh as osl
 from ocp_slosh.report import fmt, write_json, write_markdown
+from ocp_slosh.solvers.horizon import SolverError
 from ocp_slosh.solvers.mpc import MPC
 from ocp_slosh.solvers.receding import RecedingQP
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS, columns_table, machine_info, machine_text  # noqa: E402
 
-#: the configuration the README recommends: windows to t_f, a warm-up before the motion
-RECOMMENDED = {"horizon": "to_end", "fine": 10, "block": 10, "rho": 3.0, "warmup": 30}
+#: the configuration the README recommends: 10-step windows that end on the offline plan
+#: (solved in reset(), before the motion) and track it (rho 1000)
+RECOMMENDED = {"horizon": 10, "init": "offline", "terminal": True, "rho": 1e3, "warmup": 0}
+#: the MPC on its own (no reference): windows to t_f, a warm-up before the motion
+ON_ITS_OWN = {"horizon": "to_end", "fine": 10, "block": 10, "rho": 3.0, "warmup": 30}
+#: the slosh-aware reference: the liquid model's bounds tighter than plan_offline's defaults
+#: (0.3 deg / 0.15 deg), which leave 0.31 deg / 0.56 deg on A zeta=0.3 as the pendulum of
+#: evaluate scores them, above issue 14's 0.5 deg
+SLOSH_REFERENCE = {"slosh_model": True, "slosh_bound_deg": 0.2, "residual_bound_deg": 0.05}
 #: MPC configurations of part 1: label -> options
 CONFIGS = {
-    "mpc to_end (10+10), rho 3, warmup 30": RECOMMENDED,
-    "mpc H=20 (5+5x3), rho 0.03": {"horizon": 20, "fine": 5, "block": 5, "rho": 3e-2, "warmup": 0},
+    "mpc H=10, offline reference, terminal, rho 1000": RECOMMENDED,
+    "the same, slosh-aware reference": {**RECOMMENDED, "reference_options": SLOSH_REFERENCE},
+    "mpc H=10, offline reference, no terminal, rho 3": {
+        **RECOMMENDED,
+        "terminal": False,
+        "rho": 3.0,
+    },
+    "mpc to_end (10+10), rho 3, warmup 30": ON_ITS_OWN,
 }
 #: part 2: MPC options whose step time is measured
 TIMING_SPECS = [
     RECOMMENDED,
-    {"horizon": 10, "fine": 10, "block": 1, "rho": 3e-2, "warmup": 0},
+    ON_ITS_OWN,
     {"horizon": 20, "fine": 5, "block": 5, "rho": 3e-2, "warmup": 0},
 ]
+#: part 1b, noise and latency: the recommended MPC told the latency (command_lag 1 step),
+#: at the default measurement gain and at a smaller one
+NOISY = {
+    "mpc (recommended), lag 1, gain 0.1": {**RECOMMENDED, "command_lag": 1.0},
+    "mpc (recommended), lag 1, gain 0.01": {
+        **RECOMMENDED,
+        "command_lag": 1.0,
+        "measurement_gain": 0.01,
+    },
+    "the same, slosh-aware reference": {
+        **RECOMMENDED,
+        "command_lag": 1.0,
+        "measurement_gain": 0.01,
+        "reference_options": SLOSH_REFERENCE,
+    },
+}
 #: seed of the two generated tasks
 TASK_SEED = 14
 
 
 def load(name: str) -> Any:
-    """A built-in problem, or ``T1`` / ``T2``: the generated tasks."""
-    if name.startswith("T"):
+    """A built-in problem, or ``T1`` / ``T2``: the generated tasks; ``NAME+a10``: the same
+    with a joint-acceleration limit of 10 rad/s^2 (family 6)."""
+    base, _, limit = name.partition("+a")
+    if base.startswith("T"):
         from ocp_slosh.problems.task_generator import generate
 
-        return generate(2, seed=TASK_SEED)[int(name[1:]) - 1].problem()
-    return osl.problems.load(name)
+        problem = generate(2, seed=TASK_SEED)[int(base[1:]) - 1].problem()
+    else:
+        problem = osl.problems.load(base)
+    return problem.with_options(joint_acceleration_limit=float(limit)) if limit else problem
+
+
+def greedy_controller(problem: Any, zeta: float) -> RecedingQP:
+    """The greedy QP; on a problem with family 6, which it does not impose, the same problem
+    without it (its rollout is judged on the problem with the family)."""
+    base = problem.with_options(joint_acceleration_limit=None)
+    return RecedingQP(base if problem.joint_acceleration_limit is not None else problem, zeta)
 
 
 def step_stats(traj: osl.Trajectory) -> dict[str, float]:
@@ -87,6 +130,9 @@ def row_of(label: str, traj: osl.Trajectory, problem: Any, ref: dict[str, float]
         "worst_family": m.worst_family,
         "worst_violation": m.worst_violation,
         "arrival_mm": m.arrival_error_mm,
+        "mean_manipulability": m.mean_manipulability,
+        "peak_slosh_deg": m.max_slosh_deg,
+        "residual_slosh_deg": m.residual_slosh_deg,
         "fallback_steps": traj.info.get("fallback_steps", 0),
         "reset_s": traj.info.get("reset_time", 0.0),
         "solve_s": traj.info.get("solve_time"),
@@ -94,12 +140,22 @@ def row_of(label: str, traj: osl.Trajectory, problem: Any, ref: dict[str, float]
     }
 
 
+def failed_row(label: str, error: Exception) -> dict:
+    """A configuration that did not run: the error as its status, every figure NaN."""
+    nan = float("nan")
+    keys = ("objective", "recovered_pct", "worst_violation", "arrival_mm", "reset_s")
+    keys += ("mean_manipulability", "peak_slosh_deg", "residual_slosh_deg")
+    row = dict.fromkeys(keys, nan)
+    status = f"reference plan failed: {getattr(error, 'status', error)}"
+    return row | {"method": label, "status": status, "worst_family": "-", "fallback_steps": 0}
+
+
 def quality(names: list[str], zetas: list[float], configs: dict[str, dict]) -> list[dict]:
     rows = []
     for name in names:
         problem = load(name)
         for zeta in zetas:
-            greedy = RecedingQP(problem, zeta).run(warn=False)
+            greedy = greedy_controller(problem, zeta).run(warn=False)
             offline = osl.plan_offline(problem, zeta)
             ref = {"greedy": greedy.info["objective"], "offline": offline.info["objective"]}
             block = [
@@ -107,7 +163,11 @@ def quality(names: list[str], zetas: list[float], configs: dict[str, dict]) -> l
                 row_of("offline", offline, problem, ref),
             ]
             for label, opts in configs.items():
-                traj = MPC(problem, zeta, **opts).run(warn=False)
+                try:
+                    traj = MPC(problem, zeta, **opts).run(warn=False)
+                except SolverError as e:  # the reference plan of reset() failed
+                    block.append(failed_row(label, e))
+                    continue
                 block.append(row_of(label, traj, problem, ref))
             for r in block:
                 r.update(problem=name, zeta=zeta)
@@ -116,14 +176,14 @@ def quality(names: list[str], zetas: list[float], configs: dict[str, dict]) -> l
     return rows
 
 
-def noisy(names: list[str], opts: dict[str, Any]) -> list[dict]:
+def noisy(names: list[str], configs: dict[str, dict]) -> list[dict]:
+    """Each controller with noise 1e-3 rad and one step of latency (zeta 0.3)."""
     rows = []
     for name in names:
         problem = load(name)
-        for label, ctl in (
-            ("greedy", RecedingQP(problem, 0.3)),
-            ("mpc", MPC(problem, 0.3, **opts)),
-        ):
+        controllers = {"greedy": greedy_controller(problem, 0.3)}
+        controllers |= {label: MPC(problem, 0.3, **opts) for label, opts in configs.items()}
+        for label, ctl in controllers.items():
             traj = ctl.run(noise=1e-3, latency=1, seed=0, warn=False)
             m = osl.evaluate(traj, problem)
             rows.append(
@@ -131,8 +191,11 @@ def noisy(names: list[str], opts: dict[str, Any]) -> list[dict]:
                     "problem": name,
                     "method": label,
                     "arrival_mm": m.arrival_error_mm,
+                    "peak_slosh_deg": m.max_slosh_deg,
+                    "residual_slosh_deg": m.residual_slosh_deg,
                     "status": m.status,
                     "worst_family": m.worst_family,
+                    "worst_violation": m.worst_violation,
                     "fallback_steps": traj.info.get("fallback_steps", 0),
                 }
             )
@@ -159,6 +222,7 @@ def timing(name: str, zeta: float, specs: list[dict], compiled: bool) -> list[di
                     "fine": fine,
                     "block": block,
                     "mode": mode,
+                    "init": d["init"] + (" + terminal" if d["terminal"] else ""),
                     "compiled": ctl.compiled,
                     "mpc": mpc,
                     "greedy": greedy,
@@ -177,6 +241,8 @@ QUALITY = [
     ("status", lambda r: r["status"]),
     ("worst family", lambda r: f"{r['worst_family']} {r['worst_violation']:.3g}"),
     ("arrival mm", lambda r: fmt(r["arrival_mm"], 3)),
+    ("mean m", lambda r: fmt(r["mean_manipulability"], 4)),
+    ("slosh peak / residual deg", lambda r: slosh_pair(r)),
     ("fallbacks", lambda r: r["fallback_steps"]),
     *[(f"step {s} ms", lambda r, s=s: fmt(r.get(s), 2)) for s in ("p50", "p99", "max")],
     ("reset s", lambda r: fmt(r["reset_s"], 2)),
@@ -185,12 +251,19 @@ NOISE = [
     ("problem", lambda r: r["problem"]),
     ("method", lambda r: r["method"]),
     ("arrival mm", lambda r: fmt(r["arrival_mm"], 3)),
+    ("slosh peak / residual deg", lambda r: slosh_pair(r)),
     ("status", lambda r: r["status"]),
-    ("worst", lambda r: r["worst_family"]),
+    ("worst family", lambda r: f"{r['worst_family']} {r['worst_violation']:.3g}"),
     ("fallbacks", lambda r: r["fallback_steps"]),
 ]
+
+
+def slosh_pair(r: dict[str, Any]) -> str:
+    return f"{fmt(r['peak_slosh_deg'], 2)} / {fmt(r['residual_slosh_deg'], 2)}"
+
+
 TIMING_COLUMNS = [
-    *[(k, lambda r, k=k: r[k]) for k in ("problem", "horizon", "fine", "block", "mode")],
+    *[(k, lambda r, k=k: r[k]) for k in ("problem", "horizon", "fine", "block", "mode", "init")],
     ("compiled", lambda r: r["compiled"]),
     *[(f"mpc {s}", lambda r, s=s: fmt(r["mpc"][s], 2)) for s in ("p50", "p99", "max")],
     *[(f"greedy {s}", lambda r, s=s: fmt(r["greedy"][s], 3)) for s in ("p50", "p99", "max")],
@@ -202,14 +275,16 @@ def report(res: dict[str, Any]) -> str:
     """The markdown report: quality per problem and zeta, noise and latency, step times."""
     lines = ["# MPC (issue 14): acceptance points and per-step time", ""]
     lines += [machine_text(res["machine"]), ""]
-    q = res["quality"]
+    q = res.get("quality", [])
     for name, zeta in sorted({(r["problem"], r["zeta"]) for r in q}):
         rows = [r for r in q if (r["problem"], r["zeta"]) == (name, zeta)]
         lines += [f"## {name}, zeta = {zeta}", "", columns_table(QUALITY, rows), ""]
-    lines += ["## Noise 1e-3 rad, latency 1 step (zeta = 0.3)", ""]
-    lines += [columns_table(NOISE, res["noise"]), ""]
-    lines += ["## Per-step time [ms], each MPC rollout beside a greedy rollout", ""]
-    lines += [columns_table(TIMING_COLUMNS, res["timing"]), ""]
+    if "noise" in res:
+        lines += ["## Noise 1e-3 rad, latency 1 step (zeta = 0.3)", ""]
+        lines += [columns_table(NOISE, res["noise"]), ""]
+    if "timing" in res:
+        lines += ["## Per-step time [ms], each MPC rollout beside a greedy rollout", ""]
+        lines += [columns_table(TIMING_COLUMNS, res["timing"]), ""]
     return "\n".join(lines)
 
 
@@ -218,16 +293,25 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-compile", action="store_true")
     ap.add_argument("--out", type=Path, default=RESULTS / "mpc")
+    ap.add_argument("--problems", default="A,B,T1,T2", help="e.g. B+a10: B with family 6")
+    ap.add_argument("--zetas", default="0.1,0.3")
+    ap.add_argument("--parts", default="quality,noise,timing")
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore")
-    names, zetas = (["A"], [0.3]) if a.quick else (["A", "B", "T1", "T2"], [0.1, 0.3])
+    names, zetas = a.problems.split(","), [float(z) for z in a.zetas.split(",")]
+    if a.quick:
+        names, zetas = ["A"], [0.3]
+    parts = a.parts.split(",")
     configs = dict(list(CONFIGS.items())[:1]) if a.quick else CONFIGS
     res: dict[str, Any] = {"machine": machine_info(loadavg_at_start=list(os.getloadavg()))}
     tic = time.perf_counter()
-    res["quality"] = quality(names, zetas, configs)
-    res["noise"] = noisy(names, RECOMMENDED)
+    if "quality" in parts:
+        res["quality"] = quality(names, zetas, configs)
+    if "noise" in parts:
+        res["noise"] = noisy(names, NOISY if not a.quick else dict(list(NOISY.items())[:1]))
     specs = TIMING_SPECS[:1] if a.quick else TIMING_SPECS
-    res["timing"] = timing("B" if not a.quick else "A", 0.3, specs, not a.no_compile)
+    if "timing" in parts:
+        res["timing"] = timing("B" if not a.quick else "A", 0.3, specs, not a.no_compile)
     res["machine"]["loadavg_at_end"] = list(os.getloadavg())
     res["wall_s"] = time.perf_counter() - tic
     write_json(a.out.with_suffix(".json"), res)
