@@ -42,8 +42,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import RESULTS, columns_table, machine_info, machine_text  # noqa: E402
 
 #: the configuration the README recommends: 10-step windows that end on the offline plan
-#: (solved in reset(), before the motion) and track it (rho 1000)
-RECOMMENDED = {"horizon": 10, "init": "offline", "terminal": True, "rho": 1e3, "warmup": 0}
+#: (solved in reset(), before the motion) and track it (rho 1000), their past path moved with
+#: the estimate (a no-op on the ideal plant without noise)
+RECOMMENDED = {
+    "horizon": 10,
+    "init": "offline",
+    "terminal": True,
+    "rho": 1e3,
+    "warmup": 0,
+    "history": "estimated",
+}
 #: the MPC on its own (no reference): windows to t_f, a warm-up before the motion
 ON_ITS_OWN = {"horizon": "to_end", "fine": 10, "block": 10, "rho": 3.0, "warmup": 30}
 #: the slosh-aware reference: the liquid model's bounds tighter than plan_offline's defaults
@@ -239,7 +247,7 @@ QUALITY = [
     ("objective", lambda r: fmt(r["objective"], 4)),
     ("gap recovered %", lambda r: fmt(r["recovered_pct"], 0)),
     ("status", lambda r: r["status"]),
-    ("worst family", lambda r: f"{r['worst_family']} {r['worst_violation']:.3g}"),
+    ("worst family", lambda r: worst(r)),
     ("arrival mm", lambda r: fmt(r["arrival_mm"], 3)),
     ("mean m", lambda r: fmt(r["mean_manipulability"], 4)),
     ("slosh peak / residual deg", lambda r: slosh_pair(r)),
@@ -253,9 +261,15 @@ NOISE = [
     ("arrival mm", lambda r: fmt(r["arrival_mm"], 3)),
     ("slosh peak / residual deg", lambda r: slosh_pair(r)),
     ("status", lambda r: r["status"]),
-    ("worst family", lambda r: f"{r['worst_family']} {r['worst_violation']:.3g}"),
+    ("worst family", lambda r: worst(r)),
     ("fallbacks", lambda r: r["fallback_steps"]),
 ]
+
+
+def worst(r: dict[str, Any]) -> str:
+    """The worst family and its excess ("-" for a run that did not happen)."""
+    v = r["worst_violation"]
+    return "-" if v is None or v != v else f"{r['worst_family']} {v:.3g}"
 
 
 def slosh_pair(r: dict[str, Any]) -> str:
@@ -281,6 +295,8 @@ def report(res: dict[str, Any]) -> str:
         lines += [f"## {name}, zeta = {zeta}", "", columns_table(QUALITY, rows), ""]
     if "noise" in res:
         lines += ["## Noise 1e-3 rad, latency 1 step (zeta = 0.3)", ""]
+        if "noise_machine" in res:  # measured in a run of its own (--parts noise)
+            lines += [f"Measured separately: {machine_text(res['noise_machine'])}", ""]
         lines += [columns_table(NOISE, res["noise"]), ""]
     if "timing" in res:
         lines += ["## Per-step time [ms], each MPC rollout beside a greedy rollout", ""]

@@ -60,6 +60,7 @@ MODES = ("rti", "iterations")
 #: manipulability now, and the steps after the window pay for it
 TERMINAL_POSITION_TOL, TERMINAL_VELOCITY_TOL = 1e-5, 1e-3
 INITS = ("rest", "greedy", "offline")
+HISTORIES = ("commanded", "estimated")
 
 
 class MPC:
@@ -72,7 +73,7 @@ class MPC:
     the 2 ms a 100 Hz loop needs.
 
     Real-time configuration (README): ``horizon=10, init="offline", terminal=True, rho=1e3,
-    compiled=True``: windows that end on the offline plan solved in ``reset()`` and track it;
+    history="estimated", compiled=True``: windows that end on the offline plan solved in ``reset()`` and track it;
     on A, B and two generated tasks it keeps that plan's objective and status, at 1.5 ms p50
     and 2.0 ms p99 per step (B, compiled).
 
@@ -117,6 +118,15 @@ class MPC:
             configuration the README recommends (p50 1.4-1.5 ms on A).
         reference_options: keyword options of :func:`~ocp_slosh.solvers.plan_offline` for
             ``init="offline"``, e.g. ``{"slosh_model": True}`` for a slosh-aware reference.
+        history: the window's past positions x_{k-3}..x_k: ``"commanded"`` (default: the
+            path this controller commanded) or ``"estimated"`` (that path moved with each
+            correction of the estimate). With "commanded" every correction is a jump of the
+            path at x_k, a phantom acceleration in the rows (1e-5 m in one 10 ms step is
+            0.1 m/s^2, 0.6 deg of tilt). Measured with 1e-3 rad of noise and one step of
+            latency, zeta 0.3: with terminal windows on A's slosh-aware plan the largest tilt
+            error falls from 1.97 to 0.57 deg; the MPC on its own (``to_end``, the latency
+            told) trades its 18-22 deg of tilt error for 1.6-2.5 deg but jitters twice as
+            much and exceeds a torque limit by 170-450 Nm, so it is not the default.
         compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`); windows
             whose C source exceeds :data:`~ocp_slosh.solvers.mpc_window.MAX_STEP_SOURCE`
             (the ``"to_end"`` ladder's, 31-35 MB at N = 200) stay on the VM with a warning;
@@ -144,9 +154,12 @@ class MPC:
         compiled: bool = False,
         terminal: bool = False,
         reference_options: dict[str, Any] | None = None,
+        history: str = "commanded",
     ) -> None:
         one_of("mode", mode, MODES)
         one_of("init", init, INITS)
+        one_of("history", history, HISTORIES)
+        self.history = history
         if slosh_model:
             raise NotImplementedError("MPC(slosh_model=True): not implemented yet (issue 14)")
         if horizon != "to_end":
@@ -322,6 +335,8 @@ class MPC:
         guess = self._guess(k)
         tic = time.perf_counter()
         q_hat = self._estimate(q, k)
+        if self.history == "estimated":
+            self._shift_history(q_hat)
         out, ok, status = self._solve(q_hat, k, guess, box_at=q)
         elapsed = time.perf_counter() - tic
         overrun = self.budget is not None and elapsed > self.budget
@@ -364,6 +379,17 @@ class MPC:
         command's joint box is always the measurement's)."""
         expected = self._q_model - self.command_lag * self.problem.dt * self._u_prev
         return self._q_model + self.measurement_gain * (q - expected)
+
+    def _shift_history(self, q_hat: np.ndarray) -> None:
+        """``history="estimated"``: move the window's past positions x_{k-3}..x_k [m] by how
+        far the container at ``q_hat`` is from where the model put it, so that the rows'
+        finite differences see one consistent path (a no-op when the estimate is the
+        model's: the ideal plant without noise)."""
+        if np.array_equal(q_hat, self._q_model):
+            return
+        x_hat = self.problem.robot.fk(q_hat)[0]
+        x_model = self.problem.robot.fk(self._q_model)[0]
+        self._history = self._history + (x_hat - x_model)[:, None]
 
     def _guess(self, k: int) -> np.ndarray:
         """The plan to linearize at, one column per step of the window in use: the previous
@@ -465,6 +491,7 @@ class MPC:
             "command_lag": self.command_lag,
             "slosh_model": self.slosh_model,
             "terminal": self.terminal,
+            "history": self.history,
             "reference_options": self.reference_options,
             "compiled": self.compiled,
             "build_time": self.build_time,

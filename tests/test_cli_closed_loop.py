@@ -110,7 +110,9 @@ def test_mpc_options_of_the_real_time_configuration() -> None:
     from ocp_slosh.cli.runs import mpc_options
 
     argv = ["mpc", "--horizon", "10", "--init", "offline", "--terminal", "--rho", "1000"]
-    opts = mpc_options(build_parser().parse_args([*argv, "--reference", "slosh-aware"]))
+    argv += ["--history", "estimated", "--reference", "slosh-aware"]
+    opts = mpc_options(build_parser().parse_args(argv))
     assert opts["terminal"] is True and opts["init"] == "offline" and opts["horizon"] == 10
+    assert opts["history"] == "estimated"
     assert opts["rho"] == 1000 and opts["reference_options"] == {"slosh_model": True}
     assert "terminal" not in mpc_options(build_parser().parse_args(["mpc"]))

@@ -289,3 +289,29 @@ def test_the_first_measurement_is_filtered_like_the_others(problem, controller):
     u = c.step(problem.q0 + offset, 0.0)
     start = c._q_model - problem.dt * u
     assert np.allclose(start, problem.q0 + c.measurement_gain * offset, atol=1e-12)
+
+
+def test_a_corrected_estimate_moves_the_past_path_with_it(problem):
+    """The arm is pushed by 1e-4 rad and the measurements show it from then on. With
+    history="estimated" (the window's past positions moved with the estimate) the command's
+    acceleration changes (against the undisturbed loop) less than half as much as with the
+    commanded past, where the push is a jump of the path: a phantom acceleration."""
+
+    def loop(c, delta):
+        c.reset()
+        q, us = problem.q0.copy(), []
+        for k in range(12):
+            q = q + (delta if k == 5 else 0.0)
+            us.append(c.step(q, k * problem.dt))
+            q = q + problem.dt * us[-1]
+        return np.array(us)
+
+    peak = {}
+    for history in ("estimated", "commanded"):
+        c = MPC(problem, 0.3, **SMALL, measurement_gain=1.0, history=history)
+        change = np.diff(loop(c, 1e-4) - loop(c, 0.0), axis=0)
+        peak[history] = np.abs(change).max() / problem.dt
+    print(f"peak command-acceleration change [rad/s^2]: {peak}")
+    assert peak["estimated"] < 0.5 * peak["commanded"]
+    with pytest.raises(ValueError, match="history"):
+        MPC(problem, 0.3, **SMALL, history="measured")

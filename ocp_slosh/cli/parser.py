@@ -310,7 +310,8 @@ def _add_outputs(p: argparse.ArgumentParser) -> None:
 
 def _add_mpc_options(p: argparse.ArgumentParser) -> None:
     """--command-lag, --horizon, --fine, --block, --rho, --warmup, --mode, --iterations,
-    --init, --terminal, --reference: options of the MPC (its own defaults when not given)."""
+    --init, --terminal, --history, --reference: options of the MPC (its own defaults when not
+    given)."""
     p.add_argument(
         "--command-lag",
         type=nonnegative_float,
@@ -361,7 +362,14 @@ def _add_mpc_options(p: argparse.ArgumentParser) -> None:
         default=None,
         help="MPC: end every window that stops before t_f on the --init plan (needs --init "
         "greedy or offline; the README's real-time configuration: --horizon 10 --init offline "
-        "--terminal --rho 1000)",
+        "--terminal --rho 1000 --history estimated)",
+    )
+    p.add_argument(
+        "--history",
+        choices=("commanded", "estimated"),
+        default=None,
+        help="MPC: the window's past path as commanded, or moved with the estimate (the "
+        "real-time configuration's; default: the MPC's)",
     )
     p.add_argument(
         "--reference",

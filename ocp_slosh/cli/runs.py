@@ -57,11 +57,12 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
-    --warmup, --mode, --iterations, --init, --terminal, --reference that were given (the MPC's
+    --warmup, --mode, --iterations, --init, --terminal, --history, --reference given (the MPC's
     own defaults otherwise), ``command_lag`` (given, or 0.5 on MuJoCo's ramped drive), and the
     closed loop of :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
-    names = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init", "terminal")
+    names = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
+    names += ("terminal", "history")
     for name in names:
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
