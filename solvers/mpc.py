@@ -387,9 +387,8 @@ class MPC:
         model's: the ideal plant without noise)."""
         if np.array_equal(q_hat, self._q_model):
             return
-        x_hat = self.problem.robot.fk(q_hat)[0]
-        x_model = self.problem.robot.fk(self._q_model)[0]
-        self._history = self._history + (x_hat - x_model)[:, None]
+        x_model = self._history[:, -1]  # x_k: the container at the model's joints
+        self._history = self._history + (self.problem.robot.fk(q_hat)[0] - x_model)[:, None]
 
     def _guess(self, k: int) -> np.ndarray:
         """The plan to linearize at, one column per step of the window in use: the previous
