@@ -73,9 +73,9 @@ class MPC:
     the 2 ms a 100 Hz loop needs.
 
     Real-time configuration (README): ``horizon=10, init="offline", terminal=True, rho=1e3,
-    history="estimated", compiled=True``: windows that end on the offline plan solved in ``reset()`` and track it;
-    on A, B and two generated tasks it keeps that plan's objective and status, at 1.5 ms p50
-    and 2.0 ms p99 per step (B, compiled).
+    history="estimated", compiled=True``: windows that end on the offline plan solved in
+    ``reset()`` and track it; on A, B and two generated tasks it keeps that plan's objective
+    and status, at 1.5 ms p50 and 2.0 ms p99 per step (B, compiled, no noise).
 
     Args:
         problem: the transport problem.
