@@ -92,10 +92,13 @@ class MPC:
         solver: CasADi conic plugin (dense: ``"daqp"``, ``"qpoases"``, ...).
         solver_options: extra plugin options.
         budget: a step longer than this [s] is an overrun (fallback command); None: no limit.
-        init: ``"rest"``, ``"greedy"`` or ``"offline"`` (see the module docstring).
+        init: ``"rest"``, ``"greedy"`` or ``"offline"`` (see the module docstring); the
+            plan is computed by the first ``reset()`` and reused by later ones (their
+            ``last_reset_time`` still counts its solve).
         warmup: QPs solved on the first window in ``reset()``, before the motion, each
             linearized at the previous one's plan (0: none); their time is in
-            ``last_reset_time``.
+            ``last_reset_time``. Skipped with a reference plan (``init`` "greedy" or
+            "offline"): the steps linearize at the reference, so it would change nothing.
         measurement_gain: how far (0..1] each step moves the window's start from the model's
             prediction (previous start + dt u) to the measured joints; 1: the measurement
             itself. A small gain filters measurement noise and latency (the command's joint
@@ -115,7 +118,8 @@ class MPC:
             slosh). The windows then track the reference and correct what the measurement
             shows; the quality is the reference's, the offline solve in ``reset()``. With
             ``horizon=10``, ``init="offline"`` and ``compiled=True`` it is the real-time
-            configuration the README recommends (p50 1.4-1.5 ms on A).
+            configuration the README recommends (benchmarks/results/mpc.md: B, compiled,
+            p50 1.48 ms, p99 1.99 ms).
         reference_options: keyword options of :func:`~ocp_slosh.solvers.plan_offline` for
             ``init="offline"``, e.g. ``{"slosh_model": True}`` for a slosh-aware reference.
         history: the window's past positions x_{k-3}..x_k: ``"commanded"`` (default: the
@@ -124,7 +128,9 @@ class MPC:
             path at x_k, a phantom acceleration in the rows (1e-5 m in one 10 ms step is
             0.1 m/s^2, 0.6 deg of tilt). Measured with 1e-3 rad of noise and one step of
             latency, zeta 0.3: with terminal windows on A's slosh-aware plan the largest tilt
-            error falls from 1.97 to 0.57 deg; the MPC on its own (``to_end``, the latency
+            error falls from 1.97 to 0.57 deg (a probe of session 8; bench_mpc's noise
+            section: from tilt_violated by 1.47 deg to the acceleration corridor 0.07 m/s^2
+            over); the MPC on its own (``to_end``, the latency
             told) trades its 18-22 deg of tilt error for 1.6-2.5 deg but jitters twice as
             much and exceeds a torque limit by 170-450 Nm, so it is not the default.
         compiled: compile the step to C (see :mod:`ocp_slosh.solvers.codegen`); windows
@@ -177,18 +183,32 @@ class MPC:
         if self.command_lag > 1.0:
             raise ValueError(f"command_lag must be in [0, 1] control steps, got {command_lag!r}")
         self.slosh_model = False
-        self.terminal = bool(terminal)
-        if self.terminal and init == "rest":
+        if not isinstance(terminal, bool):
+            raise ValueError(f"terminal must be True or False, got {terminal!r}")
+        self.terminal = terminal
+        if terminal and init == "rest":
             raise ValueError(
                 "terminal=True needs a reference plan to end the windows on: init 'greedy' or "
                 "'offline', got init='rest'"
             )
-        if reference_options is not None and init != "offline":
+        if terminal and horizon == "to_end":
             raise ValueError(
-                f"reference_options are options of plan_offline, for init='offline', got "
-                f"init={init!r}"
+                "terminal=True pins the end of windows that stop before t_f, and every "
+                "horizon='to_end' window reaches t_f: give a whole-number horizon"
             )
+        if reference_options is not None:
+            if init != "offline":
+                raise ValueError(
+                    f"reference_options are options of plan_offline, for init='offline', got "
+                    f"init={init!r}"
+                )
+            if not isinstance(reference_options, dict):
+                raise ValueError(f"reference_options must be a dict, got {reference_options!r}")
+            from .horizon import HorizonNLP  # noqa: PLC0415
+
+            check_options(HorizonNLP, reference_options, "MPC reference_options")
         self.reference_options = dict(reference_options or {})
+        self._cached_reference: tuple[np.ndarray, float] | None = None
         self.horizon = horizon
         shapes = ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
         self._safe = partial(problem.robot.safe_command, dt=problem.dt)  # the joint box
@@ -290,19 +310,26 @@ class MPC:
         self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
         self._u_prev = np.zeros(n)  # the arm is at rest before the first command
         tic = time.perf_counter()
-        self._reference = None
-        if self.init != "rest":
-            self._reference = self._initial_plan()
+        self._reference, reused_time = None, 0.0
+        if self.init != "rest":  # solved once per controller, reused by later resets
+            if self._cached_reference is None:
+                self._cached_reference = (self._initial_plan(), time.perf_counter() - tic)
+            else:
+                reused_time = self._cached_reference[1]
+            self._reference = self._cached_reference[0]
         if self._reference is not None:
             self._plan = self._reference_window(0)
             travel = np.cumsum(self._reference, axis=0) * prob.dt
             self._reference_q = prob.q0 + np.vstack([np.zeros(n), travel])  # (N + 1, n)
-        for _ in range(self.warmup):  # converge on the first window while at rest
+        # the warm-up converges the first window at rest; with a reference the steps
+        # linearize at the reference instead, so it would change nothing: skipped
+        for _ in range(self.warmup if self._reference is None else 0):
             out, ok, _ = self._solve(prob.q0, 0, self._plan)
             if not ok:
                 break
             self._plan = out["U"].reshape(n, -1, order="F").copy()
-        self.last_reset_time = time.perf_counter() - tic
+        # the pre-motion compute of this plan: a reused reference counts its solve time
+        self.last_reset_time = time.perf_counter() - tic + reused_time
         self._next_k = 0
         self.last: dict[str, Any] = {}
 

@@ -239,15 +239,21 @@ def test_window_qp_is_the_qp_the_step_solves(problem):
 def test_terminal_needs_a_reference_plan(problem):
     with pytest.raises(ValueError, match="terminal=True needs a reference plan"):
         MPC(problem, 0.3, **SMALL, terminal=True)
+    with pytest.raises(ValueError, match="every horizon='to_end' window reaches t_f"):
+        MPC(problem, 0.3, horizon="to_end", init="greedy", terminal=True)
+    with pytest.raises(ValueError, match="terminal must be True or False, got 1"):
+        MPC(problem, 0.3, **SMALL, init="greedy", terminal=1)
     with pytest.raises(ValueError, match="reference_options"):
         MPC(problem, 0.3, **SMALL, init="greedy", reference_options={"slosh_model": True})
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['slosh'\]"):
+        MPC(problem, 0.3, **SMALL, init="offline", reference_options={"slosh": True})
 
 
 def test_terminal_windows_end_on_the_reference(problem):
     """With terminal=True every window that stops before t_f plans to be on the reference at
     its end (positions integrated here from the plan's velocities and from the reference's),
     also after a measurement 1e-3 rad off the model."""
-    from ocp_slosh.solvers.mpc import TERMINAL_POSITION_TOL
+    from ocp_slosh.solvers.mpc import TERMINAL_POSITION_TOL, TERMINAL_VELOCITY_TOL
 
     H, dt = 10, problem.dt
     c = MPC(problem, 0.3, horizon=H, init="greedy", terminal=True, rho=1e3, warmup=0)
@@ -263,6 +269,7 @@ def test_terminal_windows_end_on_the_reference(problem):
         end = start + dt * plan.sum(axis=1)
         # + daqp's primal feasibility tolerance (1e-6, its default)
         assert np.abs(end - q_ref[k + H]).max() <= TERMINAL_POSITION_TOL + 1e-6, k
+        assert np.abs(plan[:, -1] - reference[k + H - 1]).max() <= TERMINAL_VELOCITY_TOL + 1e-6
         q = q + dt * u
 
 
@@ -278,6 +285,13 @@ def test_terminal_windows_track_the_offline_plan_within_the_exact_set(problem):
     assert m.arrival_error_mm <= 1.0 and traj.info["fallback_steps"] == 0
     assert abs(m.objective - offline.info["objective"]) <= 1e-3
     assert traj.info["terminal"] and c.last_reset_time > 0
+
+    def solve_again():
+        raise AssertionError("reset() solved the reference again")
+
+    c._initial_plan = solve_again
+    c.reset()  # the reference of the first reset is reused, its solve time still counted
+    assert c.last_reset_time >= c._cached_reference[1] > 0
 
 
 def test_the_first_measurement_is_filtered_like_the_others(problem, controller):
@@ -306,11 +320,14 @@ def test_a_corrected_estimate_moves_the_past_path_with_it(problem):
             q = q + problem.dt * us[-1]
         return np.array(us)
 
-    peak = {}
+    peak, undisturbed = {}, {}
     for history in ("estimated", "commanded"):
         c = MPC(problem, 0.3, **SMALL, measurement_gain=1.0, history=history)
-        change = np.diff(loop(c, 1e-4) - loop(c, 0.0), axis=0)
+        undisturbed[history] = loop(c, 0.0)
+        change = np.diff(loop(c, 1e-4) - undisturbed[history], axis=0)
         peak[history] = np.abs(change).max() / problem.dt
+    # without a correction of the estimate the two are the same controller, bit for bit
+    assert np.array_equal(undisturbed["estimated"], undisturbed["commanded"])
     print(f"peak command-acceleration change [rad/s^2]: {peak}")
     assert peak["estimated"] < 0.5 * peak["commanded"]
     with pytest.raises(ValueError, match="history"):
