@@ -92,7 +92,7 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
         (["track", "PLAN", "--gain", "-1"], r"--gain: expected a non-negative number"),
         (["mpc", "--horizon", "0"], r"--horizon: expected a whole number of steps >= 2 or 'to_end"),
         (["mpc", "--terminal"], r"terminal=True needs a reference plan.*init='rest'"),
-        (["mpc", "--reference", "slosh-aware"], r"reference_options .* for init='offline'"),
+        (["mpc", "--reference", "slosh-aware"], r"--reference slosh-aware needs --init offline"),
         (["compare", "--methods", "greedy,nmpc"], r"methods of greedy,mpc,offline.*nmpc"),
     ],
 )

@@ -66,7 +66,10 @@ def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     for name in names:
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
-    if getattr(args, "reference", None) == "slosh-aware":
+    reference = getattr(args, "reference", None)
+    if reference is not None and opts.get("init") != "offline":
+        raise ValueError(f"--reference {reference} needs --init offline (the offline plan)")
+    if reference == "slosh-aware":
         opts["reference_options"] = {"slosh_model": True}
     loop = closed_loop_options(args)
     lag = getattr(args, "command_lag", None)
