@@ -11,6 +11,7 @@ rollout interleaved with a greedy rollout (same load), VM and compiled.
 
     python benchmarks/bench_mpc.py            # both parts: A, B and two generated tasks
     python benchmarks/bench_mpc.py --quick    # A, zeta 0.3, fewer configurations
+    python benchmarks/bench_mpc.py --parts noise --merge   # re-measure one part in place
     python benchmarks/bench_mpc.py --problems B+a10,T2+a10 --parts quality,noise \
         --out benchmarks/results/mpc_family6     # with a joint-acceleration limit of 10 rad/s^2
 
@@ -23,6 +24,7 @@ Results: benchmarks/results/mpc.md and mpc.json (machine and load included).
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 import time
@@ -189,9 +191,16 @@ def noisy(names: list[str], configs: dict[str, dict]) -> list[dict]:
     rows = []
     for name in names:
         problem = load(name)
-        controllers = {"greedy": greedy_controller(problem, 0.3)}
-        controllers |= {label: MPC(problem, 0.3, **opts) for label, opts in configs.items()}
+        controllers: dict[str, Any] = {"greedy": greedy_controller(problem, 0.3)}
+        for label, opts in configs.items():
+            try:
+                controllers[label] = MPC(problem, 0.3, **opts)
+            except SolverError as e:  # the reference plan of reset() failed
+                controllers[label] = failed_row(label, e)
         for label, ctl in controllers.items():
+            if isinstance(ctl, dict):
+                rows.append(ctl | {"problem": name})
+                continue
             traj = ctl.run(noise=1e-3, latency=1, seed=0, warn=False)
             m = osl.evaluate(traj, problem)
             rows.append(
@@ -290,6 +299,8 @@ def report(res: dict[str, Any]) -> str:
     lines = ["# MPC (issue 14): acceptance points and per-step time", ""]
     lines += [machine_text(res["machine"]), ""]
     q = res.get("quality", [])
+    if "quality_machine" in res:
+        lines += [f"Quality measured separately: {machine_text(res['quality_machine'])}", ""]
     for name, zeta in sorted({(r["problem"], r["zeta"]) for r in q}):
         rows = [r for r in q if (r["problem"], r["zeta"]) == (name, zeta)]
         lines += [f"## {name}, zeta = {zeta}", "", columns_table(QUALITY, rows), ""]
@@ -300,6 +311,8 @@ def report(res: dict[str, Any]) -> str:
         lines += [columns_table(NOISE, res["noise"]), ""]
     if "timing" in res:
         lines += ["## Per-step time [ms], each MPC rollout beside a greedy rollout", ""]
+        if "timing_machine" in res:
+            lines += [f"Measured separately: {machine_text(res['timing_machine'])}", ""]
         lines += [columns_table(TIMING_COLUMNS, res["timing"]), ""]
     return "\n".join(lines)
 
@@ -312,6 +325,12 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--problems", default="A,B,T1,T2", help="e.g. B+a10: B with family 6")
     ap.add_argument("--zetas", default="0.1,0.3")
     ap.add_argument("--parts", default="quality,noise,timing")
+    ap.add_argument(
+        "--merge",
+        action="store_true",
+        help="replace only the parts measured in the existing --out results (each merged part "
+        "keeps its own machine line)",
+    )
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     names, zetas = a.problems.split(","), [float(z) for z in a.zetas.split(",")]
@@ -319,7 +338,8 @@ def main(argv: list[str] | None = None) -> None:
         names, zetas = ["A"], [0.3]
     parts = a.parts.split(",")
     configs = dict(list(CONFIGS.items())[:1]) if a.quick else CONFIGS
-    res: dict[str, Any] = {"machine": machine_info(loadavg_at_start=list(os.getloadavg()))}
+    machine = machine_info(loadavg_at_start=list(os.getloadavg()))
+    res: dict[str, Any] = {"machine": machine}
     tic = time.perf_counter()
     if "quality" in parts:
         res["quality"] = quality(names, zetas, configs)
@@ -328,8 +348,14 @@ def main(argv: list[str] | None = None) -> None:
     specs = TIMING_SPECS[:1] if a.quick else TIMING_SPECS
     if "timing" in parts:
         res["timing"] = timing("B" if not a.quick else "A", 0.3, specs, not a.no_compile)
-    res["machine"]["loadavg_at_end"] = list(os.getloadavg())
+    machine["loadavg_at_end"] = list(os.getloadavg())
     res["wall_s"] = time.perf_counter() - tic
+    if a.merge and a.out.with_suffix(".json").exists():
+        merged = json.loads(a.out.with_suffix(".json").read_text())
+        for part in ("quality", "noise", "timing"):
+            if part in res:
+                merged[part], merged[f"{part}_machine"] = res[part], machine
+        res = merged
     write_json(a.out.with_suffix(".json"), res)
     write_markdown(a.out.with_suffix(".md"), report(res))
     print(report(res))
