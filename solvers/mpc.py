@@ -53,6 +53,9 @@ from .mpc_window import Window, build_window, ladder
 from .receding import CLOSED_LOOP, RecedingQP, plugin_options
 
 MODES = ("rti", "iterations")
+#: the largest ``command_lag`` [control steps], and the past commands it can weigh
+MAX_COMMAND_LAG = 5.0
+LAG_STEPS = int(MAX_COMMAND_LAG) + 1
 #: terminal=True: how close the end of a window that stops before t_f stays to the reference
 #: plan: positions [rad] and the last node's joint velocities [rad/s]. Measured on A zeta=0.3,
 #: H = 10: 1e-5 / 1e-3 and 1e-6 / 1e-4 meet the exact set, 1e-4 / 1e-2 leaves the tilt cone by
@@ -103,12 +106,16 @@ class MPC:
             prediction (previous start + dt u) to the measured joints; 1: the measurement
             itself. A small gain filters measurement noise and latency (the command's joint
             box always comes from the measurement).
-        command_lag: how many control steps [0, 1] the measured joints lag the commanded
+        command_lag: how many control steps [0, 5] the measured joints lag the commanded
             integration q + dt u: 0 for the ideal plant; 0.5 for a drive that ramps each
             command over its step (the MuJoCo plant's default ``reference="ramp"``, which
-            reaches q_k + dt (u_{k-1} + u_k) / 2). Measured on A, zeta 0.3, MuJoCo: with 0 the
-            estimator reads the drive's lag as an error and the residual slosh moves 0.43 deg
-            (13 %) off the ideal rollout's; with 0.5, 0.01 deg.
+            reaches q_k + dt (u_{k-1} + u_k) / 2); a measurement latency of L steps adds L
+            (the last whole steps' commands count fully, a fraction the next one's).
+            Measured on A, zeta 0.3, MuJoCo: with 0 the estimator reads the drive's lag as an
+            error and the residual slosh moves 0.43 deg (13 %) off the ideal rollout's; with
+            0.5, 0.01 deg. With noise 1e-3 rad and one step of latency (the real-time
+            configuration, slosh-aware, gain 0.01): told 1 (the most allowed before), 1.06 mm
+            and 0.58 / 0.72 deg; told 1.5, 0.062 mm and 0.27 / 0.48 deg (probe, session 8).
         slosh_model: the liquid observer in the window (not implemented yet).
         terminal: end every window that stops before t_f on the ``init`` plan (positions
             within :data:`TERMINAL_POSITION_TOL`, the last node's velocities within
@@ -179,9 +186,7 @@ class MPC:
         self.measurement_gain = positive(measurement_gain, "measurement_gain")
         if self.measurement_gain > 1.0:
             raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")
-        self.command_lag = positive(command_lag, "command_lag", allow_zero=True)
-        if self.command_lag > 1.0:
-            raise ValueError(f"command_lag must be in [0, 1] control steps, got {command_lag!r}")
+        self.command_lag = command_lag
         self.slosh_model = False
         if not isinstance(terminal, bool):
             raise ValueError(f"terminal must be True or False, got {terminal!r}")
@@ -231,6 +236,25 @@ class MPC:
         self.build_time = time.perf_counter() - tic
         self.last_reset_time = 0.0
         self.reset()
+
+    @property
+    def command_lag(self) -> float:
+        """Control steps the measured joints lag the commanded integration (see ``__init__``)."""
+        return self._command_lag
+
+    @command_lag.setter
+    def command_lag(self, value: float) -> None:
+        lag = positive(value, "command_lag", allow_zero=True)
+        if lag > MAX_COMMAND_LAG:
+            raise ValueError(
+                f"command_lag must be in [0, {MAX_COMMAND_LAG:g}] control steps, got {value!r}"
+            )
+        whole_steps = int(np.floor(lag))
+        weights = np.zeros(LAG_STEPS)  # of u_{k-1}, u_{k-2}, ...: 1 per whole step, then the rest
+        weights[:whole_steps] = 1.0
+        if whole_steps < LAG_STEPS:
+            weights[whole_steps] = lag - whole_steps
+        self._command_lag, self._lag_weights = lag, weights
 
     def window_for(self, k: int) -> Window:
         """The window of step k: the shortest that reaches t_f (``"to_end"``), or the one."""
@@ -309,6 +333,7 @@ class MPC:
         self._q_model = prob.q0.copy()  # the model's joints (see ``measurement_gain``)
         self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
         self._u_prev = np.zeros(n)  # the arm is at rest before the first command
+        self._past_u = np.zeros((LAG_STEPS, n))  # u_{k-1}, u_{k-2}, ...
         tic = time.perf_counter()
         self._reference, reused_time = None, 0.0
         if self.init != "rest":  # solved once per controller, reused by later resets
@@ -382,6 +407,7 @@ class MPC:
         self._history = np.column_stack([self._history[:, 1:], x_next])
         self._q_model = q_hat + prob.dt * u
         self._u_prev = u
+        self._past_u = np.vstack([u, self._past_u[:-1]])
         self._next_k = k + 1
         self.last = {
             "k": k,
@@ -404,7 +430,7 @@ class MPC:
         terminal windows) asked for 0.07 rad/s in the first step and left the tilt cone by
         50 deg; a start away from the problem's is approached at the gain's rate (the
         command's joint box is always the measurement's)."""
-        expected = self._q_model - self.command_lag * self.problem.dt * self._u_prev
+        expected = self._q_model - self.problem.dt * (self._lag_weights @ self._past_u)
         return self._q_model + self.measurement_gain * (q - expected)
 
     def _shift_history(self, q_hat: np.ndarray) -> None:

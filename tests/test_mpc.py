@@ -191,7 +191,7 @@ def test_command_lag_lets_the_estimator_expect_the_drives_half_step(to_end):
         c.command_lag = 0.0
     print(f"max |u_mujoco - u_ideal| [rad/s]: lag 0 {gaps[0.0]:.4f}, lag 0.5 {gaps[0.5]:.4f}")
     assert gaps[0.5] < 0.5 * gaps[0.0]
-    for bad in (-0.1, 1.5, float("nan")):
+    for bad in (-0.1, 5.5, float("nan")):
         with pytest.raises(ValueError, match="command_lag"):
             MPC(c.problem, 0.1, horizon=6, fine=3, block=3, command_lag=bad)
 
@@ -332,3 +332,23 @@ def test_a_corrected_estimate_moves_the_past_path_with_it(problem):
     assert peak["estimated"] < 0.5 * peak["commanded"]
     with pytest.raises(ValueError, match="history"):
         MPC(problem, 0.3, **SMALL, history="measured")
+
+
+def test_command_lag_counts_a_measurement_latency_in_whole_steps(to_end):
+    """On MuJoCo's ramped drive with one step of measurement latency the joints trail the
+    commanded integration by 1.5 steps (a full previous command and half of the one
+    before). Told 1.5, the MPC commands closer to its ideal-plant commands than told 1 (the
+    most the option allowed before)."""
+    c = to_end
+    ideal = c.run(warn=False).info["command"]
+    gaps = {}
+    try:
+        for lag in (1.0, 1.5):
+            c.command_lag = lag
+            physical = c.run(plant="mujoco", latency=1, warn=False).info["command"]
+            gaps[lag] = float(np.max(np.abs(physical - ideal)))
+    finally:
+        c.command_lag = 0.0
+    print(f"max |u_mujoco - u_ideal| [rad/s], latency 1: lag 1 {gaps[1.0]:.4f}, "
+          f"lag 1.5 {gaps[1.5]:.4f}")  # fmt: skip
+    assert gaps[1.5] < 0.5 * gaps[1.0]
