@@ -116,3 +116,9 @@ def test_mpc_options_of_the_real_time_configuration() -> None:
     assert opts["history"] == "estimated"
     assert opts["rho"] == 1000 and opts["reference_options"] == {"slosh_model": True}
     assert "terminal" not in mpc_options(build_parser().parse_args(["mpc"]))
+    lag = {
+        extra: mpc_options(build_parser().parse_args(["mpc", *extra.split()])).get("command_lag")
+        for extra in ("--latency 2", "--plant mujoco --latency 1", "--plant mujoco --drive hold")
+    }
+    assert lag == {"--latency 2": 2.0, "--plant mujoco --latency 1": 1.5,
+                   "--plant mujoco --drive hold": None}  # fmt: skip

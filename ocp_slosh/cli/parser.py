@@ -317,8 +317,8 @@ def _add_mpc_options(p: argparse.ArgumentParser) -> None:
         type=nonnegative_float,
         default=None,
         metavar="STEPS",
-        help="MPC: control steps the measured joints lag the commanded integration (default: "
-        "0.5 on MuJoCo with the ramped drive, 0 otherwise)",
+        help="MPC: control steps [0, 5] the measured joints lag the commanded integration "
+        "(default: 0.5 on MuJoCo with the ramped drive, 0 otherwise, plus --latency)",
     )
     p.add_argument(
         "--horizon",

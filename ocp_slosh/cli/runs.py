@@ -58,8 +58,9 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
     --warmup, --mode, --iterations, --init, --terminal, --history, --reference given (the MPC's
-    own defaults otherwise), ``command_lag`` (given, or 0.5 on MuJoCo's ramped drive), and the
-    closed loop of :func:`closed_loop_options`."""
+    own defaults otherwise), ``command_lag`` (given, or what the loop is known to do: 0.5 for
+    MuJoCo's ramped drive plus the --latency steps), and the closed loop of
+    :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
     names = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
     names += ("terminal", "history")
@@ -73,10 +74,12 @@ def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
         opts["reference_options"] = {"slosh_model": True}
     loop = closed_loop_options(args)
     lag = getattr(args, "command_lag", None)
-    if lag is None and loop.get("plant") == "mujoco":  # the ramped drive, unless --drive hold
-        lag = 0.0 if loop.get("plant_options", {}).get("reference") == "hold" else 0.5
-    if lag is not None:
-        opts["command_lag"] = lag
+    if lag is None:  # what the loop is known to do: the ramped drive's half step (unless
+        # --drive hold) and the measurement latency
+        ramped = loop.get("plant_options", {}).get("reference", "ramp") == "ramp"
+        lag = (0.5 if loop.get("plant") == "mujoco" and ramped else 0.0) + loop.get("latency", 0)
+    if lag:
+        opts["command_lag"] = float(lag)
     return {**opts, **loop}
 
 
