@@ -174,22 +174,29 @@ def test_measurement_gain_filters_noise_and_leaves_an_exact_model_alone(problem)
             MPC(problem, 0.3, **SMALL, measurement_gain=bad)
 
 
+def mujoco_command_gaps(c: MPC, lags: tuple[float, ...], **loop) -> dict[float, float]:
+    """Max |u_mujoco - u_ideal| [rad/s] of ``c`` told each command lag, on MuJoCo with the
+    closed-loop keywords ``loop``, against its own ideal-plant commands (lag 0, no loop)."""
+    ideal = c.run(warn=False).info["command"]
+    gaps = {}
+    try:
+        for lag in lags:
+            c.command_lag = lag
+            physical = c.run(plant="mujoco", warn=False, **loop).info["command"]
+            gaps[lag] = float(np.max(np.abs(physical - ideal)))
+    finally:
+        c.command_lag = 0.0
+    print(f"max |u_mujoco - u_ideal| [rad/s] {loop}: {gaps}")
+    return gaps
+
+
 def test_command_lag_lets_the_estimator_expect_the_drives_half_step(to_end):
     """MuJoCo's drive ramps each command over its step, so the joints trail the commanded
     integration by half a step of the previous command. Told so (command_lag=0.5), the MPC on
     MuJoCo commands nearly what it commands on the ideal plant; not told, it reads the lag as
     an error and corrects it."""
     c = to_end
-    ideal = c.run(warn=False).info["command"]
-    gaps = {}
-    try:
-        for lag in (0.0, 0.5):
-            c.command_lag = lag
-            physical = c.run(plant="mujoco", warn=False).info["command"]
-            gaps[lag] = float(np.max(np.abs(physical - ideal)))
-    finally:
-        c.command_lag = 0.0
-    print(f"max |u_mujoco - u_ideal| [rad/s]: lag 0 {gaps[0.0]:.4f}, lag 0.5 {gaps[0.5]:.4f}")
+    gaps = mujoco_command_gaps(c, (0.0, 0.5))
     assert gaps[0.5] < 0.5 * gaps[0.0]
     for bad in (-0.1, 5.5, float("nan")):
         with pytest.raises(ValueError, match="command_lag"):
@@ -339,16 +346,5 @@ def test_command_lag_counts_a_measurement_latency_in_whole_steps(to_end):
     commanded integration by 1.5 steps (a full previous command and half of the one
     before). Told 1.5, the MPC commands closer to its ideal-plant commands than told 1 (the
     most the option allowed before)."""
-    c = to_end
-    ideal = c.run(warn=False).info["command"]
-    gaps = {}
-    try:
-        for lag in (1.0, 1.5):
-            c.command_lag = lag
-            physical = c.run(plant="mujoco", latency=1, warn=False).info["command"]
-            gaps[lag] = float(np.max(np.abs(physical - ideal)))
-    finally:
-        c.command_lag = 0.0
-    print(f"max |u_mujoco - u_ideal| [rad/s], latency 1: lag 1 {gaps[1.0]:.4f}, "
-          f"lag 1.5 {gaps[1.5]:.4f}")  # fmt: skip
+    gaps = mujoco_command_gaps(to_end, (1.0, 1.5), latency=1)
     assert gaps[1.5] < 0.5 * gaps[1.0]
