@@ -48,7 +48,7 @@ from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of, positive, whole
 
 from .buffered import BufferedCall
-from .mpc_model import FAMILIES, N_ROWS, Schedule
+from .mpc_model import FAMILIES, N_ROWS, Schedule, window_qp_function
 from .mpc_window import Window, build_window, ladder
 from .receding import CLOSED_LOOP, RecedingQP, plugin_options
 
@@ -214,6 +214,7 @@ class MPC:
             check_options(HorizonNLP, reference_options, "MPC reference_options")
         self.reference_options = dict(reference_options or {})
         self._cached_reference: tuple[np.ndarray, float] | None = None
+        self._qp_functions: dict[int, ca.Function] = {}  # last_qp()'s, by window length
         self.horizon = horizon
         shapes = ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
         self._safe = partial(problem.robot.safe_command, dt=problem.dt)  # the joint box
@@ -332,8 +333,7 @@ class MPC:
         self._history = np.tile(prob.x0[:, None], (1, 4))
         self._q_model = prob.q0.copy()  # the model's joints (see ``measurement_gain``)
         self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
-        self._u_prev = np.zeros(n)  # the arm is at rest before the first command
-        self._past_u = np.zeros((LAG_STEPS, n))  # u_{k-1}, u_{k-2}, ...
+        self._past_u = np.zeros((LAG_STEPS, n))  # u_{k-1}, u_{k-2}, ...: at rest before t_0
         tic = time.perf_counter()
         self._reference, reused_time = None, 0.0
         if self.init != "rest":  # solved once per controller, reused by later resets
@@ -386,7 +386,7 @@ class MPC:
         self._window = self.window_for(k)
         guess = self._guess(k)
         tic = time.perf_counter()
-        q_hat = self._estimate(q, k)
+        q_hat = self._estimate(q)
         if self.history == "estimated":
             self._shift_history(q_hat)
         out, ok, status = self._solve(q_hat, k, guess, box_at=q)
@@ -406,7 +406,6 @@ class MPC:
             x_next, slack = out["x_next"].copy(), float(out["slack"].max())
         self._history = np.column_stack([self._history[:, 1:], x_next])
         self._q_model = q_hat + prob.dt * u
-        self._u_prev = u
         self._past_u = np.vstack([u, self._past_u[:-1]])
         self._next_k = k + 1
         self.last = {
@@ -421,11 +420,11 @@ class MPC:
         }
         return u
 
-    def _estimate(self, q: np.ndarray, k: int) -> np.ndarray:
+    def _estimate(self, q: np.ndarray) -> np.ndarray:
         """The joints the window starts from: the model's prediction (the problem's start
         pose at the first step, then the previous estimate + dt u) moved ``measurement_gain``
         of the way to the measurement, which is compared with where the drive is expected to
-        be, ``command_lag`` steps of the previous command behind the prediction. The first
+        be, ``command_lag`` steps of the past commands behind the prediction. The first
         step is no exception: taken raw, one noisy measurement at rest (1e-3 rad, A with the
         terminal windows) asked for 0.07 rad/s in the first step and left the tilt cone by
         50 deg; a start away from the problem's is approached at the gain's rate (the
@@ -487,7 +486,7 @@ class MPC:
             d["W2"],
             d["weights"],
             d["mask"],
-            self._u_prev,
+            self._past_u[0],  # u_{k-1}
             v_bar,
             d["lo"],
             d["hi"],
@@ -511,10 +510,13 @@ class MPC:
         row family), to measure QP solvers on the MPC's own QPs (benchmarks/mpc_qp.py)."""
         if not self.last or self.last.get("status") == "done":
             raise RuntimeError("last_qp() needs a step of the motion first")
-        qp = self._window.qp(*self._call.args)
+        w = self._window
+        if w.horizon not in self._qp_functions:  # built on first use, not with the windows
+            self._qp_functions[w.horizon] = window_qp_function(self.problem, w.qp_data, w.schedule)
+        qp = self._qp_functions[w.horizon]
         return {
             name: np.asarray(ca.densify(value))
-            for name, value in zip(self._window.qp.name_out(), qp, strict=True)
+            for name, value in zip(qp.name_out(), qp(*self._call.args), strict=True)
         }
 
     # ------------------------------------------------------------------ rollout

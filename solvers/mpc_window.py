@@ -20,20 +20,18 @@ from ocp_slosh.constraints import ConstraintSet
 from ocp_slosh.problem import Problem
 
 from .buffered import BufferedCall
-from .mpc_model import Schedule, fused_function, qp_function, window_qp_function
+from .mpc_model import Schedule, fused_function, qp_function
 
 
 @dataclass
 class Window:
-    """One window length: its schedule, QP data Function, fused step and bound buffers;
-    ``qp``: the QP of the step's first iteration as a Function of the step's inputs."""
+    """One window length: its schedule, QP data Function, fused step and bound buffers."""
 
     schedule: Schedule
     qp_data: ca.Function
     step_function: ca.Function
     call: BufferedCall
     compiled: bool
-    qp: ca.Function
 
     @property
     def horizon(self) -> int:
@@ -84,5 +82,4 @@ def build_window(
             fc = compile_function(step, max_source_bytes=MAX_STEP_SOURCE)
             if fc is not None:
                 vm, step, done = step, fc, True
-    qp = window_qp_function(problem, qp_data, schedule)
-    return Window(schedule, qp_data, step, BufferedCall(step, vm=vm), done, qp)
+    return Window(schedule, qp_data, step, BufferedCall(step, vm=vm), done)
