@@ -160,6 +160,14 @@ def failed_row(label: str, error: Exception) -> dict:
     return row | {"method": label, "status": status, "worst_family": "-", "fallback_steps": 0}
 
 
+def mpc_or_failure(problem: Any, zeta: float, label: str, opts: dict) -> MPC | dict:
+    """The MPC, or the row of its failure when the reference plan its reset() solves fails."""
+    try:
+        return MPC(problem, zeta, **opts)
+    except SolverError as e:
+        return failed_row(label, e)
+
+
 def quality(names: list[str], zetas: list[float], configs: dict[str, dict]) -> list[dict]:
     rows = []
     for name in names:
@@ -173,12 +181,9 @@ def quality(names: list[str], zetas: list[float], configs: dict[str, dict]) -> l
                 row_of("offline", offline, problem, ref),
             ]
             for label, opts in configs.items():
-                try:
-                    traj = MPC(problem, zeta, **opts).run(warn=False)
-                except SolverError as e:  # the reference plan of reset() failed
-                    block.append(failed_row(label, e))
-                    continue
-                block.append(row_of(label, traj, problem, ref))
+                ctl = mpc_or_failure(problem, zeta, label, opts)
+                failed = isinstance(ctl, dict)
+                block.append(ctl if failed else row_of(label, ctl.run(warn=False), problem, ref))
             for r in block:
                 r.update(problem=name, zeta=zeta)
             rows += block
@@ -191,12 +196,8 @@ def noisy(names: list[str], configs: dict[str, dict]) -> list[dict]:
     rows = []
     for name in names:
         problem = load(name)
-        controllers: dict[str, Any] = {"greedy": greedy_controller(problem, 0.3)}
-        for label, opts in configs.items():
-            try:
-                controllers[label] = MPC(problem, 0.3, **opts)
-            except SolverError as e:  # the reference plan of reset() failed
-                controllers[label] = failed_row(label, e)
+        controllers = {"greedy": greedy_controller(problem, 0.3)}
+        controllers |= {lab: mpc_or_failure(problem, 0.3, lab, o) for lab, o in configs.items()}
         for label, ctl in controllers.items():
             if isinstance(ctl, dict):
                 rows.append(ctl | {"problem": name})
