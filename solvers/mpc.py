@@ -126,7 +126,7 @@ class MPC:
             shows; the quality is the reference's, the offline solve in ``reset()``. With
             ``horizon=10``, ``init="offline"`` and ``compiled=True`` it is the real-time
             configuration the README recommends (benchmarks/results/mpc.md: B, compiled,
-            p50 1.48 ms, p99 1.99 ms).
+            p50 1.52 ms, p99 1.97 ms).
         reference_options: keyword options of :func:`~ocp_slosh.solvers.plan_offline` for
             ``init="offline"``, e.g. ``{"slosh_model": True}`` for a slosh-aware reference.
         history: the window's past positions x_{k-3}..x_k: ``"commanded"`` (default: the
