@@ -76,9 +76,12 @@ class HorizonNLP:
         slosh_model: add the equivalent pendulum of the liquid (states at every sample,
             discretized exactly as :func:`~ocp_slosh.liquid.simulate_slosh`) with a bound on
             the surface angle relative to the container during the motion and on the
-            liquid's residual energy at arrival (as an equivalent amplitude).
+            liquid's residual energy at arrival (as an equivalent amplitude) together with
+            the glass's final tilt, which bound the surface angle relative to the glass
+            after arrival (``horizon_transcription.slosh_bounds``).
         slosh_bound_deg: surface angle bound during the motion [deg].
-        residual_bound_deg: residual slosh amplitude bound after arrival [deg].
+        residual_bound_deg: bound on the surface angle relative to the glass after arrival
+            [deg] (the liquid's amplitude plus the glass's final tilt from upright).
         slosh_hessian: ``"exact"`` (default) or ``"gauss-newton"`` (leaves out the curvature
             of the pendulum's interval map: 3x cheaper iterations, slower convergence).
         frequency_uncertainty: relative half-width u of the band of first-mode frequencies

@@ -190,7 +190,9 @@ def slosh_pieces(
     The rows are an SX function of (y = [q_{j-2}, q_{j-1}, q_j, q_{j+1}, s_{j-1}, s_j], flag):
     s_j - Phi(s_{j-1}, a_{j-1}, a_j, w) (6), then, for j <= N (flag 1), 1 + r_j . z_j (the
     surface angle relative to the container, as 1 - cos) or, for j = N+1 (flag 0), the
-    residual energy of the liquid E/(g l) = |rdot|^2/(2 w1^2) + 1 + r_z. Returned as
+    residual energy of the liquid E/(g l) = |rdot|^2/(2 w1^2) + 1 + r_z plus the container's
+    final tilt 1 - z_z (see :func:`slosh_bounds`: together they bound the surface angle
+    relative to the glass at rest, which is what ``evaluate`` reports as residual). Returned as
     (y, flag, z_of_y, z, rows): the rows are a function of z = (s_{j-1}, s_j, a_{j-1}, a_j, w,
     axis_j) (24) only, and z of y only. ``params`` (l, zeta, omega) and ``pivot_offset`` [m]:
     symbols to leave the glass as inputs (default: the problem's, omega times ``scale``).
@@ -216,19 +218,26 @@ def slosh_pieces(
     r, rdot = z[6:9], z[9:12]
     surface = 1 + ca.dot(r, z[21:24])
     energy = ca.sumsqr(rdot) / (2 * params[2] ** 2) + 1 + r[2]
-    rows = ca.vertcat(z[6:12] - phi, flag * surface + (1 - flag) * energy)
+    final_tilt = 1 - z[23]  # the glass at rest: 1 - cos(its axis from the vertical)
+    rows = ca.vertcat(z[6:12] - phi, flag * surface + (1 - flag) * (energy + final_tilt))
     return y, flag, z_of_y, z, rows
 
 
 def slosh_bounds(N: int, motion_deg: float, residual_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """Bounds (N+2, 7) of one pendulum's rows, interval by interval: dynamics = 0,
-    1 - cos(surface angle) <= the motion bound (j <= N), the residual energy <= the residual
-    bound (j = N+1)."""
+    1 - cos(surface angle) <= the motion bound (j <= N), and after arrival (j = N+1)
+    E + T <= 2 (1 - cos(b / 2)) for the residual bound b, with E = 1 - cos(A) the residual
+    energy as the liquid's amplitude A about the vertical and T = 1 - cos(d) the glass's
+    final tilt d. The surface angle relative to the glass at rest is at most A + d, and since
+    1 - cos is convex, E + T >= 2 (1 - cos((A + d) / 2)): the row implies A + d <= b.
+
+    (Before: E <= 1 - cos(b), which ignores the tilt. A's slosh-aware plan at b = 0.15 deg
+    kept its glass 0.41 deg from upright, and ``evaluate`` measured 0.56 deg after arrival.)"""
     lo = np.zeros((N + 2, SLOSH_ROWS))
     hi = np.zeros((N + 2, SLOSH_ROWS))
     lo[:, 6] = -np.inf
     hi[: N + 1, 6] = 1 - np.cos(np.radians(motion_deg))
-    hi[N + 1, 6] = 1 - np.cos(np.radians(residual_deg))
+    hi[N + 1, 6] = 2 * (1 - np.cos(np.radians(residual_deg) / 2))
     return lo, hi
 
 

@@ -79,6 +79,10 @@ def test_slosh_aware_offline_cuts_motion_and_residual_slosh(problem_a: osl.Probl
     )
     assert ma.max_slosh_deg <= 0.25 * mq.max_slosh_deg
     assert ma.residual_slosh_deg <= 0.25 * mq.residual_slosh_deg
+    # the residual row bounds what evaluate measures after arrival (the surface angle relative
+    # to the glass over a 1 s hold: the liquid's amplitude plus the glass's final tilt); with
+    # the energy alone the glass stood 0.41 deg from upright and evaluate saw 0.56 deg
+    assert ma.residual_slosh_deg <= 1.02 * 0.15  # the default residual_bound_deg
     assert ma.mean_manipulability >= 0.95 * mq.mean_manipulability
     assert ma.arrival_error_mm <= 1.0
     assert max(ma.violations.values()) <= 1e-6  # still the whole shared constraint set
