@@ -37,7 +37,7 @@ import numpy as np
 import ocp_slosh as osl
 from ocp_slosh.report import fmt, write_json, write_markdown
 from ocp_slosh.solvers.horizon import SolverError
-from ocp_slosh.solvers.mpc import MPC
+from ocp_slosh.solvers.mpc import MPC, REFERENCE_TIGHTENING
 from ocp_slosh.solvers.receding import RecedingQP
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -56,14 +56,21 @@ RECOMMENDED = {
 }
 #: the MPC on its own (no reference): windows to t_f, a warm-up before the motion
 ON_ITS_OWN = {"horizon": "to_end", "fine": 10, "block": 10, "rho": 3.0, "warmup": 30}
-#: the slosh-aware reference: the liquid model's bounds tighter than plan_offline's defaults
-#: (0.3 deg / 0.15 deg), which leave 0.31 deg / 0.56 deg on A zeta=0.3 as the pendulum of
-#: evaluate scores them, above issue 14's 0.5 deg
-SLOSH_REFERENCE = {"slosh_model": True, "slosh_bound_deg": 0.2, "residual_bound_deg": 0.05}
+#: the slosh-aware reference: the one MPC(slosh_model=True) plans by default (its bounds,
+#: 0.3 / 0.15 deg, times REFERENCE_TIGHTENING), so that the windows with and without the
+#: liquid model track the same plan
+SLOSH_REFERENCE = {
+    "slosh_model": True,
+    "slosh_bound_deg": REFERENCE_TIGHTENING * 0.3,
+    "residual_bound_deg": REFERENCE_TIGHTENING * 0.15,
+}
+#: the recommended configuration with the liquid in the windows (observer and rows)
+WITH_LIQUID = {**RECOMMENDED, "slosh_model": True}
 #: MPC configurations of part 1: label -> options
 CONFIGS = {
     "mpc H=10, offline reference, terminal, rho 1000": RECOMMENDED,
     "the same, slosh-aware reference": {**RECOMMENDED, "reference_options": SLOSH_REFERENCE},
+    "the same, slosh_model=True (liquid in the window)": WITH_LIQUID,
     "mpc H=10, offline reference, no terminal, rho 3": {
         **RECOMMENDED,
         "terminal": False,
@@ -74,6 +81,7 @@ CONFIGS = {
 #: part 2: MPC options whose step time is measured
 TIMING_SPECS = [
     RECOMMENDED,
+    WITH_LIQUID,
     ON_ITS_OWN,
     {"horizon": 20, "fine": 5, "block": 5, "rho": 3e-2, "warmup": 0},
 ]
@@ -91,6 +99,11 @@ NOISY = {
         "command_lag": 1.0,
         "measurement_gain": 0.01,
         "reference_options": SLOSH_REFERENCE,
+    },
+    "the same, slosh_model=True": {
+        **WITH_LIQUID,
+        "command_lag": 1.0,
+        "measurement_gain": 0.01,
     },
 }
 #: seed of the two generated tasks
@@ -240,7 +253,9 @@ def timing(name: str, zeta: float, specs: list[dict], compiled: bool) -> list[di
                     "fine": fine,
                     "block": block,
                     "mode": mode,
-                    "init": d["init"] + (" + terminal" if d["terminal"] else ""),
+                    "init": d["init"]
+                    + (" + terminal" if d["terminal"] else "")
+                    + (" + liquid" if d["slosh_model"] else ""),
                     "compiled": ctl.compiled,
                     "mpc": mpc,
                     "greedy": greedy,

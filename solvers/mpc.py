@@ -48,7 +48,8 @@ from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of, positive, whole
 
 from .buffered import BufferedCall
-from .mpc_model import FAMILIES, N_ROWS, Schedule, window_qp_function
+from .horizon_transcription import rest_state
+from .mpc_model import FAMILIES, N_ROWS, SLOSH_ROW_SCALE, Schedule, window_qp_function
 from .mpc_window import Window, build_window, ladder
 from .receding import CLOSED_LOOP, RecedingQP, plugin_options
 
@@ -64,6 +65,12 @@ LAG_STEPS = int(MAX_COMMAND_LAG) + 1
 TERMINAL_POSITION_TOL, TERMINAL_VELOCITY_TOL = 1e-5, 1e-3
 INITS = ("rest", "greedy", "offline")
 HISTORIES = ("commanded", "estimated")
+#: slosh_model with init="offline": the default reference is the slosh-aware plan with the
+#: MPC's bounds times this (constraint tightening), so that the windows' liquid rows are not
+#: active on the reference and act on what the observer sees. Measured on A zeta=0.3, H = 10:
+#: with the same bounds (0.3 / 0.15 deg) the windows meet the reference's active rows with
+#: slack from step 2 on and end velocity_corridor_violated by 1.4 mm/s; with 0.8 x, success
+REFERENCE_TIGHTENING = 0.8
 
 
 class MPC:
@@ -116,7 +123,19 @@ class MPC:
             0.5, 0.01 deg. With noise 1e-3 rad and one step of latency (the real-time
             configuration, slosh-aware, gain 0.01): told 1 (the most allowed before), 1.06 mm
             and 0.58 / 0.72 deg; told 1.5, 0.062 mm and 0.27 / 0.48 deg (probe, session 8).
-        slosh_model: the liquid observer in the window (not implemented yet).
+        slosh_model: the liquid in the window: an observer of the equivalent pendulum
+            (:mod:`ocp_slosh.liquid`), driven by the estimated motion (the pivot path of the
+            window's history), and the slosh-aware NLP's rows over the window: the surface
+            angle relative to the glass within ``slosh_bound_deg`` while moving, the
+            residual (the liquid's amplitude plus the glass's tilt) within
+            ``residual_bound_deg`` after arrival, as a sixth slack family
+            (:func:`~ocp_slosh.solvers.mpc_model.liquid_expressions`). With
+            ``init="offline"`` and no ``reference_options`` the reference is the slosh-aware
+            plan with :data:`REFERENCE_TIGHTENING` times these bounds (a margin for the
+            windows to correct in). The observer's states are ``observer_states``
+            (the pendulum at t_{k-1} for step k).
+        slosh_bound_deg: surface angle bound during the motion [deg] (``slosh_model``).
+        residual_bound_deg: bound after arrival [deg] (``slosh_model``).
         terminal: end every window that stops before t_f on the ``init`` plan (positions
             within :data:`TERMINAL_POSITION_TOL`, the last node's velocities within
             :data:`TERMINAL_VELOCITY_TOL`), the classic terminal constraint: the reference's
@@ -164,6 +183,8 @@ class MPC:
         measurement_gain: float = 0.1,
         command_lag: float = 0.0,
         slosh_model: bool = False,
+        slosh_bound_deg: float = 0.3,
+        residual_bound_deg: float = 0.15,
         compiled: bool = False,
         terminal: bool = False,
         reference_options: dict[str, Any] | None = None,
@@ -173,8 +194,6 @@ class MPC:
         one_of("init", init, INITS)
         one_of("history", history, HISTORIES)
         self.history = history
-        if slosh_model:
-            raise NotImplementedError("MPC(slosh_model=True): not implemented yet (issue 14)")
         if horizon != "to_end":
             horizon = whole(horizon, "horizon", 2, what="'to_end' or a whole number")
         self.constraints = ConstraintSet.for_solver(problem, zeta)
@@ -187,7 +206,11 @@ class MPC:
         if self.measurement_gain > 1.0:
             raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")
         self.command_lag = command_lag
-        self.slosh_model = False
+        if not isinstance(slosh_model, bool):
+            raise ValueError(f"slosh_model must be True or False, got {slosh_model!r}")
+        self.slosh_model = slosh_model
+        self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
+        self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
         if not isinstance(terminal, bool):
             raise ValueError(f"terminal must be True or False, got {terminal!r}")
         self.terminal = terminal
@@ -212,6 +235,12 @@ class MPC:
             from .horizon import HorizonNLP  # noqa: PLC0415
 
             check_options(HorizonNLP, reference_options, "MPC reference_options")
+        if reference_options is None and slosh_model and init == "offline":
+            reference_options = {
+                "slosh_model": True,
+                "slosh_bound_deg": REFERENCE_TIGHTENING * self.slosh_bound_deg,
+                "residual_bound_deg": REFERENCE_TIGHTENING * self.residual_bound_deg,
+            }
         self.reference_options = dict(reference_options or {})
         self._cached_reference: tuple[np.ndarray, float] | None = None
         self._qp_functions: dict[int, ca.Function] = {}  # last_qp()'s, by window length
@@ -229,7 +258,7 @@ class MPC:
         self.windows = [
             build_window(
                 problem, self.constraints, Schedule.make(*shape), self.rho, solver, opts,
-                self.iterations, compiled,
+                self.iterations, compiled, slosh_model,
             )
             for shape in shapes
         ]  # fmt: skip
@@ -310,6 +339,20 @@ class MPC:
                 rate[:, -1] = np.inf
             lo = np.concatenate([lo, -rate.ravel(order="F")])
             hi = np.concatenate([hi, rate.ravel(order="F")])
+        flags = None
+        if self.slosh_model:  # the liquid's rows of intervals j = k .. k+H
+            j = k + np.arange(H + 1)
+            flags = (j <= N).astype(float)
+            bound = np.where(
+                j <= N,
+                1 - np.cos(np.radians(self.slosh_bound_deg)),
+                2 * (1 - np.cos(np.radians(self.residual_bound_deg) / 2)),  # as slosh_bounds
+            )
+            bound[j > N + 1] = np.inf  # nothing after the residual's interval
+            if k + H < N:  # the last interval needs the pivot after the window: unknown
+                bound[-1] = np.inf
+            lo = np.concatenate([lo, np.full(H + 1, -np.inf)])
+            hi = np.concatenate([hi, bound / SLOSH_ROW_SCALE])
         mask = (k + np.arange(H) < N).astype(float)
         nodes = np.array(sch.nodes)
         vub = np.tile(self._vmax[:, None], (1, len(nodes))) * (k + nodes < N)
@@ -321,6 +364,7 @@ class MPC:
             "lo": lo,
             "hi": hi,
             "vub": vub.ravel(order="F"),
+            "slosh_flags": flags,
         }
 
     # ------------------------------------------------------------------ control loop
@@ -334,6 +378,12 @@ class MPC:
         self._q_model = prob.q0.copy()  # the model's joints (see ``measurement_gain``)
         self._plan = np.zeros((n, sch.horizon))  # planned u_k .. u_{k+H-1}
         self._past_u = np.zeros((LAG_STEPS, n))  # u_{k-1}, u_{k-2}, ...: at rest before t_0
+        if self.slosh_model:  # at rest before t_0: s_{k-2}, p_{k-3}..p_k, R_{k-2}, R_{k-1}
+            pivot0 = prob.x0 + prob.container.pivot_offset * prob.R0[:, 2]
+            self._liquid_state = rest_state(prob)
+            self._pivots = np.tile(pivot0[:, None], (1, 4))
+            self._rotations = [prob.R0.copy(), prob.R0.copy()]
+            self.observer_states: list[np.ndarray] = []
         tic = time.perf_counter()
         self._reference, reused_time = None, 0.0
         if self.init != "rest":  # solved once per controller, reused by later resets
@@ -405,6 +455,8 @@ class MPC:
             self._plan = out["U"].reshape(prob.robot.nq, -1, order="F").copy()
             x_next, slack = out["x_next"].copy(), float(out["slack"].max())
         self._history = np.column_stack([self._history[:, 1:], x_next])
+        if self.slosh_model:
+            self._advance_liquid(out, q_hat, u, fallback)
         self._q_model = q_hat + prob.dt * u
         self._past_u = np.vstack([u, self._past_u[:-1]])
         self._next_k = k + 1
@@ -432,6 +484,28 @@ class MPC:
         expected = self._q_model - self.problem.dt * (self._lag_weights @ self._past_u)
         return self._q_model + self.measurement_gain * (q - expected)
 
+    def _liquid_input(self) -> np.ndarray:
+        """The window's liquid input: s_{k-2}, p_{k-3}..p_k, R_{k-2}, R_{k-1}."""
+        R = [np.ravel(r, order="F") for r in self._rotations]
+        return np.concatenate([self._liquid_state, self._pivots.ravel(order="F"), *R])
+
+    def _advance_liquid(self, out: dict, q_hat: np.ndarray, u: np.ndarray, fallback: bool) -> None:
+        """After step k: the observer's s_{k-1} (from the step's evaluation, which does not
+        depend on the QP; kept if not finite), the pivot after the command, R_k."""
+        prob = self.problem
+        observer = out["observer"]
+        if np.isfinite(observer).all():
+            self._liquid_state = observer.copy()
+        self.observer_states.append(self._liquid_state.copy())
+        if fallback or not np.isfinite(out["pivot_next"]).all():
+            x, R = prob.robot.fk(q_hat + prob.dt * u)
+            pivot = x + prob.container.pivot_offset * R[:, 2]
+            R_k = prob.robot.fk(q_hat)[1]
+        else:
+            pivot, R_k = out["pivot_next"].copy(), out["R_k"].reshape(3, 3, order="F").copy()
+        self._pivots = np.column_stack([self._pivots[:, 1:], pivot])
+        self._rotations = [self._rotations[1], R_k]
+
     def _shift_history(self, q_hat: np.ndarray) -> None:
         """``history="estimated"``: move the window's past positions x_{k-3}..x_k [m] by how
         far the container at ``q_hat`` is from where the model put it, so that the rows'
@@ -440,7 +514,10 @@ class MPC:
         if np.array_equal(q_hat, self._q_model):
             return
         x_model = self._history[:, -1]  # x_k: the container at the model's joints
-        self._history = self._history + (self.problem.robot.fk(q_hat)[0] - x_model)[:, None]
+        shift = self.problem.robot.fk(q_hat)[0] - x_model
+        self._history = self._history + shift[:, None]
+        if self.slosh_model:  # the pivot path with it: the observer sees no jump either
+            self._pivots = self._pivots + shift[:, None]
 
     def _guess(self, k: int) -> np.ndarray:
         """The plan to linearize at, one column per step of the window in use: the previous
@@ -487,6 +564,7 @@ class MPC:
             d["weights"],
             d["mask"],
             self._past_u[0],  # u_{k-1}
+            *([self._liquid_input(), d["slosh_flags"]] if self.slosh_model else []),
             v_bar,
             d["lo"],
             d["hi"],
@@ -544,6 +622,8 @@ class MPC:
             "measurement_gain": self.measurement_gain,
             "command_lag": self.command_lag,
             "slosh_model": self.slosh_model,
+            "slosh_bound_deg": self.slosh_bound_deg if self.slosh_model else None,
+            "residual_bound_deg": self.residual_bound_deg if self.slosh_model else None,
             "terminal": self.terminal,
             "history": self.history,
             "reference_options": self.reference_options,

@@ -17,6 +17,12 @@ their bounds (:class:`WindowNumbers`). Joint limits on the objective's samples. 
 problem's joint-acceleration limit (family 6), the window's velocity changes from the
 previous command and back to rest after t_f, as rows of their own (a fifth slack family).
 
+With ``slosh_model`` (:func:`liquid_expressions`): the liquid's equivalent pendulum, from
+the observer's state s_{k-2} stepped to s_{k-1} along the measured (estimated) motion, then
+through the window's planned pivot motion, with the slosh-aware NLP's rows (surface angle
+relative to the glass while moving, the residual bound after arrival) as one more slack
+family.
+
 QP of one iteration at the guess v_bar (variables dv and one slack per row family, the
 family's L-infinity violation, with a large penalty): the rows and the manipulability
 linearized at v_bar (exact AD), the Hessian 2 w_u B'B + 2 rho I (the regularization of u
@@ -44,6 +50,21 @@ FAMILIES = {
     "yaw": (10,),
 }
 SLACK_QUADRATIC, SLACK_LINEAR = 1e6, 1e3
+#: the liquid family's slack weights (rows in units of a 1 deg cone, see SLOSH_ROW_SCALE).
+#: Measured on A zeta=0.3 with noise 1e-3 rad and one step of latency (the real-time
+#: configuration, gain 0.01, seeds 0-5), peak / residual slosh at worst: with the other
+#: families' 1e6 / 1e3, 0.52 / 0.59 deg on one seed (the windows force the residual row at
+#: the end with 0.7 rad/s command jumps); 1e4 / 1e2, 0.32 / 0.39 deg; 1e3 / 3e1, 0.36 /
+#: 0.35 deg; without the liquid in the window, 0.45 / 0.47 deg
+LIQUID_SLACK_QUADRATIC, LIQUID_SLACK_LINEAR = 1e4, 1e2
+#: the liquid rows (1 - cos of an angle) are divided by 1 - cos(1 deg), so that their slack
+#: is in units of a 1 deg cone, as large as the other families' slacks in their SI units
+SLOSH_ROW_SCALE = 1.0 - np.cos(np.radians(1.0))
+#: liquid input of the window: s_{k-2} (6), pivots p_{k-3}..p_k (3 x 4), R_{k-2}, R_{k-1} (9 x 2)
+LIQUID_SIZE = 6 + 12 + 18
+#: RK4 steps per second of the window's pendulum model for the QP's derivatives (one per
+#: 10 ms step; the values are simulate_slosh's integration, see liquid_expressions)
+MODEL_RATE = 100.0
 
 
 @dataclass(frozen=True)
@@ -101,14 +122,24 @@ class WindowSymbols:
     mask: Any  #: 1 for the steps before t_f, 0 after (H)
     u_prev: Any  #: the previous command u_{k-1} [rad/s] (n)
     v: Any  #: node values (n x nodes)
+    liquid: Any = None  #: slosh_model: the observer's inputs (LIQUID_SIZE)
+    slosh_flags: Any = None  #: slosh_model: per liquid row, 1 surface angle, 0 residual (H+1)
 
     def inputs(self) -> list[Any]:
+        extra = [] if self.liquid is None else [self.liquid, self.slosh_flags]
         return [self.q, self.history, self.W1, self.W2, self.weights, self.mask, self.u_prev,
-                self.v]  # fmt: skip
+                *extra, self.v]  # fmt: skip
+
+    def names(self) -> list[str]:
+        extra = [] if self.liquid is None else ["liquid", "slosh_flags"]
+        return ["q", "history", "W1", "W2", "weights", "mask", "u_prev", *extra, "v"]
 
 
-def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> dict[str, Any]:
-    """Rows (11 x S), objective and planned positions of the window in terms of the nodes."""
+def window_expressions(
+    problem: Problem, cs: ConstraintSet, sch: Schedule, slosh_model: bool = False
+) -> dict[str, Any]:
+    """Rows (11 x S, then family 6's), the liquid's (``slosh_model``), objective and planned
+    positions of the window in terms of the nodes."""
     kin, n, dt, H = problem.robot.kinematics, problem.robot.nq, problem.dt, sch.horizon
     nS, nb = len(sch.stages), len(sch.nodes)
     s = WindowSymbols(
@@ -120,6 +151,8 @@ def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> di
         mask=ca.SX.sym("mask", H),
         u_prev=ca.SX.sym("u_prev", n),
         v=ca.SX.sym("v", n, nb),
+        liquid=ca.SX.sym("liquid", LIQUID_SIZE) if slosh_model else None,
+        slosh_flags=ca.SX.sym("slosh_flags", H + 1) if slosh_model else None,
     )
     U = (s.v @ ca.DM(sch.basis.T)) * ca.repmat(s.mask.T, n, 1)  # n x H
     Q = [s.q]
@@ -127,6 +160,8 @@ def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> di
         Q.append(Q[-1] + dt * U[:, h])
     need = {min(i + j - 3, H) for i in sch.stages for j in range(5) if i + j - 3 >= 1}
     need |= {i - 1 for i in sch.stages if i >= 2} | {H}
+    if slosh_model:  # the pendulum needs every planned pose
+        need |= set(range(1, H + 1))
     fk = {h: kin.fk(Q[h]) for h in sorted(need)}
     R_k = kin.fk(s.q)[1]
 
@@ -143,6 +178,9 @@ def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> di
     if cs.joint_acceleration_limit is not None:  # family 6: u_k - u_{k-1}, .., 0 - u_{k+H-1}
         rates = ca.horzcat(U, ca.SX.zeros(n, 1)) - ca.horzcat(s.u_prev, U)
         all_rows = ca.vertcat(all_rows, ca.vec(rates))
+    liquid = None
+    if slosh_model:  # its rows come after all_rows (qp_function stacks them)
+        liquid = liquid_expressions(problem, s, [R_k] + [fk[h] for h in range(1, H + 1)])
     m = ca.vertcat(*[kin.manipulability(Q[h]) for h in sch.samples])
     w_u = problem.options["regularization"]
     objective = ca.dot(s.weights, m) / problem.m_max - w_u * ca.sumsqr(U)
@@ -152,44 +190,132 @@ def window_expressions(problem: Problem, cs: ConstraintSet, sch: Schedule) -> di
         "objective": objective,
         "Q": ca.horzcat(*[Q[h] for h in sch.samples]),
         "U": U,
+        "liquid": liquid,
     }
 
 
-def qp_function(problem: Problem, cs: ConstraintSet, sch: Schedule, rho: float) -> ca.Function:
-    """``window_qp(q, history, W1, W2, weights, mask, u_prev, v_bar) -> (H, g, A_rows, r,
-    A_q, q_samples)``: the QP data of one iteration at ``v_bar`` (dense; the caller adds the
-    slacks and bounds). The rows r: the stage rows (11 per selected stage, column-major),
-    then with a joint-acceleration limit the velocity changes of the window, n (H + 1):
-    u_k - u_{k-1}, ..., u_{k+H-1} - u_{k+H-2}, 0 - u_{k+H-1} (the stop after the window)."""
-    e = window_expressions(problem, cs, sch)
+def liquid_expressions(problem: Problem, s: WindowSymbols, poses: list[Any]) -> dict[str, Any]:
+    """The liquid in the window: the observer's step and the window's pendulum rows.
+
+    ``s.liquid`` = (s_{k-2}, p_{k-3}, p_{k-2}, p_{k-1}, p_k, R_{k-2}, R_{k-1}): the pendulum
+    state at t_{k-2} (unit vector r and its rate, world) and the pivot positions [m] and
+    rotations of the motion so far; ``poses``: (R_k, then (x, R) of q_{k+1} .. q_{k+H}).
+    Each interval j maps s_{j-1} to s_j as :func:`~ocp_slosh.liquid.simulate_slosh` does
+    (``interval_step_function``: the pivot accelerations a_{j-1}, a_j by second differences,
+    the rotation rate of R_{j-1} -> R_j). The observer's interval k-1 uses only the past
+    (so s_{k-1} comes from the measured motion), the window's intervals j = k .. k+H the
+    planned poses (the pivot after q_{k+H} held there). Rows, one per interval j: with flag
+    1, 1 + r_j . z_j (1 - cos of the surface angle relative to the glass); with flag 0, the
+    residual energy plus the glass's tilt (the slosh-aware NLP's row after arrival, see
+    :func:`~ocp_slosh.solvers.horizon_transcription.slosh_bounds`); each divided by
+    :data:`SLOSH_ROW_SCALE`.
+
+    ``rows`` are the exact values (simulate_slosh's integration: ceil(dt x 1000) RK4 steps
+    per interval); ``rows_model`` the same rows through :data:`MODEL_RATE` RK4 steps per
+    second, for their derivatives only (the QP's Jacobian): exact derivatives through ten
+    RK4 steps per interval and seventy AD directions took 3.4-4.7 ms of a compiled step on
+    A, one step per interval a tenth of that. On A's slosh-aware plan one RK4 step per 10 ms
+    moves r by at most 2.5e-4 (0.015 deg) from the exact integration. Also the observer's
+    s_{k-1} (exact).
+    """
+    from ocp_slosh.liquid import interval_step_function, rotation_rate  # noqa: PLC0415
+
+    from .horizon_transcription import pendulum_params  # noqa: PLC0415
+
+    dt, d = problem.dt, problem.container.pivot_offset
+    L = s.liquid
+    P = [L[6 + 3 * i : 9 + 3 * i] for i in range(4)]  # p_{k-3} .. p_k
+    Rs = [ca.reshape(L[18:27], 3, 3), ca.reshape(L[27:36], 3, 3), poses[0]]  # R_{k-2}..R_k
+    for x, R in poses[1:]:
+        P.append(x + d * R[:, 2])
+        Rs.append(R)
+    P.append(P[-1])  # beyond the window: held (exact once the window reaches t_f)
+
+    def acc(i: int) -> Any:  # pivot acceleration at the i-th entry of P (p_{k-3} is entry 0)
+        return (P[i + 1] - 2 * P[i] + P[i - 1]) / dt**2
+
+    params = ca.DM(pendulum_params(problem))
+    omega = float(params[2])
+    inputs = [  # interval j = k + h: a_{j-1}, a_j, the rotation rate, the glass axis z_j
+        (acc(h + 2), acc(h + 3), rotation_rate(Rs[h + 1], Rs[h + 2], dt), Rs[h + 2][:, 2])
+        for h in range(s.slosh_flags.numel())
+    ]
+    flags = ca.vertsplit(s.slosh_flags)
+    exact = interval_step_function(dt)
+    # the observer: interval k-1 (s_{k-2} -> s_{k-1}): a_{k-2}, a_{k-1}, R_{k-2} -> R_{k-1}
+    observer = exact(L[0:6], acc(1), acc(2), rotation_rate(Rs[0], Rs[1], dt), params)
+
+    def rows_through(step: Any) -> Any:
+        state, rows = observer, []
+        for (a0, a1, w, z), flag in zip(inputs, flags, strict=True):
+            state = step(state, a0, a1, w, params)
+            r, rdot = state[:3], state[3:]
+            surface = 1 + ca.dot(r, z)
+            energy = ca.sumsqr(rdot) / (2 * omega**2) + 1 + r[2] + (1 - z[2])
+            rows.append((flag * surface + (1 - flag) * energy) / SLOSH_ROW_SCALE)
+        return ca.vertcat(*rows)
+
+    # called, not inlined: one copy of each RK4 chain (and of its derivatives) in the code
+    ins = [ca.SX.sym(nm, 6 if nm == "s" else 3) for nm in ("s", "a0", "a1", "w", "p")]
+    model = interval_step_function(dt, MODEL_RATE)
+    called = {
+        name: ca.Function(name, ins, [f(*ins)], {"never_inline": True})
+        for name, f in (("mpc_pendulum_interval", exact), ("mpc_pendulum_model", model))
+    }
+    return {
+        "rows": rows_through(called["mpc_pendulum_interval"]),
+        "rows_model": rows_through(called["mpc_pendulum_model"]),
+        "observer": observer,
+    }
+
+
+def qp_function(
+    problem: Problem, cs: ConstraintSet, sch: Schedule, rho: float, slosh_model: bool = False
+) -> ca.Function:
+    """``window_qp(q, history, W1, W2, weights, mask, u_prev, [liquid, slosh_flags,] v_bar)
+    -> (H, g, A_rows, r, A_q, q_samples, U[, observer])``: the QP data of one iteration at
+    ``v_bar`` (dense; the caller adds the slacks and bounds). The rows r: the stage rows (11
+    per selected stage, column-major), then with a joint-acceleration limit the velocity
+    changes of the window, n (H + 1): u_k - u_{k-1}, ..., u_{k+H-1} - u_{k+H-2}, 0 -
+    u_{k+H-1} (the stop after the window), then with ``slosh_model`` the liquid's H + 1 rows
+    (:func:`liquid_expressions`)."""
+    e = window_expressions(problem, cs, sch, slosh_model)
     s = e["symbols"]
     v = ca.vec(s.v)
     rows = e["rows"]
     A = ca.jacobian(rows, v)
+    if slosh_model:  # exact values, the model's derivatives (see liquid_expressions)
+        rows = ca.vertcat(rows, e["liquid"]["rows"])
+        A = ca.vertcat(A, ca.jacobian(e["liquid"]["rows_model"], v))
     grad = ca.gradient(-e["objective"], v)
     Bt = np.kron(sch.basis.T @ sch.basis, np.eye(problem.robot.nq))
     Hq = 2 * problem.options["regularization"] * ca.DM(Bt) + 2 * rho * ca.DM.eye(v.numel())
     Qs = ca.vec(e["Q"])
+    outs = {"H": Hq, "g": grad, "A": A, "r": rows, "Aq": ca.jacobian(Qs, v), "Qs": Qs, "U": e["U"]}
+    if slosh_model:
+        outs["observer"] = e["liquid"]["observer"]
     return ca.Function(
-        "window_qp",
-        s.inputs(),
-        [Hq, grad, A, rows, ca.jacobian(Qs, v), Qs, e["U"]],
-        ["q", "history", "W1", "W2", "weights", "mask", "u_prev", "v"],
-        ["H", "g", "A", "r", "Aq", "Qs", "U"],
-        {"cse": True},
+        "window_qp", s.inputs(), list(outs.values()), s.names(), list(outs), {"cse": True}
     )
 
 
-def family_matrix(n_stages: int, rate_rows: int = 0) -> np.ndarray:
-    """(11 S + rate_rows, families): 1 where a row (column-major over stages) belongs to a
-    family; the joint-acceleration rows, if any, are one more family (a fifth slack)."""
+def liquid_rows(qp_data: ca.Function, sch: Schedule) -> int:
+    """How many of the window's rows are the liquid's (0 without ``slosh_model``)."""
+    return sch.horizon + 1 if "liquid" in qp_data.name_in() else 0
+
+
+def family_matrix(n_stages: int, rate_rows: int = 0, slosh_rows: int = 0) -> np.ndarray:
+    """(11 S + rate_rows + slosh_rows, families): 1 where a row (column-major over stages)
+    belongs to a family; the joint-acceleration rows and the liquid's rows, if any, are one
+    more family each (a fifth and a sixth slack)."""
     E = np.zeros((N_ROWS, len(FAMILIES)))
     for f, rows in enumerate(FAMILIES.values()):
         E[list(rows), f] = 1.0
     E = np.tile(E, (n_stages, 1))
-    if rate_rows:
-        E = np.block([[E, np.zeros((len(E), 1))],
-                      [np.zeros((rate_rows, E.shape[1])), np.ones((rate_rows, 1))]])  # fmt: skip
+    for extra in (rate_rows, slosh_rows):
+        if extra:
+            E = np.block([[E, np.zeros((len(E), 1))],
+                          [np.zeros((extra, E.shape[1])), np.ones((extra, 1))]])  # fmt: skip
     return E
 
 
@@ -216,9 +342,13 @@ def _window_qp(qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any) -
     steps dv and one slack per row family): conic inputs h, g, a, lba, uba, lbx, ubx."""
     n = qp_data.size_in("v")[0]
     nr = qp_data.size_out("r")[0]
-    rate_rows = nr - N_ROWS * len(sch.stages)  # the joint-acceleration rows (0 without)
-    E = ca.DM(family_matrix(len(sch.stages), rate_rows))
+    slosh_rows = liquid_rows(qp_data, sch)
+    rate_rows = nr - N_ROWS * len(sch.stages) - slosh_rows  # family 6's rows (0 without)
+    E = ca.DM(family_matrix(len(sch.stages), rate_rows, slosh_rows))
     nf = E.shape[1]
+    quadratic, linear = np.full(nf, SLACK_QUADRATIC), np.full(nf, SLACK_LINEAR)
+    if slosh_rows:  # the liquid's family is the last
+        quadratic[-1], linear[-1] = LIQUID_SLACK_QUADRATIC, LIQUID_SLACK_LINEAR
     d = _qp_data_at(qp_data, x, v)
     A = ca.vertcat(
         ca.horzcat(d["A"], -E),
@@ -227,8 +357,8 @@ def _window_qp(qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any) -
     )
     inf = ca.inf * ca.DM.ones(nr)
     return {
-        "h": ca.diagcat(d["H"], 2 * SLACK_QUADRATIC * ca.MX.eye(nf)),
-        "g": ca.vertcat(d["g"], SLACK_LINEAR * ca.DM.ones(nf)),
+        "h": ca.diagcat(d["H"], 2 * ca.diag(ca.DM(quadratic))),
+        "g": ca.vertcat(d["g"], ca.DM(linear)),
         "a": A,
         "lba": ca.vertcat(-inf, x["lo"] - d["r"], x["qlo"] - d["Qs"]),
         "uba": ca.vertcat(x["hi"] - d["r"], inf, x["qhi"] - d["Qs"]),
@@ -272,9 +402,12 @@ def fused_function(
         v = v + sol["x"][:nv]
         slack = sol["x"][nv:]
     u = ca.fmin(ca.fmax(v[:n], x["box"][:n]), x["box"][n:])
-    U = _qp_data_at(qp_data, x, v)["U"]
-    x_next = problem.robot.kinematics.fk(x["q"] + dt * u)[0]
-    return ca.Function(
-        "mpc_step", list(x.values()), [v, u, x_next, U, slack], list(x),
-        ["v_new", "u", "x_next", "U", "slack"],
-    )  # fmt: skip
+    d = _qp_data_at(qp_data, x, v)
+    kin = problem.robot.kinematics
+    x_next, R_next = kin.fk(x["q"] + dt * u)
+    outs = {"v_new": v, "u": u, "x_next": x_next, "U": d["U"], "slack": slack}
+    if "observer" in d:  # the liquid: s_{k-1}, the pivot after the command, R_k
+        outs["observer"] = d["observer"]
+        outs["pivot_next"] = x_next + problem.container.pivot_offset * R_next[:, 2]
+        outs["R_k"] = ca.vec(kin.fk(x["q"])[1])
+    return ca.Function("mpc_step", list(x.values()), list(outs.values()), list(x), list(outs))

@@ -70,9 +70,11 @@ def build_window(
     plugin_options: dict[str, Any],
     iterations: int,
     compiled: bool,
+    slosh_model: bool = False,
 ) -> Window:
-    """The window's Functions (compiled to C when asked and possible) and buffers."""
-    qp_data = qp_function(problem, cs, schedule, rho)
+    """The window's Functions (compiled to C when asked and possible) and buffers;
+    ``slosh_model``: the liquid's observer and rows in the window."""
+    qp_data = qp_function(problem, cs, schedule, rho, slosh_model)
     step = fused_function(problem, qp_data, schedule, solver, plugin_options, iterations)
     vm, done = None, False
     if compiled:

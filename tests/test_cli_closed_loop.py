@@ -116,6 +116,9 @@ def test_mpc_options_of_the_real_time_configuration() -> None:
     assert opts["history"] == "estimated"
     assert opts["rho"] == 1000 and opts["reference_options"] == {"slosh_model": True}
     assert "terminal" not in mpc_options(build_parser().parse_args(["mpc"]))
+    liquid = mpc_options(build_parser().parse_args([*argv[:-2], "--slosh-model"]))
+    assert liquid["slosh_model"] is True and "reference_options" not in liquid
+    assert "slosh_model" not in opts
     lag = {
         extra: mpc_options(build_parser().parse_args(["mpc", *extra.split()])).get("command_lag")
         for extra in ("--latency 2", "--plant mujoco --latency 1", "--plant mujoco --drive hold")

@@ -348,3 +348,39 @@ def test_command_lag_counts_a_measurement_latency_in_whole_steps(to_end):
     most the option allowed before)."""
     gaps = mujoco_command_gaps(to_end, (1.0, 1.5), latency=1)
     assert gaps[1.5] < 0.5 * gaps[1.0]
+
+
+def test_slosh_model_windows_keep_the_liquid_within_its_bounds(problem):
+    """slosh_model=True (the real-time configuration on the VM): the observer's pendulum
+    equals simulate_slosh along the executed motion (an independent integration of the same
+    model), and the rollout meets the issue's figures by evaluate: peak and residual slosh
+    within 0.5 deg, mean manipulability >= 95 % of the quasi-static offline plan's, the exact
+    set, arrival within 1 mm."""
+    from ocp_slosh.liquid import simulate_slosh
+
+    c = MPC(problem, 0.3, horizon=10, init="offline", terminal=True, rho=1e3,
+            history="estimated", slosh_model=True)  # fmt: skip
+    assert c.reference_options["slosh_model"] and c.describe()["slosh_bound_deg"] == 0.3
+    traj = c.run(warn=False)
+    sim = simulate_slosh(traj.t, traj.x, traj.R, problem.container, hold=0.05)
+    observer = np.array(c.observer_states)  # step k's: the pendulum at t_{k-1}
+    times = (np.arange(len(observer)) - 1) * problem.dt
+    idx = [int(np.argmin(np.abs(sim.t - t))) for t in times]
+    assert np.allclose(sim.t[idx], times, atol=1e-12)
+    assert np.max(np.abs(sim.r[idx] - observer[:, :3])) < 1e-6
+    m = osl.evaluate(traj, problem)
+    quasi = osl.evaluate(osl.plan_offline(problem, 0.3), problem)
+    print(f"MPC slosh_model: {m.max_slosh_deg:.3f} / {m.residual_slosh_deg:.3f} deg, mean m "
+          f"{m.mean_manipulability:.4f} ({m.mean_manipulability / quasi.mean_manipulability:.1%}"
+          f" of the quasi-static plan's), {m.status}")  # fmt: skip
+    assert m.max_slosh_deg <= 0.5 and m.residual_slosh_deg <= 0.5
+    assert m.mean_manipulability >= 0.95 * quasi.mean_manipulability
+    assert m.status == "success", (m.worst_family, m.worst_violation)
+    assert m.arrival_error_mm <= 1.0 and traj.info["fallback_steps"] == 0
+
+
+def test_slosh_model_options_are_checked(problem):
+    with pytest.raises(ValueError, match="slosh_model must be True or False, got 'yes'"):
+        MPC(problem, 0.3, **SMALL, slosh_model="yes")
+    with pytest.raises(ValueError, match="slosh_bound_deg"):
+        MPC(problem, 0.3, **SMALL, slosh_model=True, slosh_bound_deg=-1.0)

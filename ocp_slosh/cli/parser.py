@@ -392,6 +392,13 @@ def _add_mpc_command(sub: _Subparsers) -> None:
     _add_zeta(p)
     _add_solver(p, "the MPC's QPs")
     _add_mpc_options(p)
+    p.add_argument(
+        "--slosh-model",
+        dest="mpc_slosh_model",
+        action="store_true",
+        help="MPC: the liquid in the windows (an observer of the pendulum and its slosh "
+        "bounds); with --init offline the reference is then slosh-aware",
+    )
     _add_closed_loop(p)
     _add_outputs(p)
     p.set_defaults(func=cmd_mpc)

@@ -57,8 +57,8 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
-    --warmup, --mode, --iterations, --init, --terminal, --history, --reference given (the MPC's
-    own defaults otherwise), ``command_lag`` (given, or what the loop is known to do: 0.5 for
+    --warmup, --mode, --iterations, --init, --terminal, --history, --reference and ``mpc
+    --slosh-model`` given (the MPC's own defaults otherwise), ``command_lag`` (given, or what the loop is known to do: 0.5 for
     MuJoCo's ramped drive plus the --latency steps), and the closed loop of
     :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
@@ -72,6 +72,8 @@ def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
         raise ValueError(f"--reference {reference} needs --init offline (the offline plan)")
     if reference == "slosh-aware":
         opts["reference_options"] = {"slosh_model": True}
+    if getattr(args, "mpc_slosh_model", False):  # ``mpc --slosh-model``
+        opts["slosh_model"] = True
     loop = closed_loop_options(args)
     lag = getattr(args, "command_lag", None)
     if lag is None:  # what the loop is known to do: the ramped drive's half step (unless
