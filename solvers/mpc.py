@@ -132,7 +132,10 @@ class MPC:
             (:func:`~ocp_slosh.solvers.mpc_model.liquid_expressions`). With
             ``init="offline"`` and no ``reference_options`` the reference is the slosh-aware
             plan with :data:`REFERENCE_TIGHTENING` times these bounds (a margin for the
-            windows to correct in). The observer's states are ``observer_states``
+            windows to correct in). Needs a whole-number horizon and ``init="offline"``
+            (named error otherwise: the ``to_end`` windows with the liquid took 307 s to build,
+            245 ms a step, and from rest left 156 deg of slosh on A). The observer's states are
+            ``observer_states``
             (the pendulum at t_{k-1} for step k).
         slosh_bound_deg: surface angle bound during the motion [deg] (``slosh_model``).
         residual_bound_deg: bound after arrival [deg] (``slosh_model``).
@@ -209,6 +212,14 @@ class MPC:
         if not isinstance(slosh_model, bool):
             raise ValueError(f"slosh_model must be True or False, got {slosh_model!r}")
         self.slosh_model = slosh_model
+        if slosh_model and (horizon == "to_end" or init != "offline"):
+            raise ValueError(
+                "slosh_model=True needs a whole-number horizon and init='offline' (windows that "
+                "track a slosh-aware plan), got "
+                f"horizon={horizon!r}, init={init!r}: measured on A zeta=0.3, the to_end windows "
+                "with the liquid took 307 s to build and 245 ms a step, and from rest they left "
+                "156 deg of slosh and a torque limit 1186 Nm over"
+            )
         self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
         self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
         if not isinstance(terminal, bool):

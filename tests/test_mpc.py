@@ -383,4 +383,7 @@ def test_slosh_model_options_are_checked(problem):
     with pytest.raises(ValueError, match="slosh_model must be True or False, got 'yes'"):
         MPC(problem, 0.3, **SMALL, slosh_model="yes")
     with pytest.raises(ValueError, match="slosh_bound_deg"):
-        MPC(problem, 0.3, **SMALL, slosh_model=True, slosh_bound_deg=-1.0)
+        MPC(problem, 0.3, **SMALL, init="offline", slosh_model=True, slosh_bound_deg=-1.0)
+    for bad in ({"horizon": "to_end", "init": "offline"}, {"horizon": 6, "init": "rest"}):
+        with pytest.raises(ValueError, match="slosh_model=True needs a whole-number horizon"):
+            MPC(problem, 0.3, slosh_model=True, **bad)
