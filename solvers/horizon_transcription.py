@@ -236,9 +236,14 @@ def slosh_bounds(N: int, motion_deg: float, residual_deg: float) -> tuple[np.nda
     lo = np.zeros((N + 2, SLOSH_ROWS))
     hi = np.zeros((N + 2, SLOSH_ROWS))
     lo[:, 6] = -np.inf
-    hi[: N + 1, 6] = 1 - np.cos(np.radians(motion_deg))
-    hi[N + 1, 6] = 2 * (1 - np.cos(np.radians(residual_deg) / 2))
+    hi[: N + 1, 6], hi[N + 1, 6] = slosh_row_limits(motion_deg, residual_deg)
     return lo, hi
+
+
+def slosh_row_limits(motion_deg: float, residual_deg: float) -> tuple[float, float]:
+    """Upper bounds of the surface-angle row (1 - cos of the bound) and of the residual row
+    (2 (1 - cos(b / 2)), see :func:`slosh_bounds`) for bounds in degrees."""
+    return 1 - np.cos(np.radians(motion_deg)), 2 * (1 - np.cos(np.radians(residual_deg) / 2))
 
 
 def slosh_flags(N: int) -> np.ndarray:

@@ -48,7 +48,7 @@ from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of, positive, whole
 
 from .buffered import BufferedCall
-from .horizon_transcription import rest_state
+from .horizon_transcription import rest_state, slosh_row_limits
 from .mpc_model import FAMILIES, N_ROWS, SLOSH_ROW_SCALE, Schedule, window_qp_function
 from .mpc_window import Window, build_window, ladder
 from .receding import CLOSED_LOOP, RecedingQP, plugin_options
@@ -134,9 +134,8 @@ class MPC:
             plan with :data:`REFERENCE_TIGHTENING` times these bounds (a margin for the
             windows to correct in). Needs a whole-number horizon and ``init="offline"``
             (named error otherwise: the ``to_end`` windows with the liquid took 307 s to build,
-            245 ms a step, and from rest left 156 deg of slosh on A). The observer's states are
-            ``observer_states``
-            (the pendulum at t_{k-1} for step k).
+            245 ms a step, and from rest left 156 deg of slosh on A). ``observer_states``: the
+            observer's pendulum at t_{k-1}, one per step k.
         slosh_bound_deg: surface angle bound during the motion [deg] (``slosh_model``).
         residual_bound_deg: bound after arrival [deg] (``slosh_model``).
         terminal: end every window that stops before t_f on the ``init`` plan (positions
@@ -354,11 +353,8 @@ class MPC:
         if self.slosh_model:  # the liquid's rows of intervals j = k .. k+H
             j = k + np.arange(H + 1)
             flags = (j <= N).astype(float)
-            bound = np.where(
-                j <= N,
-                1 - np.cos(np.radians(self.slosh_bound_deg)),
-                2 * (1 - np.cos(np.radians(self.residual_bound_deg) / 2)),  # as slosh_bounds
-            )
+            motion, residual = slosh_row_limits(self.slosh_bound_deg, self.residual_bound_deg)
+            bound = np.where(j <= N, motion, residual)
             bound[j > N + 1] = np.inf  # nothing after the residual's interval
             if k + H < N:  # the last interval needs the pivot after the window: unknown
                 bound[-1] = np.inf
