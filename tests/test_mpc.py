@@ -387,3 +387,19 @@ def test_slosh_model_options_are_checked(problem):
     for bad in ({"horizon": "to_end", "init": "offline"}, {"horizon": 6, "init": "rest"}):
         with pytest.raises(ValueError, match="slosh_model=True needs a whole-number horizon"):
             MPC(problem, 0.3, slosh_model=True, **bad)
+
+
+def test_with_family_6_the_windows_meet_b_s_exact_set_and_recover_the_gap():
+    """B's offline plan on the paper's set needs 1.09 x joint 2's torque limit at t_0 (its
+    first step), so every method that tracks it inherits torque_violated. With the joint-
+    acceleration family (10 rad/s^2) in the reference and the windows, the MPC's rollout,
+    judged on B's own problem (the paper's set and the torques), is success and recovers more
+    than issue 14's 80 % of the paper's greedy -> offline gap (0.4802 -> 0.6581 at zeta 0.3,
+    target 0.6225)."""
+    b = osl.problems.load("B")
+    c = MPC(b.with_options(joint_acceleration_limit=10.0), 0.3, horizon=10, init="offline",
+            terminal=True, rho=1e3, warmup=0, history="estimated")  # fmt: skip
+    m = osl.evaluate(c.run(warn=False), b)
+    assert m.status == "success", (m.worst_family, m.worst_violation)
+    assert m.objective >= 0.4802 + 0.8 * (0.6581 - 0.4802)
+    assert m.arrival_error_mm <= 1.0
