@@ -58,9 +58,9 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
     --warmup, --mode, --iterations, --init, --terminal, --history, --reference and ``mpc
-    --slosh-model`` given (the MPC's own defaults otherwise), ``command_lag`` (given, or what the loop is known to do: 0.5 for
-    MuJoCo's ramped drive plus the --latency steps), and the closed loop of
-    :func:`closed_loop_options`."""
+    --slosh-model`` given (the MPC's own defaults otherwise), ``command_lag`` (given, or what
+    the loop is known to do: 0.5 for MuJoCo's ramped drive plus the --latency steps), and the
+    closed loop of :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
     names = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
     names += ("terminal", "history")
