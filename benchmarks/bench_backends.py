@@ -46,6 +46,13 @@ BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
     "stagewise-threads": ("StagewiseNLP", {"threads": 2}),
     "stagewise-convex": ("StagewiseNLP", {"hessian": "convex-objective"}),
     "fatrop": ("StagewiseNLP", {"solver": "fatrop", "max_iter": 300}),
+    # MUMPS options (session 9): its work space at 100 % above the estimate (Ipopt's default
+    # 1000 %), and without MUMPS's own scaling and permutation
+    "stagewise-mem100": ("StagewiseNLP", {"solver_options": {"mumps_mem_percent": 100}}),
+    "stagewise-noscale": (
+        "StagewiseNLP",
+        {"solver_options": {"mumps_permuting_scaling": 0, "mumps_scaling": 0}},
+    ),
 }
 DEFAULT_BACKENDS = ("horizon", "stagewise")
 REFERENCE = "horizon"
