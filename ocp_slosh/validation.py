@@ -80,6 +80,13 @@ def whole(value: object, name: str, minimum: int = 0, what: str = "an integer") 
     return int(value)
 
 
+def flag(value: object, name: str) -> bool:
+    """``value`` if it is True or False (a bool, not 0 / 1 or a string); ValueError otherwise."""
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be True or False, got {value!r}")
+    return value
+
+
 def one_of(name: str, value: object, choices: tuple[object, ...]) -> None:
     """Raise a ValueError naming ``name`` and ``value`` unless ``value`` is in ``choices``."""
     if value not in choices:

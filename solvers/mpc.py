@@ -45,7 +45,7 @@ from ocp_slosh.discretization import grid_step
 from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import one_of, positive, whole
+from ocp_slosh.validation import flag, one_of, positive, whole
 
 from .buffered import BufferedCall
 from .horizon_transcription import rest_state, slosh_row_limits
@@ -208,9 +208,7 @@ class MPC:
         if self.measurement_gain > 1.0:
             raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")
         self.command_lag = command_lag
-        if not isinstance(slosh_model, bool):
-            raise ValueError(f"slosh_model must be True or False, got {slosh_model!r}")
-        self.slosh_model = slosh_model
+        self.slosh_model = flag(slosh_model, "slosh_model")
         if slosh_model and (horizon == "to_end" or init != "offline"):
             raise ValueError(
                 "slosh_model=True needs a whole-number horizon and init='offline' (windows that "
@@ -221,9 +219,7 @@ class MPC:
             )
         self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
         self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
-        if not isinstance(terminal, bool):
-            raise ValueError(f"terminal must be True or False, got {terminal!r}")
-        self.terminal = terminal
+        self.terminal = flag(terminal, "terminal")
         if terminal and init == "rest":
             raise ValueError(
                 "terminal=True needs a reference plan to end the windows on: init 'greedy' or "
