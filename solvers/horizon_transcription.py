@@ -21,6 +21,8 @@ Equivalent forms (each tested against the exact set in ``tests/test_horizon.py``
 
 from __future__ import annotations
 
+from typing import Any
+
 import casadi as ca
 import numpy as np
 
@@ -215,12 +217,20 @@ def slosh_pieces(
     z = ca.SX.sym("z", 24)
     params = ca.DM(pendulum_params(problem, scale)) if params is None else params
     phi = interval_step_function(dt)(z[0:6], z[12:15], z[15:18], z[18:21], params)
-    r, rdot = z[6:9], z[9:12]
-    surface = 1 + ca.dot(r, z[21:24])
-    energy = ca.sumsqr(rdot) / (2 * params[2] ** 2) + 1 + r[2]
-    final_tilt = 1 - z[23]  # the glass at rest: 1 - cos(its axis from the vertical)
-    rows = ca.vertcat(z[6:12] - phi, flag * surface + (1 - flag) * (energy + final_tilt))
+    rows = ca.vertcat(z[6:12] - phi, slosh_row(z[6:9], z[9:12], z[21:24], flag, params[2]))
     return y, flag, z_of_y, z, rows
+
+
+def slosh_row(r: Any, rdot: Any, axis: Any, flag: Any, omega: Any) -> Any:
+    """The liquid's bound row of one interval, for the pendulum's unit vector ``r`` and its
+    rate ``rdot`` (world) and the glass axis ``axis``: with ``flag`` 1, 1 + r . axis (1 - cos
+    of the surface angle relative to the glass); with ``flag`` 0, the residual energy
+    |rdot|^2 / (2 omega^2) + 1 + r_z plus the glass's tilt 1 - axis_z (bounded as in
+    :func:`slosh_bounds`). Shared by the horizon NLP and the MPC's window."""
+    surface = 1 + ca.dot(r, axis)
+    energy = ca.sumsqr(rdot) / (2 * omega**2) + 1 + r[2]
+    final_tilt = 1 - axis[2]  # the glass at rest: 1 - cos(its axis from the vertical)
+    return flag * surface + (1 - flag) * (energy + final_tilt)
 
 
 def slosh_bounds(N: int, motion_deg: float, residual_deg: float) -> tuple[np.ndarray, np.ndarray]:

@@ -220,7 +220,7 @@ def liquid_expressions(problem: Problem, s: WindowSymbols, poses: list[Any]) -> 
     """
     from ocp_slosh.liquid import interval_step_function, rotation_rate  # noqa: PLC0415
 
-    from .horizon_transcription import pendulum_params  # noqa: PLC0415
+    from .horizon_transcription import pendulum_params, slosh_row  # noqa: PLC0415
 
     dt, d = problem.dt, problem.container.pivot_offset
     L = s.liquid
@@ -249,10 +249,7 @@ def liquid_expressions(problem: Problem, s: WindowSymbols, poses: list[Any]) -> 
         state, rows = observer, []
         for (a0, a1, w, z), flag in zip(inputs, flags, strict=True):
             state = step(state, a0, a1, w, params)
-            r, rdot = state[:3], state[3:]
-            surface = 1 + ca.dot(r, z)
-            energy = ca.sumsqr(rdot) / (2 * omega**2) + 1 + r[2] + (1 - z[2])
-            rows.append((flag * surface + (1 - flag) * energy) / SLOSH_ROW_SCALE)
+            rows.append(slosh_row(state[:3], state[3:], z, flag, omega) / SLOSH_ROW_SCALE)
         return ca.vertcat(*rows)
 
     # called, not inlined: one copy of each RK4 chain (and of its derivatives) in the code
