@@ -154,7 +154,7 @@ def window_expressions(
         liquid=ca.SX.sym("liquid", LIQUID_SIZE) if slosh_model else None,
         slosh_flags=ca.SX.sym("slosh_flags", H + 1) if slosh_model else None,
     )
-    U = (s.v @ ca.DM(sch.basis.T)) * ca.repmat(s.mask.T, n, 1)  # n x H
+    U = planned_velocities(s.v, sch.basis, s.mask)
     Q = [s.q]
     for h in range(H):
         Q.append(Q[-1] + dt * U[:, h])
@@ -191,7 +191,15 @@ def window_expressions(
         "Q": ca.horzcat(*[Q[h] for h in sch.samples]),
         "U": U,
         "liquid": liquid,
+        "R_k": R_k,
     }
+
+
+def planned_velocities(v: Any, basis: np.ndarray, mask: Any) -> Any:
+    """The window's joint velocities u_k .. u_{k+H-1} (n x H) [rad/s] from the node values
+    ``v`` (n x nodes) on the (H, nodes) interpolation ``basis``, frozen at 0 where ``mask``
+    (H) is 0 (the steps after t_f); SX or MX."""
+    return (v @ ca.DM(basis.T)) * ca.repmat(mask.T, v.shape[0], 1)
 
 
 def liquid_expressions(problem: Problem, s: WindowSymbols, poses: list[Any]) -> dict[str, Any]:
@@ -289,8 +297,9 @@ def qp_function(
     Hq = 2 * problem.options["regularization"] * ca.DM(Bt) + 2 * rho * ca.DM.eye(v.numel())
     Qs = ca.vec(e["Q"])
     outs = {"H": Hq, "g": grad, "A": A, "r": rows, "Aq": ca.jacobian(Qs, v), "Qs": Qs, "U": e["U"]}
-    if slosh_model:
+    if slosh_model:  # the observer's s_{k-1} and R_k: for the next step's liquid input
         outs["observer"] = e["liquid"]["observer"]
+        outs["R_k"] = ca.vec(e["R_k"])
     return ca.Function(
         "window_qp", s.inputs(), list(outs.values()), s.names(), list(outs), {"cse": True}
     )
@@ -334,9 +343,12 @@ def _qp_data_at(qp_data: ca.Function, x: dict[str, Any], v: Any) -> dict[str, An
     return dict(zip(qp_data.name_out(), qp_data(*ins, ca.reshape(v, n, nb)), strict=True))
 
 
-def _window_qp(qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any) -> dict[str, Any]:
-    """The QP of one real-time iteration linearized at the nodes ``v`` (variables: the node
-    steps dv and one slack per row family): conic inputs h, g, a, lba, uba, lbx, ubx."""
+def _window_qp(
+    qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any, d: dict[str, Any]
+) -> dict[str, Any]:
+    """The QP of one real-time iteration linearized at the nodes ``v``, from ``d``, the QP
+    data there (:func:`_qp_data_at`; variables: the node steps dv and one slack per row
+    family): conic inputs h, g, a, lba, uba, lbx, ubx."""
     n = qp_data.size_in("v")[0]
     nr = qp_data.size_out("r")[0]
     slosh_rows = liquid_rows(qp_data, sch)
@@ -346,7 +358,6 @@ def _window_qp(qp_data: ca.Function, sch: Schedule, x: dict[str, Any], v: Any) -
     quadratic, linear = np.full(nf, SLACK_QUADRATIC), np.full(nf, SLACK_LINEAR)
     if slosh_rows:  # the liquid's family is the last
         quadratic[-1], linear[-1] = LIQUID_SLACK_QUADRATIC, LIQUID_SLACK_LINEAR
-    d = _qp_data_at(qp_data, x, v)
     A = ca.vertcat(
         ca.horzcat(d["A"], -E),
         ca.horzcat(d["A"], E),
@@ -368,7 +379,7 @@ def window_qp_function(problem: Problem, qp_data: ca.Function, sch: Schedule) ->
     """``window_qp(<the fused step's inputs>) -> (h, g, a, lba, uba, lbx, ubx)``: the QP that
     the step's first iteration solves, for measuring QP solvers on it (benchmarks)."""
     x = _step_inputs(problem, qp_data, sch)
-    qp = _window_qp(qp_data, sch, x, x["v"])
+    qp = _window_qp(qp_data, sch, x, x["v"], _qp_data_at(qp_data, x, x["v"]))
     names = list(qp)
     return ca.Function("window_qp", list(x.values()), [qp[k] for k in names], list(x), names)
 
@@ -388,10 +399,13 @@ def fused_function(
     n, dt = problem.robot.nq, problem.dt
     nv = n * len(sch.nodes)
     x = _step_inputs(problem, qp_data, sch)
-    conic = None
+    conic, first = None, None
     v = x["v"]
     for _ in range(iterations):
-        qp = _window_qp(qp_data, sch, x, v)
+        d = _qp_data_at(qp_data, x, v)
+        if first is None:  # what does not depend on the nodes: the observer, R_k
+            first = d
+        qp = _window_qp(qp_data, sch, x, v, d)
         if conic is None:
             sp = {"h": qp["h"].sparsity(), "a": qp["a"].sparsity()}
             conic = ca.conic("mpc_qp", plugin, sp, plugin_options)
@@ -399,12 +413,15 @@ def fused_function(
         v = v + sol["x"][:nv]
         slack = sol["x"][nv:]
     u = ca.fmin(ca.fmax(v[:n], x["box"][:n]), x["box"][n:])
-    d = _qp_data_at(qp_data, x, v)
-    kin = problem.robot.kinematics
-    x_next, R_next = kin.fk(x["q"] + dt * u)
-    outs = {"v_new": v, "u": u, "x_next": x_next, "U": d["U"], "slack": slack}
-    if "observer" in d:  # the liquid: s_{k-1}, the pivot after the command, R_k
-        outs["observer"] = d["observer"]
+    # the plan at the new nodes by the basis directly, not by evaluating the QP data there
+    # again (Jacobians and all, the liquid's included) for it: B zeta 0.3 compiled, two
+    # interleaved pairs, p50 0.66-0.71 -> 0.55-0.59 ms with the liquid, 0.58-0.63 -> 0.54-0.57
+    # ms without; the rollouts are bit-identical
+    U = planned_velocities(ca.reshape(v, n, len(sch.nodes)), sch.basis, x["mask"])
+    x_next, R_next = problem.robot.kinematics.fk(x["q"] + dt * u)
+    outs = {"v_new": v, "u": u, "x_next": x_next, "U": U, "slack": slack}
+    if "observer" in first:  # the liquid: s_{k-1}, the pivot after the command, R_k
+        outs["observer"] = first["observer"]
         outs["pivot_next"] = x_next + problem.container.pivot_offset * R_next[:, 2]
-        outs["R_k"] = ca.vec(kin.fk(x["q"])[1])
+        outs["R_k"] = first["R_k"]
     return ca.Function("mpc_step", list(x.values()), list(outs.values()), list(x), list(outs))
