@@ -85,7 +85,8 @@ class MPC:
     Real-time configuration (README): ``horizon=10, init="offline", terminal=True, rho=1e3,
     history="estimated", compiled=True``: windows that end on the offline plan solved in
     ``reset()`` and track it; on A, B and two generated tasks it keeps that plan's objective
-    and status, at 1.5 ms p50 and 2.0 ms p99 per step (B, compiled, no noise).
+    and status, at 0.94 ms p50 and 1.45 ms p99 per step (B, compiled, no noise; with
+    ``slosh_model=True`` 1.02 / 1.98 ms, benchmarks/results/mpc.md).
 
     Args:
         problem: the transport problem.
@@ -147,7 +148,7 @@ class MPC:
             shows; the quality is the reference's, the offline solve in ``reset()``. With
             ``horizon=10``, ``init="offline"`` and ``compiled=True`` it is the real-time
             configuration the README recommends (benchmarks/results/mpc.md: B, compiled,
-            p50 1.52 ms, p99 1.97 ms).
+            p50 0.94 ms, p99 1.45 ms).
         reference_options: keyword options of :func:`~ocp_slosh.solvers.plan_offline` for
             ``init="offline"``, e.g. ``{"slosh_model": True}`` for a slosh-aware reference.
         history: the window's past positions x_{k-3}..x_k: ``"commanded"`` (default: the
