@@ -1,0 +1,505 @@
+"""A primal-dual interior-point method for the horizon NLP's form (issue 13).
+
+The NLP: minimize f(x) subject to gl <= g(x) <= gu and xl <= x <= xu, every row bounded on at
+least one side and none an equality (the horizon NLP's form). With slacks s = g(x), the
+Newton step of the barrier problem solves the augmented system
+
+    [ H + Sigma_x + delta I   J'              ] [dx]   [a]
+    [ J                       -Sigma_s^-1     ] [dy] = [b]
+
+(Ipopt's, with the slacks eliminated) or, eliminating dy as well, the condensed one
+
+    (H + Sigma_x + delta I + J' Sigma_s J) dx = a + J' Sigma_s b.
+
+On the horizon NLP every row and every curvature term touches five consecutive joint slots, so
+the condensed matrix is a band 5 x 7 wide (1400 x 1400 at N = 200). Each step first tries a
+sparse Cholesky factorization of it: when that succeeds it proves the inertia Ipopt requires
+(the condensed matrix positive definite) and gives the step. Near the solution the slacks of
+the active rows are ~mu and Sigma_s reaches 1e10 and more; the condensed matrix's condition
+number then passes 1/eps and Cholesky can break down on a matrix that is positive definite.
+Then the step comes from the augmented system by CasADi's sparse LDL', whose count of
+negative eigenvalues (exactly m when the condensed matrix is positive definite) decides the
+inertia correction, as MUMPS's does in Ipopt. Both are fixed-sparsity factorizations with no
+pivoting search, 2-4 ms at N = 200 on this machine, where Ipopt's MUMPS takes 10-14 ms.
+
+The algorithm is Ipopt's (Waechter & Biegler 2006) where it sets the iterates: the start
+(bounds relaxed by min(1e-8 max(1, |bound|), constr_viol_tol), the start pushed 1e-2 inside,
+bound multipliers 1, least-squares row multipliers, mu_0 = 0.1), Mehrotra's probing rule for
+mu (``mu_oracle="probing"``), the fraction to the boundary max(0.99, 1 - mu), primal and dual
+step lengths apart, the filter line search with its switching rule and Armijo condition, the
+inertia correction (delta from 1e-4, x100 the first time, x8 later, /3 at the next
+iteration), the bound multipliers kept within 1e10 of mu / slack, and the termination test
+(scaled optimality error <= tol, violation of the original bounds <= constr_viol_tol). Left
+out: the restoration phase (a step shorter than 1e-12 ends the solve with
+``Restoration_Failed``), second-order corrections, and Ipopt's fallback to monotone mu.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from .buffered import BufferedCall
+
+#: Ipopt's defaults where this method has the same option
+BOUND_PUSH = 1e-2
+BOUND_RELAX = 1e-8
+MU_INIT = 0.1
+MU_MIN = 1e-11
+KAPPA_SIGMA = 1e10
+S_MAX = 100.0
+MULT_INIT_MAX = 1e3
+#: filter line search (Ipopt's gamma_theta, gamma_phi, delta, s_theta, s_phi, eta_phi)
+GAMMA_THETA, GAMMA_PHI, DELTA, S_THETA, S_PHI, ETA_PHI = 1e-5, 1e-8, 1.0, 1.1, 2.3, 1e-8
+ALPHA_MIN = 1e-12
+#: regularization of the rows' block of the Newton system, Sigma_s^-1 + delta_d (a proximal
+#: term on the row multipliers: the iteration's fixed point, the KKT point, is unchanged): it
+#: starts at DELTA_DUAL; when Cholesky breaks down it grows x100 up to DELTA_DUAL_MAX (before
+#: any inertia correction), and the next iteration starts DELTA_DUAL_DECAY below the value
+#: that worked. Measured on A and B, N = 200..1000 (benchmarks/results/backends.md): a fixed
+#: 1e-8 slows the end game (the active rows' feasibility converges by 1 / (delta_d Sigma) per
+#: iteration), a fixed 1e-10 breaks Cholesky down at N = 1000
+DELTA_DUAL, DELTA_DUAL_GROW, DELTA_DUAL_MAX, DELTA_DUAL_DECAY = 1e-10, 100.0, 1e-6, 10.0
+#: the smallest slack relative to max(1, |bound|) (Ipopt's slack_move)
+SLACK_MOVE = np.finfo(float).eps ** 0.75
+#: Ipopt's nlp_scaling_max_gradient
+SCALING_MAX_GRADIENT = 100.0
+#: a step below this relative size is taken whole (Ipopt's tiny_step_tol)
+TINY_STEP = 10 * np.finfo(float).eps
+#: inertia correction: first delta, its growth (first time, then), its decrease, its limit
+DELTA_FIRST, DELTA_GROW_FIRST, DELTA_GROW, DELTA_SHRINK, DELTA_MAX = 1e-4, 100.0, 8.0, 3.0, 1e40
+
+
+@dataclass
+class IterationLog:
+    """One row per iteration: objective, primal and dual infeasibility, mu, max |dw|, the
+    inertia correction delta (0: none), the dual and primal step lengths, the number of
+    backtracking steps and the linear system used ("c": condensed Cholesky, "a": augmented
+    LDL')."""
+
+    rows: list[tuple[Any, ...]] = field(default_factory=list)
+
+    def add(self, *row: Any) -> None:
+        self.rows.append(row)
+
+    def line(self, row: tuple[Any, ...]) -> str:
+        k, f, pr, du, mu, d, rg, ad, ap, ls = row
+        rgs = "   - " if not rg else f"{math.log10(rg):5.1f}"
+        return (
+            f"{k:4d} {f:15.8e} {pr:8.2e} {du:8.2e} {math.log10(mu):6.1f} {d:8.2e} {rgs} "
+            f"{ad:8.2e} {ap:8.2e} {ls:2d}"
+        )
+
+    def text(self) -> str:
+        head = "iter    objective      inf_pr   inf_du  lg(mu)  ||d||  lg(rg) alpha_du alpha_pr ls"
+        return "\n".join([head, *(self.line(r) for r in self.rows)])
+
+
+class CondensedInteriorPoint:
+    """Interior-point solver for min f(x), gl <= g(x) <= gu, xl <= x <= xu (no equalities).
+
+    Args:
+        newton_data: Function (x, y, sigma_x, S) -> (f, grad f, g, J_nz, K): J_nz the
+            nonzeros of the Jacobian dg/dx (a dense column, in the order of
+            ``jac_sparsity``), K the upper triangle of H(x, y) + diag(sigma_x) + J' diag(S) J,
+            H the Hessian of f + y' g; :meth:`from_derivatives` builds it from Ipopt-style
+            callbacks.
+        fg: Function x -> (f, g): the objective and the rows (line search).
+        jac_sparsity: the sparsity of dg/dx.
+        tol, constr_viol_tol, max_iter, max_wall_time, print_level: as Ipopt's
+            (``constr_viol_tol``: on the original bounds).
+        relax_tol: the bound relaxation's cap (Ipopt uses its constr_viol_tol).
+    """
+
+    def __init__(
+        self,
+        newton_data: ca.Function,
+        fg: ca.Function,
+        jac_sparsity: ca.Sparsity,
+        tol: float = 1e-8,
+        constr_viol_tol: float = 1e-10,
+        relax_tol: float = 1e-10,
+        max_iter: int = 500,
+        max_wall_time: float = 120.0,
+        print_level: int = 0,
+    ) -> None:
+        self.newton_data, self.fg = newton_data, fg
+        n = self.n = newton_data.size1_in(0)
+        m = self.m = newton_data.size1_out(2)
+        self.tol, self.constr_viol_tol = float(tol), float(constr_viol_tol)
+        self.relax_tol = float(relax_tol)
+        self.max_iter, self.max_wall_time = int(max_iter), float(max_wall_time)
+        self.print_level = int(print_level)
+        sp_J, sp_K = jac_sparsity, newton_data.sparsity_out(4)
+        self.jac_sparsity = sp_J
+        self.J_rows, self.J_cols = (np.array(a) for a in sp_J.get_triplet())
+        K_s, B_s = ca.MX.sym("K", sp_K), ca.MX.sym("B", n, 2)
+        self.cholesky = ca.Function(
+            "ip_cholesky", [K_s, B_s], [ca.solve(K_s, B_s, "csparsecholesky")]
+        )
+        K_rows, K_cols = sp_K.get_triplet()
+        self.K_diagonal = np.flatnonzero(np.array(K_rows) == np.array(K_cols))
+        if len(self.K_diagonal) != n:
+            raise ValueError("newton_data: K must hold its whole diagonal (diag(sigma_x))")
+        # evaluated in place on numpy arrays (no conversions: a step is ~1 ms of numpy)
+        self._newton = BufferedCall(newton_data)
+        self._fg_call = BufferedCall(fg)
+        self._chol = BufferedCall(self.cholesky)
+        J_s = ca.MX.sym("J", sp_J)
+        gram = ca.DM.eye(n) + ca.triu(ca.mtimes(J_s.T, J_s))
+        self.gram = ca.Function("ip_gram", [J_s], [ca.project(gram, sp_K)])
+        if m != newton_data.size1_in(1) or m != newton_data.size1_in(3):
+            raise ValueError(f"newton_data: y and S need {m} entries (the rows of g)")
+
+    @classmethod
+    def from_derivatives(
+        cls,
+        x: ca.MX,
+        fg: ca.Function,
+        grad_f: ca.Function,
+        jac_g: ca.Function,
+        hess_lag: ca.Function,
+        **options: Any,
+    ) -> CondensedInteriorPoint:
+        """The solver from Ipopt-style callbacks: ``grad_f`` (x, p) -> (f, grad f), ``jac_g``
+        (x, p) -> (g, dg/dx), ``hess_lag`` (x, p, lam_f, lam_g) -> the upper triangle of the
+        Hessian of lam_f f + lam_g' g (p empty); K is formed in the CasADi graph."""
+        p = ca.MX.sym("p", 0)
+        f, grad = grad_f(x, p)
+        g, J = jac_g(x, p)
+        y = ca.MX.sym("y", g.numel())
+        sig_x, S = ca.MX.sym("sig_x", x.numel()), ca.MX.sym("S", g.numel())
+        K = hess_lag(x, p, 1.0, y) + ca.diag(sig_x)
+        K = K + ca.triu(ca.mtimes(J.T, ca.mtimes(ca.diag(S), J)))
+        J_nz = ca.sparsity_cast(J, ca.Sparsity.dense(J.nnz(), 1))
+        newton = ca.Function("ip_newton_data", [x, y, sig_x, S], [f, grad, g, J_nz, K])
+        return cls(newton, fg, J.sparsity(), **options)
+
+    def _relaxation(self, bound: np.ndarray) -> np.ndarray:
+        """Ipopt's bound relaxation min(1e-8 max(1, |bound|), relax_tol)."""
+        big = BOUND_RELAX * np.maximum(1.0, np.abs(np.nan_to_num(bound, posinf=0, neginf=0)))
+        return np.minimum(big, self.relax_tol)
+
+    # ------------------------------------------------------------------ sparse products
+    def _Jt(self, J_nz: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.bincount(self.J_cols, weights=J_nz * v[self.J_rows], minlength=self.n)
+
+    def _J(self, J_nz: np.ndarray, v: np.ndarray) -> np.ndarray:
+        return np.bincount(self.J_rows, weights=J_nz * v[self.J_cols], minlength=self.m)
+
+    def _fg(self, x: np.ndarray) -> tuple[float, np.ndarray]:
+        """f and the scaled rows d * g at x."""
+        call = self._fg_call
+        call.args[0][:] = x
+        call.raw_evaluate()
+        return float(call.out[0][0]), self.row_scale * call.out[1]
+
+    def _newton_data(self, x, y, sig_x, S):
+        """(f, grad f, d g, d J (nonzeros), K) at x for the scaled rows d g (y and S: their
+        multipliers and barrier weights); K is a view of the call's buffer, valid until the
+        next call."""
+        call = self._newton
+        d = self.row_scale
+        for a, v in zip(call.args, (x, y * d, sig_x, S * d * d), strict=True):
+            a[:] = v
+        call.raw_evaluate()
+        f, grad, g, J_nz, K = call.out
+        return float(f[0]), grad.copy(), d * g, self.row_scale_nz * J_nz, K
+
+    def _scale_rows(self, x: np.ndarray) -> None:
+        """Ipopt's gradient-based scaling: row i scaled by min(1, 100 / max_j |dg_i/dx_j|)
+        at x (the start), so that no row's gradient exceeds 100 (e.g. the velocity rows'
+        1/dt at N = 1000); the objective is not scaled (its gradient is ~1/N)."""
+        self.row_scale = np.ones(self.m)
+        self.row_scale_nz = np.ones(len(self.J_rows))
+        _, _, _, J_nz, _ = self._newton_data(x, np.zeros(self.m), np.ones(self.n), np.zeros(self.m))
+        biggest = np.zeros(self.m)
+        np.maximum.at(biggest, self.J_rows, np.abs(J_nz))
+        self.row_scale = np.minimum(1.0, SCALING_MAX_GRADIENT / np.maximum(biggest, 1e-300))
+        self.row_scale_nz = self.row_scale[self.J_rows]
+
+    def _cholesky(self, K_nz: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+        """(K)^-1 rhs (rhs: n x 2) by the sparse Cholesky factorization of K (its upper
+        triangle's nonzeros); None when K is not positive definite (CSparse breaks down)."""
+        call = self._chol
+        call.args[0][:] = K_nz
+        call.args[1][:] = rhs.ravel(order="F")
+        try:
+            call.raw_evaluate()
+        except RuntimeError:
+            return None
+        dx = call.out[0].reshape(self.n, 2, order="F").copy()
+        return dx if np.all(np.isfinite(dx)) else None
+
+    # ------------------------------------------------------------------ the solve
+    def solve(
+        self,
+        x0: np.ndarray,
+        lbx: np.ndarray,
+        ubx: np.ndarray,
+        lbg: np.ndarray,
+        ubg: np.ndarray,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """Solve from x0; returns x and Ipopt-like statistics (``iter_count``,
+        ``return_status``, ``success``) with the iteration log and timings."""
+        tic = time.perf_counter()
+        n, m = self.n, self.m
+        lbx, ubx = np.asarray(lbx, float), np.asarray(ubx, float)
+        lbg, ubg = np.asarray(lbg, float), np.asarray(ubg, float)
+        x = np.asarray(x0, float)
+        self._scale_rows(np.clip(x, lbx, ubx))
+        wl = np.r_[lbx, self.row_scale * lbg]
+        wu = np.r_[ubx, self.row_scale * ubg]
+        hl, hu = np.isfinite(wl), np.isfinite(wu)
+        bad = (hl & hu & (wl >= wu)) | np.r_[np.zeros(n, bool), ~hl[n:] & ~hu[n:]]
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            what = f"x[{i}]" if i < n else f"row {i - n}"
+            lo, hi = np.r_[lbx, lbg][i], np.r_[ubx, ubg][i]
+            raise ValueError(
+                f"CondensedInteriorPoint needs lower < upper for every bound pair and a finite "
+                f"bound on every row (no equality rows); {what} has [{lo}, {hi}]"
+            )
+        # the relaxation in the original units (a row scaled by d relaxes by d times it)
+        scale = np.r_[np.ones(n), self.row_scale]
+        wl0 = np.where(hl, wl - scale * self._relaxation(np.r_[lbx, lbg]), 0.0)
+        wu0 = np.where(hu, wu + scale * self._relaxation(np.r_[ubx, ubg]), 0.0)
+        x = _pushed(x, wl0[:n], wu0[:n], hl[:n], hu[:n])
+        _, g = self._fg(x)
+        w = np.r_[x, _pushed(g, wl0[n:], wu0[n:], hl[n:], hu[n:])]
+        zl, zu = hl.astype(float), hu.astype(float)
+        y = self._least_squares_multipliers(x, zl, zu)
+        n_compl = max(int(hl.sum() + hu.sum()), 1)
+        mu, mu_filter, delta_last = MU_INIT, -1.0, 0.0
+        delta_dual = DELTA_DUAL
+        filt: list[tuple[float, float]] = []
+        log = IterationLog()
+        status, k = "Maximum_Iterations_Exceeded", 0
+        t_eval = t_lin = 0.0
+        while True:
+            x, s = w[:n], w[n:]
+            dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)
+            sig = zl / dl + zu / du
+            # primal-dual regularization of the rows (Altman & Gondzio): Sigma_s^-1 + delta_d
+            s_eff = sig[n:] / (1.0 + delta_dual * sig[n:])
+            te = time.perf_counter()
+            f, grad, g, J_nz, K = self._newton_data(x, y, sig[:n], s_eff)
+            t_eval += time.perf_counter() - te
+            Jty = self._Jt(J_nz, y)
+            # Ipopt's termination test: the scaled optimality error, the original bounds
+            c = g - s
+            compl = max(float(np.max(dl * zl)), float(np.max(du * zu)))
+            z1 = float(zl.sum() + zu.sum())
+            s_d = max(S_MAX, (np.abs(y).sum() + z1) / (m + n)) / S_MAX
+            s_c = max(S_MAX, z1 / n_compl) / S_MAX
+            inf_du = float(np.max(np.abs(np.r_[grad + Jty, -y] - zl + zu)))
+            inf_pr = float(np.max(np.abs(c), initial=0.0))
+            viol = _violation(g / self.row_scale, lbg, ubg)  # the original rows and bounds
+            if max(inf_du / s_d, inf_pr, compl / s_c) <= self.tol and viol <= self.constr_viol_tol:
+                status = "Solve_Succeeded"
+                break
+            if k >= self.max_iter:
+                break
+            if time.perf_counter() - tic > self.max_wall_time:
+                status = "Maximum_WallTime_Exceeded"
+                break
+            # the step is affine in mu: one solve gives the mu = 0 step and its d/dmu
+            sig_s = sig[n:]
+            bar = np.where(hl, 1.0 / dl, 0.0) - np.where(hu, 1.0 / du, 0.0)  # barrier grad / mu
+            a = np.column_stack([-(grad + Jty), bar[:n]])
+            b = np.column_stack([-(c - y / sig_s), bar[n:] / sig_s])
+            tl = time.perf_counter()
+            delta, dX = 0.0, self._step(K, J_nz, s_eff, a, b, 0.0)
+            d_dual = delta_dual
+            while dX is None and d_dual < DELTA_DUAL_MAX:
+                # first a breakdown of precision (huge barrier weights): more regularization
+                d_dual = d_dual * DELTA_DUAL_GROW
+                s_eff = sig[n:] / (1.0 + d_dual * sig[n:])
+                _, _, _, _, K = self._newton_data(x, y, sig[:n], s_eff)
+                dX = self._step(K, J_nz, s_eff, a, b, 0.0)
+            # the next iteration starts one level below the regularization that worked
+            delta_dual = max(DELTA_DUAL, d_dual / DELTA_DUAL_DECAY)
+            if dX is None:
+                delta = DELTA_FIRST if delta_last == 0 else max(1e-20, delta_last / DELTA_SHRINK)
+                grow = DELTA_GROW_FIRST if delta_last == 0 else DELTA_GROW
+                while delta <= DELTA_MAX:
+                    dX = self._step(K, J_nz, s_eff, a, b, delta)
+                    if dX is not None:
+                        break
+                    delta *= grow
+                if dX is None:
+                    status = "Error_In_Step_Computation"
+                    break
+                delta_last = delta
+            t_lin += time.perf_counter() - tl
+            dx, dy, Jdx = dX
+            # the rows' slack step of the regularized system: J dx - ds - delta_d dy = -c
+            dS = Jdx + np.column_stack([c, np.zeros(m)]) - d_dual * dy
+            dW = np.vstack([dx, dS])
+
+            def direction(mu_: float, dW=dW, dy=dy, dl=dl, du=du, zl=zl, zu=zu):
+                dw = dW[:, 0] + mu_ * dW[:, 1]
+                dzl = np.where(hl, mu_ / dl - zl - zl / dl * dw, 0.0)
+                dzu = np.where(hu, mu_ / du - zu + zu / du * dw, 0.0)
+                return dw, dy[:, 0] + mu_ * dy[:, 1], dzl, dzu
+
+            # Mehrotra's probing: the affine step's complementarity sets the centering
+            mu_avg = (np.dot(dl[hl], zl[hl]) + np.dot(du[hu], zu[hu])) / n_compl
+            dw, _, dzl, dzu = direction(0.0)
+            ap = _to_boundary(dl, du, dw, hl, hu, 1.0)
+            ad = _to_boundary_dual(zl, zu, dzl, dzu, 1.0)
+            dl_a, du_a = dl + ap * dw, du - ap * dw
+            mu_aff = (
+                np.dot(dl_a[hl], (zl + ad * dzl)[hl]) + np.dot(du_a[hu], (zu + ad * dzu)[hu])
+            ) / n_compl
+            mu = max(MU_MIN, min(1.0, (mu_aff / mu_avg) ** 3) * mu_avg)
+            dw, dy_mu, dzl, dzu = direction(mu)
+            tau = max(0.99, 1.0 - mu)
+            a_max = _to_boundary(dl, du, dw, hl, hu, tau)
+            a_dual = _to_boundary_dual(zl, zu, dzl, dzu, tau)
+            # Ipopt's filter line search on (theta, phi) = (|g - s|_1, barrier objective)
+            theta = float(np.abs(c).sum())
+            if k == 0:
+                theta_max, theta_min = 1e4 * max(1.0, theta), 1e-4 * max(1.0, theta)
+            phi = _barrier(f, dl, du, hl, hu, mu)
+            dphi = float(grad @ dw[:n] - mu * (bar @ dw))
+            if mu != mu_filter:  # a new barrier objective: a new filter
+                filt, mu_filter = [], mu
+            switching = dphi < 0
+            alpha, ls = a_max, 0
+            tiny = float(np.max(np.abs(dw) / (1.0 + np.abs(w)))) < TINY_STEP
+            while True:
+                w_t = w + alpha * dw
+                f_t, g_t = self._fg(w_t[:n])
+                dl_t, du_t = np.where(hl, w_t - wl0, 1.0), np.where(hu, wu0 - w_t, 1.0)
+                theta_t = float(np.abs(g_t - w_t[n:]).sum())
+                phi_t = _barrier(f_t, dl_t, du_t, hl, hu, mu)
+                accepted = theta_t <= theta_max and all(
+                    theta_t <= (1 - GAMMA_THETA) * th or phi_t <= ph - GAMMA_PHI * th
+                    for th, ph in filt
+                )
+                switching = dphi < 0 and alpha * (-dphi) ** S_PHI > DELTA * theta**S_THETA
+                armijo = theta <= theta_min and switching
+                if accepted and armijo:
+                    accepted = phi_t <= phi + ETA_PHI * alpha * dphi
+                elif accepted:
+                    accepted = (
+                        theta_t <= (1 - GAMMA_THETA) * theta or phi_t <= phi - GAMMA_PHI * theta
+                    )
+                if accepted or tiny or alpha < ALPHA_MIN:
+                    break
+                alpha *= 0.5
+                ls += 1
+            if not (accepted or tiny):
+                status = "Restoration_Failed"
+                break
+            if not armijo:
+                filt.append(((1 - GAMMA_THETA) * theta, phi - GAMMA_PHI * theta))
+            w, y = w_t, y + alpha * dy_mu
+            zl, zu = zl + a_dual * dzl, zu + a_dual * dzu
+            # a slack below eps^(3/4) (relative) moves its bound by that much (Ipopt's
+            # slack_move): in floating point a step to 1 - tau of a tiny slack can round to 0
+            dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)
+            floor_l = SLACK_MOVE * np.maximum(1.0, np.abs(wl0))
+            floor_u = SLACK_MOVE * np.maximum(1.0, np.abs(wu0))
+            low_l, low_u = hl & (dl < floor_l), hu & (du < floor_u)
+            if low_l.any() or low_u.any():
+                wl0 = np.where(low_l, w - floor_l, wl0)
+                wu0 = np.where(low_u, w + floor_u, wu0)
+                dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)
+            # keep the bound multipliers within kappa_sigma of mu / slack (Ipopt's safeguard)
+            zl = np.where(hl, np.clip(zl, mu / (KAPPA_SIGMA * dl), KAPPA_SIGMA * mu / dl), 0.0)
+            zu = np.where(hu, np.clip(zu, mu / (KAPPA_SIGMA * du), KAPPA_SIGMA * mu / du), 0.0)
+            log.add(k, f, inf_pr, inf_du, mu, float(np.max(np.abs(dw))), delta, a_dual, alpha, ls)
+            if self.print_level:
+                print(log.line(log.rows[-1]))
+            k += 1
+        stats = {
+            "iter_count": k,
+            "return_status": status,
+            "success": status == "Solve_Succeeded",
+            "t_wall_total": time.perf_counter() - tic,
+            "t_wall_newton_data": t_eval,
+            "t_wall_linear_solves": t_lin,
+            "log": log,
+            "lam_g": self.row_scale * y,
+        }
+        return w[:n].copy(), stats
+
+    # ------------------------------------------------------------------ the linear algebra
+    def _step(self, K, J_nz, s_eff, a, b, delta):
+        """(dx, dy) of the regularized Newton system with K + delta I (K = H + Sigma_x +
+        J' S J, S = s_eff), or None when K + delta I is not positive definite (the Cholesky
+        factorization breaks down)."""
+        rhs = a + np.column_stack([self._Jt(J_nz, s_eff * b[:, j]) for j in range(2)])
+        if delta:
+            K = K.copy()
+            K[self.K_diagonal] += delta
+        dx = self._cholesky(K, rhs)
+        if dx is None:
+            return None
+        Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(2)])
+        return dx, s_eff[:, None] * (Jdx - b), Jdx
+
+    def _least_squares_multipliers(self, x, zl, zu):
+        """Ipopt's start for the row multipliers: y minimizing the dual infeasibility
+        |grad f + J'y - z_x|^2 + |-y - z_s|^2 (by Woodbury on the n x n matrix I + J'J); zero
+        when it exceeds MULT_INIT_MAX."""
+        n, m = self.n, self.m
+        _, grad, _, J_nz, _ = self._newton_data(x, np.zeros(m), np.ones(n), np.ones(m))
+        J = ca.DM(self.jac_sparsity, J_nz)
+        r = (zu[n:] - zl[n:]) - self._J(J_nz, np.asarray(grad).ravel() - zl[:n] + zu[:n])
+        t = self._cholesky(
+            np.array(self.gram(J).nonzeros()), np.column_stack([self._Jt(J_nz, r)] * 2)
+        )
+        y = r - self._J(J_nz, t[:, 0])
+        return y if np.max(np.abs(y), initial=0.0) <= MULT_INIT_MAX else np.zeros(m)
+
+
+def _pushed(v, lo, hi, hl, hu):
+    """v moved into the bounds by Ipopt's bound_push and bound_frac (both 1e-2)."""
+    width = np.where(hl & hu, hi - lo, np.inf)
+    pl = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(lo)), BOUND_PUSH * width)
+    pu = np.minimum(BOUND_PUSH * np.maximum(1.0, np.abs(hi)), BOUND_PUSH * width)
+    v = np.where(hl, np.maximum(v, lo + pl), v)
+    return np.where(hu, np.minimum(v, hi - pu), v)
+
+
+def _violation(g, lo, hi):
+    """The largest violation of lo <= g <= hi (infinite bounds never violated)."""
+    with np.errstate(invalid="ignore"):
+        over = np.r_[np.where(np.isfinite(lo), lo - g, 0.0), np.where(np.isfinite(hi), g - hi, 0.0)]
+    return float(np.max(over, initial=0.0))
+
+
+def _to_boundary(dl, du, dw, hl, hu, tau):
+    """The largest step in (0, 1] that keeps a fraction tau of every slack."""
+    a = 1.0
+    neg = hl & (dw < 0)
+    if neg.any():
+        a = min(a, float(np.min(-tau * dl[neg] / dw[neg])))
+    pos = hu & (dw > 0)
+    if pos.any():
+        a = min(a, float(np.min(tau * du[pos] / dw[pos])))
+    return a
+
+
+def _to_boundary_dual(zl, zu, dzl, dzu, tau):
+    a = 1.0
+    for z, dz in ((zl, dzl), (zu, dzu)):
+        neg = dz < 0
+        if neg.any():
+            a = min(a, float(np.min(-tau * z[neg] / dz[neg])))
+    return a
+
+
+def _barrier(f, dl, du, hl, hu, mu):
+    """f - mu sum log(slacks); +inf outside the bounds."""
+    if np.any(dl[hl] <= 0) or np.any(du[hu] <= 0):
+        return np.inf
+    return f - mu * (np.log(dl[hl]).sum() + np.log(du[hu]).sum())

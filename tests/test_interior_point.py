@@ -1,0 +1,78 @@
+"""The condensed interior point on small NLPs, against closed-form optima and Ipopt."""
+
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from ocp_slosh.solvers.interior_point import CondensedInteriorPoint
+
+
+def _solver(x: ca.MX, f: ca.MX, g: ca.MX, **options) -> CondensedInteriorPoint:
+    """The solver from CasADi's own derivatives of (f, g)."""
+    p, lam_f, lam_g = ca.MX.sym("p", 0), ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.numel())
+    grad_f = ca.Function("grad_f", [x, p], [f, ca.gradient(f, x)])
+    jac_g = ca.Function("jac_g", [x, p], [g, ca.jacobian(g, x)])
+    hess = ca.triu(ca.hessian(lam_f * f + ca.dot(lam_g, g), x)[0])
+    hess_lag = ca.Function("hess_lag", [x, p, lam_f, lam_g], [hess])
+    fg = ca.Function("fg", [x], [f, g])
+    return CondensedInteriorPoint.from_derivatives(x, fg, grad_f, jac_g, hess_lag, **options)
+
+
+def test_nonconvex_objective_reaches_the_closed_form_optimum() -> None:
+    """max x0 x1 on the unit disc, x in [0, 2]^2: the optimum is x0 = x1 = 1/sqrt(2). The
+    objective's Hessian is indefinite, so the first steps need the inertia correction."""
+    x = ca.MX.sym("x", 2)
+    ip = _solver(x, -x[0] * x[1], ca.sumsqr(x))
+    sol, stats = ip.solve(np.array([0.3, 0.1]), np.zeros(2), np.full(2, 2.0), [-np.inf], [1.0])
+    assert stats["success"], stats["return_status"]
+    assert np.allclose(sol, np.sqrt(0.5), atol=1e-7)
+    assert stats["lam_g"][0] == pytest.approx(0.5, rel=1e-6)  # d(-x0 x1)/dx + 2 y x = 0
+    assert any(row[6] > 0 for row in stats["log"].rows)  # an inertia correction was needed
+
+
+def test_random_convex_qp_matches_ipopt() -> None:
+    """A strictly convex QP with two-sided rows and boxes, many active: the same point as
+    Ipopt's to 1e-7 (the KKT point is unique)."""
+    rng = np.random.default_rng(3)
+    n, m = 30, 45
+    Q = rng.normal(size=(n, n))
+    Q = Q @ Q.T / n + 0.1 * np.eye(n)
+    c = rng.normal(size=n)
+    A = rng.normal(size=(m, n)) * (rng.random((m, n)) < 0.2)
+    lo, hi = -rng.random(m) * 0.5, rng.random(m) * 0.5
+    lo[::5] = -np.inf  # one-sided rows too
+    x = ca.MX.sym("x", n)
+    f = 0.5 * ca.bilin(ca.DM(Q), x, x) + ca.dot(ca.DM(c), x)
+    g = ca.mtimes(ca.DM(A), x)
+    ip = _solver(x, f, g)
+    lbx, ubx = -np.ones(n), np.ones(n)
+    sol, stats = ip.solve(np.zeros(n), lbx, ubx, lo, hi)
+    ipopt = ca.nlpsol(
+        "ipopt",
+        "ipopt",
+        {"x": x, "f": f, "g": g},
+        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10}},
+    )
+    ref = np.array(ipopt(x0=np.zeros(n), lbx=lbx, ubx=ubx, lbg=lo, ubg=hi)["x"]).ravel()
+    assert stats["success"], stats["return_status"]
+    assert np.allclose(sol, ref, atol=1e-7)
+    active = np.sum(np.isclose(A @ ref, lo, atol=1e-6) | np.isclose(A @ ref, hi, atol=1e-6))
+    assert active >= 5  # the test exercises active rows, not an unconstrained minimum
+
+
+def test_bad_bounds_are_named() -> None:
+    x = ca.MX.sym("x", 2)
+    ip = _solver(x, x[0] ** 2 + (x[1] - 3) ** 2, x[0] + x[1])
+    with pytest.raises(ValueError, match=r"row 0 has \[1.0, 1.0\]"):
+        ip.solve(np.zeros(2), -np.ones(2), np.ones(2), [1.0], [1.0])  # an equality row
+    with pytest.raises(ValueError, match=r"row 0 has \[-inf, inf\]"):
+        ip.solve(np.zeros(2), -np.ones(2), np.ones(2), [-np.inf], [np.inf])
+    with pytest.raises(ValueError, match=r"x\[1\] has \[1.0, -1.0\]"):
+        ip.solve(np.zeros(2), [-1.0, 1.0], [1.0, -1.0], [0.0], [1.0])
+    # a free variable is fine: min x0^2 + (x1 - 3)^2, x0 + x1 <= 1, x1 unbounded: the row
+    # is active with multiplier 2, x0 = x1 - 3
+    sol, stats = ip.solve(np.zeros(2), [-2.0, -np.inf], [2.0, np.inf], [-np.inf], [1.0])
+    assert stats["success"] and np.allclose(sol, [-1.0, 2.0], atol=1e-7)
+    assert stats["lam_g"][0] == pytest.approx(2.0, rel=1e-6)
