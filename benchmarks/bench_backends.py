@@ -41,7 +41,10 @@ from ocp_slosh.report import markdown_table, write_json  # noqa: E402
 BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
     "horizon": ("HorizonNLP", {}),
     "horizon-compiled": ("HorizonNLP", {"compiled": True}),
+    # StagewiseNLP's default (solver="auto"): the condensed interior point, Ipopt as fallback
     "stagewise": ("StagewiseNLP", {}),
+    "stagewise-ipopt": ("StagewiseNLP", {"solver": "ipopt"}),
+    "condensed": ("StagewiseNLP", {"solver": "condensed"}),
     "stagewise-vm": ("StagewiseNLP", {"compiled": False}),
     "stagewise-threads": ("StagewiseNLP", {"threads": 2}),
     "stagewise-convex": ("StagewiseNLP", {"hessian": "convex-objective"}),
@@ -54,7 +57,7 @@ BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
         {"solver_options": {"mumps_permuting_scaling": 0, "mumps_scaling": 0}},
     ),
 }
-DEFAULT_BACKENDS = ("horizon", "stagewise")
+DEFAULT_BACKENDS = ("horizon", "stagewise-ipopt", "stagewise")
 REFERENCE = "horizon"
 
 
@@ -130,7 +133,9 @@ def row_of(name: str, traj: Any, times: list[float], ref: Any, ref_time: float) 
         "objective_rel_diff": abs(J - J_ref) / abs(J_ref),
         "dq_max": float(np.abs(traj.q - ref.q).max()),
         "status": info["status"],
+        "solver": info.get("solver"),
         "solver_status": info.get("solver_status"),
+        "fallback": info.get("fallback"),
     }
 
 
@@ -205,6 +210,14 @@ def slopes(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
+def _solver_label(r: dict[str, Any]) -> str:
+    """The solver that planned; after a fallback, the one that failed first and its status."""
+    fb = r.get("fallback")
+    if not fb:
+        return str(r.get("solver"))
+    return f"{r.get('solver')} after {fb['from']} ({fb['solver_status']}, {fb['iterations']} it)"
+
+
 def report(res: dict[str, Any]) -> str:
     rows, lines = res["rows"], header("Whole-horizon backends (issue 13)", "bench_backends.py", res)
     cols = [
@@ -212,6 +225,7 @@ def report(res: dict[str, Any]) -> str:
         "N",
         "start",
         "backend",
+        "solver",
         "iterations",
         "solve [s]",
         "x horizon",
@@ -228,6 +242,7 @@ def report(res: dict[str, Any]) -> str:
             r["N"],
             r["start"],
             r["backend"],
+            _solver_label(r),
             r["iterations"],
             f"{r['solve_time']:.3f}",
             f"{r['ratio']:.3f}",

@@ -217,14 +217,15 @@ def solve_info(
     q_init: np.ndarray,
     label: str,
     elapsed: float,
+    solver: str | None = None,
 ) -> dict[str, Any]:
     """The plan's settings, the solver's statistics and the objective at the start and the
-    end."""
+    end (``solver``: the one that planned, default the planner's)."""
     prob = planner.problem
     return {
         "method": planner.method,
         "backend": planner.backend,
-        "solver": planner.solver,
+        "solver": solver or planner.solver,
         "zeta": planner.zeta,
         "tilt": planner.tilt,
         "manipulability": planner.manipulability,
@@ -245,6 +246,10 @@ def solve_info(
     }
 
 
+#: solver names in messages
+_SOLVER_NAMES = {"ipopt": "Ipopt", "condensed": "the condensed interior point", "fatrop": "fatrop"}
+
+
 def finished_plan(
     planner: Any,
     stats: dict[str, Any],
@@ -254,6 +259,7 @@ def finished_plan(
     start_traj: Trajectory | None,
     elapsed: float,
     warn: bool,
+    solver: str | None = None,
 ) -> Trajectory:
     """The planned trajectory from the solver's statistics and x = (vec(Q), the pendulums'
     vec(S)), with its info and the contract's verdict; SolverError if the solver failed and
@@ -262,7 +268,7 @@ def finished_plan(
     n_q = prob.N * prob.robot.nq
     q = np.vstack([prob.q0, x_opt[:n_q].reshape(prob.N, prob.robot.nq)])
     traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
-    traj.info = info = solve_info(planner, stats, traj, q_init, label, elapsed)
+    traj.info = info = solve_info(planner, stats, traj, q_init, label, elapsed, solver)
     if planner.slosh_model:
         nominal = n_q + 6 * (prob.N + 2) * planner.frequency_scales.index(1.0)
         info["slosh_model"] = True
@@ -277,7 +283,8 @@ def finished_plan(
     name = type(planner).__name__
     if not info["solver_success"] and planner.on_failure == "raise":
         raise SolverError(
-            f"Ipopt did not solve the horizon NLP ({prob.name}, zeta={planner.zeta}, {name}): "
+            f"{_SOLVER_NAMES.get(info['solver'], info['solver'])} did not solve the horizon NLP "
+            f"({prob.name}, zeta={planner.zeta}, {name}): "
             f"status {info['solver_status']!r} after {info['iterations']} iterations, "
             f"{elapsed:.1f} s; {info['status_message']}",
             info["solver_status"],
@@ -375,8 +382,11 @@ def plan_offline(
 
     ``backend``: ``"horizon"`` (:class:`HorizonNLP`, the reference), ``"stagewise"``
     (:class:`~ocp_slosh.solvers.StagewiseNLP`: the same NLP with compiled per-step
-    derivatives, the same plan 3x faster; the first use of a robot, dt and tolerances compiles
-    for ~15 s, with the liquid model ~45 s more, later ones load the cache) or ``"auto"``
+    derivatives, solved by its condensed interior point with Ipopt as recorded fallback, or
+    by Ipopt where the condensed solver does not apply (zeta = 0, the liquid model, Ipopt
+    options); the same plan 4-8x faster at N = 200; the first use of a robot, dt and
+    tolerances compiles for ~30 s, with the liquid model ~45 s more, later ones load the
+    cache) or ``"auto"``
     (the default): stagewise for the NLP with the shared objective and exact Hessians
     (quasi-static or with the liquid model), horizon otherwise (``manipulability=False``,
     ``hessian="limited-memory"``, ``slosh_hessian="gauss-newton"``, ``compiled``).

@@ -18,7 +18,23 @@ Ipopt converges to the same KKT point. What differs is how the derivatives are c
   (``sparsity_cast``), so the CasADi graph has a handful of nodes for any N and nothing is
   code-generated per N.
 
-Ipopt gets these as ``grad_f``, ``jac_g`` and ``hess_lag``; its options are HorizonNLP's
+Two solvers read this NLP (``solver=``):
+
+* ``"condensed"`` (:mod:`.interior_point`): a primal-dual interior point that eliminates the
+  rows from the Newton system and factors the banded condensed matrix H + J' Sigma J by a
+  sparse Cholesky (2-5 ms at N = 200..1000 where Ipopt's MUMPS takes 10-14 ms at N = 200).
+  Its per-step block H_k + J_k' S_k J_k is one more compiled local Function ("cond"); the
+  matrix is assembled like the Hessian. It takes no equality rows (zeta = 0) and no liquid
+  model.
+* ``"ipopt"``: the reference, with HorizonNLP's options.
+* ``"auto"`` (the default): condensed where it applies and is measured to converge
+  (inequality rows only, no liquid model, no Ipopt options, N <= CONDENSED_MAX_N), Ipopt
+  otherwise; a condensed solve that does not succeed within AUTO_CONDENSED_MAX_ITER
+  iterations is redone by Ipopt from the same start, and ``info["fallback"]`` records it
+  (``info["solver"]`` names the solver that planned). Measured in
+  benchmarks/results/backends.md (README, "Performance").
+
+Ipopt gets the derivatives as ``grad_f``, ``jac_g`` and ``hess_lag``; its options are HorizonNLP's
 (adaptive barrier with the probing oracle, tol 1e-8, constraint tolerance tol/100), so it
 takes the same (or nearly the same) iterations to the same point (A zeta=0.3 and B
 zeta=0.1, N=100..2000, warm and cold: see benchmarks/results/backends.md).
@@ -55,6 +71,7 @@ converge on the benchmark tasks (see that module).
 
 from __future__ import annotations
 
+import copy
 import os
 import time
 from pathlib import Path
@@ -71,6 +88,7 @@ from ocp_slosh.validation import one_of, positive
 from . import horizon_start
 from .horizon import checked_uncertainty, finished_plan
 from .horizon_transcription import SLOSH_ROWS, rest_state, slosh_bounds
+from .interior_point import CondensedInteriorPoint
 from .sparse_assembly import LocalFamily, hessian_assembly, jacobian_assembly, nonzeros
 from .stagewise_slosh import slosh_input_table, slosh_local_functions, slosh_parameters
 
@@ -79,7 +97,15 @@ from .stagewise_slosh import slosh_input_table, slosh_local_functions, slosh_par
 ROW_SCALE = np.array([1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 1.0, 1.0, 1.0, 1.0])
 ROWS = len(ROW_SCALE)
 HESSIANS = ("exact", "convex-objective")
-SOLVERS = ("ipopt", "fatrop")
+SOLVERS = ("auto", "condensed", "ipopt", "fatrop")
+#: solver="auto" takes the condensed interior point up to this many steps, Ipopt beyond.
+#: Measured (benchmarks/results/backends.md): it converges on A and B at N <= 400; at
+#: N = 1000 (dt = 2 ms) the tilt rows' gradients are ~1 / (g dt^2) = 25,000, the condensed
+#: matrix passes 1e13 in the end game and the line search stalls (Restoration_Failed on A).
+CONDENSED_MAX_N = 500
+#: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
+#: (its successful solves on A and B take 17-57)
+AUTO_CONDENSED_MAX_ITER = 100
 _FORM = "smooth"
 #: compiler flags of the pendulum's Functions: their Hessian is 5 MB of C (the RK4 interval
 #: map's curvature); -O1 -march=native compiles it in 30-45 s and runs it 3.8x faster than the
@@ -94,7 +120,10 @@ class StagewiseNLP:
     Args:
         problem: the transport problem.
         zeta: corridor width parameter [m] (>= 0).
-        solver: ``"ipopt"`` (default) or ``"fatrop"`` (stage-wise transcription, experimental).
+        solver: ``"auto"`` (default: ``"condensed"`` for the quasi-static NLP with inequality
+            rows only and N <= 500, with Ipopt as recorded fallback; ``"ipopt"`` otherwise),
+            ``"condensed"`` (the condensed interior point alone), ``"ipopt"`` or ``"fatrop"``
+            (stage-wise transcription, experimental).
         hessian: ``"exact"`` or ``"convex-objective"`` (no curvature of the manipulability).
         tilt, free_yaw, acceleration_bounds: as for :class:`~ocp_slosh.constraints.ConstraintSet`.
         compiled: compile the per-step Functions to C (cached); False: the CasADi VM.
@@ -112,7 +141,7 @@ class StagewiseNLP:
         self,
         problem: Problem,
         zeta: float = 0.0,
-        solver: str = "ipopt",
+        solver: str = "auto",
         hessian: str = "exact",
         tilt: bool | str = True,
         free_yaw: bool | None = None,
@@ -135,6 +164,17 @@ class StagewiseNLP:
             raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
         one_of("solver", solver, SOLVERS)
         one_of("hessian", hessian, HESSIANS)
+        # auto: the condensed interior point where it solves this NLP (quasi-static, no Ipopt
+        # options), with Ipopt built beside it as the fallback for a solve it does not finish
+        self.fallback = (
+            solver == "auto"
+            and not slosh_model
+            and not solver_options
+            and problem.N <= CONDENSED_MAX_N
+        )
+        requested = solver
+        if solver == "auto":
+            solver = "condensed" if self.fallback else "ipopt"
         if not isinstance(threads, int) or threads < 1:
             raise ValueError(f"threads must be a whole number >= 1, got {threads!r}")
         self.problem, self.solver, self.hessian = problem, solver, hessian
@@ -152,8 +192,8 @@ class StagewiseNLP:
         self.free_yaw = self.constraints.free_yaw
         self.manipulability = True  # the shared objective
         self.slosh_model = bool(slosh_model)
-        if self.slosh_model and solver == "fatrop":
-            raise NotImplementedError("StagewiseNLP(solver='fatrop') has no liquid model")
+        if self.slosh_model and solver in ("fatrop", "condensed"):
+            raise NotImplementedError(f"StagewiseNLP(solver={solver!r}) has no liquid model")
         self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
         self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
         self.frequency_uncertainty = checked_uncertainty(frequency_uncertainty, self.slosh_model)
@@ -173,8 +213,17 @@ class StagewiseNLP:
         self.solver_options = dict(solver_options or {})
         tic = time.perf_counter()
         self._layout()
-        if solver == "ipopt":
-            self._build_ipopt()
+        equalities = int(np.sum(self.lbg_rows == self.ubg_rows))
+        if equalities and self.solver == "condensed":
+            if requested == "condensed":
+                raise ValueError(
+                    f"solver='condensed' solves inequality rows only; this NLP has "
+                    f"{equalities} equality rows (at zeta = 0 the corridor is the path "
+                    f"itself): use solver='ipopt' or 'auto'"
+                )
+            self.solver, self.fallback = "ipopt", False  # auto: Ipopt takes equalities
+        if solver in ("ipopt", "condensed"):
+            self._build_nlp()
         else:
             from .stagewise_fatrop import build_fatrop  # noqa: PLC0415 - optional backend
 
@@ -229,7 +278,18 @@ class StagewiseNLP:
         Jg = ca.jacobian(g, y)
         q = ca.SX.sym("q", n)
         m = kin.manipulability(q)
+        # the condensed interior point's block: H + J' diag(S) J (S: the rows' barrier weights)
+        # (the Jacobian's nonzeros are an input: the "jac" Function computes them once)
+        S, J_nz = ca.SX.sym("S", ROWS), ca.SX.sym("J_nz", Jg.nnz())
+        J_in = ca.SX(Jg.sparsity(), J_nz)
+        K = ca.triu(ca.hessian(ell, y)[0] + J_in.T @ ca.diag(S) @ J_in)
+        cond_in = [y, lam, w_obj, S, J_nz, *task]
+        condensed = {
+            "cond": ca.Function("sw_cond", cond_in, [nonzeros(K)]),
+            "_cond_sparsity": ca.Function("sw_cond_sp", cond_in, [K]),
+        }
         return {
+            **(condensed if self.solver == "condensed" else {}),
             "rows": ca.Function("sw_rows", [y, *task], [g]),
             "jac": ca.Function("sw_jac", [y, *task], [g, nonzeros(Jg)]),
             "hess": ca.Function("sw_hess", [y, lam, w_obj, *task], [nonzeros(H)]),
@@ -248,7 +308,7 @@ class StagewiseNLP:
             return out
         from .codegen import DEFAULT_FLAGS, compile_function  # noqa: PLC0415 - optional path
 
-        for key in [k for k in ("rows", "jac", "hess", "manip") if k in funs]:
+        for key in [k for k in ("rows", "jac", "hess", "manip", "cond") if k in funs]:
             tic = time.perf_counter()
             f = compile_function(
                 funs[key],
@@ -314,7 +374,7 @@ class StagewiseNLP:
             families.append(pendulum)
         return off, families
 
-    def _build_ipopt(self) -> None:
+    def _build_nlp(self) -> None:
         prob = self.problem
         n, N = prob.robot.nq, prob.N
         plain = self.local_functions()  # the VM versions: nlp f and g (differentiable)
@@ -395,10 +455,77 @@ class StagewiseNLP:
         # Ipopt evaluates f and g from the compiled Functions too (its derivatives are given;
         # no_nlp_grad: CasADi does not differentiate them, which compiled Functions cannot)
         nlp = {"x": x, "f": f, "g": ca.vertcat(g_fast[0], lin, *g_fast[1:])}
-        self._solver = ca.nlpsol("stagewise_nlp", "ipopt", nlp, options)
+        if self.solver == "condensed":
+            K = self._condensed_matrix(x, z, off, families, plain, funs, w_m, L_x, reg)
+            self._ip = self._condensed_solver(x, nlp, options, g, jac, K)
+        if self.solver == "ipopt" or self.fallback:
+            self._solver = ca.nlpsol("stagewise_nlp", "ipopt", nlp, options)
         self._lbx = np.r_[np.tile(prob.robot.lower, N), np.full(n_s, -np.inf)]
         self._ubx = np.r_[np.tile(prob.robot.upper, N), np.full(n_s, np.inf)]
         self.n_variables, self.n_constraints = n_x, n_g
+
+    def _condensed_matrix(self, x, z, off, families, plain, funs, w_m, L_x, reg):
+        """The condensed interior point's matrix K(x, y, sigma_x, S) = H + diag(sigma_x) +
+        J' diag(S) J (its upper triangle): the local blocks H_k + J_k' S_k J_k compiled and
+        assembled like the Hessian, the linear rows' L' S L and the regularization's constant
+        curvature added in the graph. Returns (K, y, sigma_x, S) with the symbols."""
+        n_x, n_g, n_r = x.numel(), len(self._lbg), self.n_rows
+        y, S, sig_x = ca.MX.sym("y", n_g), ca.MX.sym("S", n_g), ca.MX.sym("sig_x", n_x)
+        stage = families[0]
+        N = self.problem.N
+        curvature = 0.0 if self.hessian == "convex-objective" else w_m
+        w_obj = curvature * ca.DM(np.r_[0.0, np.ones(N), 0.0][None, :])
+        _, J_local = self._mapped(funs["jac"], stage.n_blocks)(stage.windows(z), *stage.params)
+        blocks = self._mapped(funs["cond"], stage.n_blocks)(
+            stage.windows(z),
+            stage.multipliers(y),
+            w_obj,
+            stage.multipliers(S),
+            J_local,
+            *stage.params,
+        )
+        cond = copy.copy(stage)
+        cond.hess_sparsity = plain["_cond_sparsity"].sparsity_out(0)
+        reg_r, reg_c = (np.array(a) for a in reg.sparsity().get_triplet())
+        sp, A, b = hessian_assembly([cond], off, n_x, (reg_r, reg_c, np.array(reg.nonzeros())))
+        K = ca.sparsity_cast(ca.DM(A) @ ca.vec(blocks) + ca.DM(b), sp)
+        S_lin = S[n_r : n_r + self.n_linear]
+        K = K + ca.triu(ca.mtimes(L_x.T, ca.mtimes(ca.diag(S_lin), L_x))) + ca.diag(sig_x)
+        return K, y, sig_x, S
+
+    def _condensed_solver(self, x, nlp, options, g, jac, K_parts) -> CondensedInteriorPoint:
+        """The condensed interior point on this NLP, with one Function call per iteration for
+        the Newton step's data and one for the line search's f and g."""
+        K, y, sig_x, S = K_parts
+        p = ca.MX.sym("p", 0)
+        f, grad = options["grad_f"](x, p)
+        J_nz = ca.sparsity_cast(jac, ca.Sparsity.dense(jac.nnz(), 1))
+        newton = ca.Function("sw_newton", [x, y, sig_x, S], [f, grad, g, J_nz, K])
+        fg = ca.Function("sw_fg", [x], [nlp["f"], nlp["g"]])
+        max_iter = self.limits["max_iter"]
+        return CondensedInteriorPoint(
+            newton,
+            fg,
+            jac.sparsity(),
+            tol=self.tol,
+            constr_viol_tol=self.tol,
+            relax_tol=self.tol / 100,
+            max_iter=min(max_iter, AUTO_CONDENSED_MAX_ITER) if self.fallback else max_iter,
+            max_wall_time=self.limits["max_wall_time"],
+            print_level=self.print_level,
+        )
+
+    def _ipopt_solve(self, q_init: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+        """Ipopt from the joint positions q_init (N+1, n) (and, with the liquid model, the
+        pendulum states along them): x and Ipopt's statistics."""
+        prob = self.problem
+        x0 = [q_init[1:].ravel()]
+        for scale in self.frequency_scales if self.slosh_model else ():
+            x0.append(horizon_start.pendulum_states(prob, q_init, scale).ravel())
+        sol = self._solver(
+            x0=np.concatenate(x0), lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg
+        )
+        return np.asarray(sol["x"]).ravel(), self._solver.stats()
 
     def _linear_rows(self) -> tuple[ca.DM, np.ndarray, np.ndarray, np.ndarray]:
         """The rows linear in q: L x_q - c within [lo, hi]: the joint velocities
@@ -474,21 +601,31 @@ class StagewiseNLP:
         q_init, label, start_traj = self.initial_guess(warm_start)
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
         tic = time.perf_counter()
-        if self.solver == "ipopt":
-            x0 = [q_init[1:].ravel()]
-            for scale in self.frequency_scales if self.slosh_model else ():
-                x0.append(horizon_start.pendulum_states(prob, q_init, scale).ravel())
-            sol = self._solver(
-                x0=np.concatenate(x0), lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg
+        fallback, solver = None, self.solver
+        if self.solver == "condensed":
+            x_opt, stats = self._ip.solve(
+                q_init[1:].ravel(), self._lbx, self._ubx, self._lbg, self._ubg
             )
-            x_opt = np.asarray(sol["x"]).ravel()
-            stats = self._solver.stats()
+            if not stats["success"] and self.fallback:  # recorded in info["fallback"]
+                fallback = {
+                    "from": "condensed",
+                    "solver_status": stats["return_status"],
+                    "iterations": stats["iter_count"],
+                    "solve_time": time.perf_counter() - tic,
+                }
+                x_opt, stats = self._ipopt_solve(q_init)
+                solver = "ipopt"
+        elif self.solver == "ipopt":
+            x_opt, stats = self._ipopt_solve(q_init)
         else:
             q, stats = self._fatrop.solve(q_init)
             x_opt = q[1:].ravel()
         elapsed = time.perf_counter() - tic
-        traj = finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn)
+        traj = finished_plan(
+            self, stats, x_opt, q_init, label, start_traj, elapsed, warn, solver
+        )
         traj.info.update(
+            fallback=fallback,
             compiled=self.compiled,
             threads=self.threads,
             build_time=self.build_time,

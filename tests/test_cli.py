@@ -122,7 +122,8 @@ def test_plan_runs_the_offline_nlp(coarse_toml, tmp_path, capsys) -> None:
     out, err = capsys.readouterr()
     record = json.loads((tmp_path / "plan_A20_zeta0.json").read_text())
     assert record["info"]["method"] == "horizon_nlp"
-    assert record["info"]["solver"] == "ipopt"
+    assert record["info"]["solver"] == "ipopt"  # auto at zeta = 0: equality rows, Ipopt
+    assert record["info"]["fallback"] is None
     assert record["info"]["backend"] == "stagewise"  # auto: the quasi-static NLP
     assert rc == (0 if record["info"]["success"] else 1)
     assert record["status"] in out

@@ -13,19 +13,30 @@ from ocp_slosh.solvers.stagewise import StagewiseNLP
 
 
 @pytest.mark.parametrize(
-    ("name", "zeta", "joint_acceleration_limit"),
-    [("A", 0.3, None), ("B", 0.1, None), ("B", 0.1, 10.0)],
+    ("name", "zeta", "joint_acceleration_limit", "solver"),
+    [
+        ("A", 0.3, None, "auto"),
+        ("B", 0.1, None, "auto"),
+        ("B", 0.1, 10.0, "auto"),
+        ("A", 0.3, None, "ipopt"),
+        ("B", 0.1, None, "ipopt"),
+    ],
 )
 def test_stagewise_backend_reaches_the_reference_plan(
-    name, zeta, joint_acceleration_limit, rollouts
+    name, zeta, joint_acceleration_limit, solver, rollouts
 ) -> None:
+    """Both solvers of the stage-wise backend (the default condensed interior point and
+    Ipopt) reach HorizonNLP's plan: the backends agree on A and B."""
     problem = osl.problems.load(name)
     online = rollouts.get(problem, zeta)
     problem = problem.with_options(joint_acceleration_limit=joint_acceleration_limit)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        reference = osl.plan_offline(problem, zeta, warm_start=online)
-        fast = StagewiseNLP(problem, zeta, compiled=False).solve(online)
+        reference = osl.plan_offline(problem, zeta, warm_start=online, backend="horizon")
+        fast = StagewiseNLP(problem, zeta, solver=solver, compiled=False).solve(online)
+    # the default solves with the condensed interior point, no fallback to Ipopt
+    assert fast.info["solver"] == ("condensed" if solver == "auto" else "ipopt")
+    assert fast.info["fallback"] is None
     assert fast.info["solver_success"] and fast.info["status"] == reference.info["status"]
     assert fast.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
     assert np.max(np.abs(fast.q - reference.q)) < 1e-5
@@ -111,6 +122,31 @@ def test_plan_offline_picks_the_backend_that_solves_the_same_nlp(problem_a) -> N
         osl.plan_offline(short, 0.1, backend="stagewise", hessian="limited-memory")
     with pytest.raises(ValueError, match="backend must be one of"):
         osl.plan_offline(short, 0.1, backend="fatrop")
+
+
+def test_auto_solver_falls_back_to_ipopt_and_says_so(problem_a) -> None:
+    """A condensed solve that does not finish (here: two iterations) is redone by Ipopt from
+    the same start; info names the solver that planned and records the fallback."""
+    short = osl.Problem(problem_a.robot, problem_a.q0, [0.05, 0.1, 0.0], t_f=0.4, dt=0.01)
+    planner = StagewiseNLP(short, 0.1, compiled=False)
+    direct = StagewiseNLP(short, 0.1, solver="ipopt", compiled=False).solve(warn=False)
+    planner._ip.max_iter = 2
+    plan = planner.solve(warn=False)
+    assert plan.info["solver"] == "ipopt" and plan.info["solver_success"]
+    fallback = plan.info["fallback"]
+    assert fallback["from"] == "condensed" and fallback["iterations"] == 2
+    assert fallback["solver_status"] == "Maximum_Iterations_Exceeded"
+    assert plan.info["objective"] == pytest.approx(direct.info["objective"], rel=1e-9)
+    planner._ip.max_iter = 500  # and the condensed solver alone reaches Ipopt's plan
+    alone = planner.solve(warn=False)
+    assert alone.info["solver"] == "condensed" and alone.info["fallback"] is None
+    assert alone.info["objective"] == pytest.approx(direct.info["objective"], rel=1e-6)
+    with pytest.raises(NotImplementedError, match="no liquid model"):
+        StagewiseNLP(short, 0.1, solver="condensed", slosh_model=True)
+    # at zeta = 0 the corridor rows are equalities, which only Ipopt takes
+    with pytest.raises(ValueError, match="equality rows"):
+        StagewiseNLP(short, 0.0, solver="condensed", compiled=False)
+    assert StagewiseNLP(short, 0.0, compiled=False).solver == "ipopt"
 
 
 def test_slosh_aware_stagewise_plan_is_the_horizon_nlps(problem_a) -> None:

@@ -192,8 +192,9 @@ def _add_run_options(p: argparse.ArgumentParser, offline: bool) -> None:
             "--backend",
             choices=("auto", "horizon", "stagewise"),
             default="auto",
-            help="offline NLP backend: stagewise (compiled per-step derivatives, 3-6x "
-            "faster; the first use at a dt compiles for ~15 s, the liquid model ~45 s more), "
+            help="offline NLP backend: stagewise (compiled per-step derivatives and a "
+            "condensed interior point, Ipopt as recorded fallback; 4-8x faster at N = 200; "
+            "the first use at a dt compiles for ~30 s, the liquid model ~45 s more), "
             "horizon (the reference) or auto (stagewise unless an option needs horizon, "
             "e.g. --no-manipulability; default)",
         )
