@@ -99,10 +99,12 @@ ROWS = len(ROW_SCALE)
 HESSIANS = ("exact", "convex-objective")
 SOLVERS = ("auto", "condensed", "ipopt", "fatrop")
 #: solver="auto" takes the condensed interior point up to this many steps, Ipopt beyond.
-#: Measured (benchmarks/results/backends.md): it converges on A and B at N <= 400; at
-#: N = 1000 (dt = 2 ms) the tilt rows' gradients are ~1 / (g dt^2) = 25,000, the condensed
-#: matrix passes 1e13 in the end game and the line search stalls (Restoration_Failed on A).
-CONDENSED_MAX_N = 500
+#: Measured (benchmarks/results/backends.md): it converges on A and B, warm and cold, at
+#: N = 100 and 200; at N = 400 on A but not on B, at N = 1000 on neither. The finer the grid,
+#: the stiffer the tilt rows (gradients ~1 / (g dt^2): 1,000 at N = 200, 25,000 at
+#: N = 1000): in the end game the condensed matrix passes 1e13, and its regularized steps
+#: leave the multipliers inexact until the line search stalls (Restoration_Failed).
+CONDENSED_MAX_N = 300
 #: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
 #: (its successful solves on A and B take 17-57)
 AUTO_CONDENSED_MAX_ITER = 100
@@ -121,7 +123,7 @@ class StagewiseNLP:
         problem: the transport problem.
         zeta: corridor width parameter [m] (>= 0).
         solver: ``"auto"`` (default: ``"condensed"`` for the quasi-static NLP with inequality
-            rows only and N <= 500, with Ipopt as recorded fallback; ``"ipopt"`` otherwise),
+            rows only and N <= 300, with Ipopt as recorded fallback; ``"ipopt"`` otherwise),
             ``"condensed"`` (the condensed interior point alone), ``"ipopt"`` or ``"fatrop"``
             (stage-wise transcription, experimental).
         hessian: ``"exact"`` or ``"convex-objective"`` (no curvature of the manipulability).
