@@ -1,13 +1,16 @@
 """Solvers of ocp-slosh: the online receding QP, the offline horizon NLP (reference, Ipopt)
-and its fast stage-wise backend, the experimental receding-horizon MPC (``solvers.mpc``)."""
+and its fast stage-wise backend (with its condensed interior point), the receding-horizon MPC
+(``solvers.mpc``)."""
 
 from .horizon import HorizonNLP, SolverError, plan_offline
+from .interior_point import CondensedInteriorPoint
 from .mpc import MPC, run_mpc
 from .receding import QP_PLUGINS, RecedingQP, run_receding
 from .stagewise import StagewiseNLP
 
 __all__ = [
     "QP_PLUGINS",
+    "CondensedInteriorPoint",
     "HorizonNLP",
     "MPC",
     "RecedingQP",

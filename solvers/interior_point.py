@@ -12,24 +12,30 @@ Newton step of the barrier problem solves the augmented system
     (H + Sigma_x + delta I + J' Sigma_s J) dx = a + J' Sigma_s b.
 
 On the horizon NLP every row and every curvature term touches five consecutive joint slots, so
-the condensed matrix is a band 5 x 7 wide (1400 x 1400 at N = 200). Each step first tries a
-sparse Cholesky factorization of it: when that succeeds it proves the inertia Ipopt requires
-(the condensed matrix positive definite) and gives the step. Near the solution the slacks of
-the active rows are ~mu and Sigma_s reaches 1e10 and more; the condensed matrix's condition
-number then passes 1/eps and Cholesky can break down on a matrix that is positive definite.
-Then the step comes from the augmented system by CasADi's sparse LDL', whose count of
-negative eigenvalues (exactly m when the condensed matrix is positive definite) decides the
-inertia correction, as MUMPS's does in Ipopt. Both are fixed-sparsity factorizations with no
-pivoting search, 2-4 ms at N = 200 on this machine, where Ipopt's MUMPS takes 10-14 ms.
+the condensed matrix is a band 5 x 7 wide (1400 x 1400 at N = 200). Each step factors it by a
+sparse Cholesky (CasADi's CSparse, ~1 ms at N = 200 and 5 ms at N = 1000 here, where Ipopt's
+MUMPS takes 10-14 ms per iteration at N = 200 on the 5000 x 5000 augmented system); its
+success proves the inertia Ipopt requires (the condensed matrix positive definite). Near the
+solution the active rows' barrier weights reach 1e10-1e18, the condensed matrix's condition
+number passes 1/eps and Cholesky breaks down on a matrix that is positive definite; the rows'
+block is therefore regularized, Sigma_s^-1 + delta_d (a proximal term on the multipliers:
+the fixed point, the KKT point, is unchanged), with delta_d grown on a breakdown before any
+inertia correction. The price: the active rows' feasibility converges by ~1 / (delta_d
+Sigma) per iteration at the end, and on stiff rows (fine grids) the multipliers stay inexact
+until the line search finds no step (measured: benchmarks/results/backends.md).
+CasADi's LDL' on the augmented system was tried for those steps: without pivoting it reported
+zeros in D and wrong inertia.
 
 The algorithm is Ipopt's (Waechter & Biegler 2006) where it sets the iterates: the start
-(bounds relaxed by min(1e-8 max(1, |bound|), constr_viol_tol), the start pushed 1e-2 inside,
+(bounds relaxed by min(1e-8 max(1, |bound|), relax_tol) in the original units, the start
+pushed 1e-2 inside, gradient-based row scaling to 100,
 bound multipliers 1, least-squares row multipliers, mu_0 = 0.1), Mehrotra's probing rule for
 mu (``mu_oracle="probing"``), the fraction to the boundary max(0.99, 1 - mu), primal and dual
 step lengths apart, the filter line search with its switching rule and Armijo condition, the
 inertia correction (delta from 1e-4, x100 the first time, x8 later, /3 at the next
 iteration), the bound multipliers kept within 1e10 of mu / slack, and the termination test
-(scaled optimality error <= tol, violation of the original bounds <= constr_viol_tol). Left
+(scaled optimality error <= tol, violation of the original bounds <= constr_viol_tol;
+StagewiseNLP passes tol for it where Ipopt gets tol/100, see above). Left
 out: the restoration phase (a step shorter than 1e-12 ends the solve with
 ``Restoration_Failed``), second-order corrections, and Ipopt's fallback to monotone mu.
 """
@@ -78,9 +84,8 @@ DELTA_FIRST, DELTA_GROW_FIRST, DELTA_GROW, DELTA_SHRINK, DELTA_MAX = 1e-4, 100.0
 @dataclass
 class IterationLog:
     """One row per iteration: objective, primal and dual infeasibility, mu, max |dw|, the
-    inertia correction delta (0: none), the dual and primal step lengths, the number of
-    backtracking steps and the linear system used ("c": condensed Cholesky, "a": augmented
-    LDL')."""
+    inertia correction delta (0: none), the dual and primal step lengths and the number of
+    backtracking steps (Ipopt's columns)."""
 
     rows: list[tuple[Any, ...]] = field(default_factory=list)
 
