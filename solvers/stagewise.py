@@ -392,13 +392,13 @@ class StagewiseNLP:
         z = ca.vertcat(ca.DM(prob.q0), ca.DM(rest_state(prob)), x)
         L_x = ca.horzcat(L, ca.DM(self.n_linear, n_s))
         lin = L_x @ x - c_lin
-        g_parts, g_fast, g_plain, jac_parts = [], [], [], []
+        g_parts, g_fast, g_plain, jac_local = [], [], [], []
         for fam in families:
             Y = fam.windows(z)
             G, Jnz = self._mapped(fam.funs["jac"], fam.n_blocks, fam.threads)(Y, *fam.params)
             sel = fam.selected_rows()
             g_parts.append(ca.vec(G)[sel])
-            jac_parts.append(ca.vec(Jnz))
+            jac_local.append(Jnz)  # (local nonzeros, blocks)
             g_fast.append(ca.vec(self._mapped(fam.funs["rows"], fam.n_blocks)(Y, *fam.params))[sel])
             g_plain.append(ca.vec(fam.plain["rows"].map(fam.n_blocks)(Y, *fam.params))[sel])
         # rows: the stage rows (kept, stage by stage), the linear rows, the pendulums' rows
@@ -412,7 +412,8 @@ class StagewiseNLP:
         Lr, Lc = (np.array(a) for a in L_x.sparsity().get_triplet())
         const = (self.n_rows + Lr, Lc, np.array(L_x.nonzeros()))
         jac_sp, A_j, b_j = jacobian_assembly(families, off, n_g, n_x, const)
-        jac = ca.sparsity_cast(ca.DM(A_j) @ ca.vertcat(*jac_parts) + ca.DM(b_j), jac_sp)
+        jac_nz = ca.vertcat(*[ca.vec(J) for J in jac_local])
+        jac = ca.sparsity_cast(ca.DM(A_j) @ jac_nz + ca.DM(b_j), jac_sp)
         # objective: mean m(q_k)/m_max - w_u mean ||u||^2, maximized: f = -J
         D, c = self._velocity_map()
         w_m, w_u = 1.0 / (N * prob.m_max), prob.options["regularization"] / N
@@ -427,8 +428,11 @@ class StagewiseNLP:
         grad = ca.densify(ca.vertcat(-w_m * ca.vec(dm) + 2 * w_u * (D.T @ U), ca.DM(n_s, 1)))
         # Hessian of lam_f f + lam_g' g
         lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", n_g)
-        obj_mask = np.r_[0.0, np.ones(N), 0.0][None, :]
-        w_obj = (0.0 if self.hessian == "convex-objective" else 1.0) * lam_f * w_m * ca.DM(obj_mask)
+        # the manipulability's curvature weight per step (none at the rest steps 0 and N+1;
+        # none at all for the convex-objective Hessian), times lam_f for Ipopt
+        curvature = 0.0 if self.hessian == "convex-objective" else w_m
+        obj_weight = curvature * ca.DM(np.r_[0.0, np.ones(N), 0.0][None, :])
+        w_obj = lam_f * obj_weight
         hess_parts = []
         for fam in families:
             extra = (w_obj, *fam.params) if fam.name == "stage" else fam.params
@@ -458,7 +462,9 @@ class StagewiseNLP:
         # no_nlp_grad: CasADi does not differentiate them, which compiled Functions cannot)
         nlp = {"x": x, "f": f, "g": ca.vertcat(g_fast[0], lin, *g_fast[1:])}
         if self.solver == "condensed":
-            K = self._condensed_matrix(x, z, off, families, plain, funs, w_m, L_x, reg)
+            K = self._condensed_matrix(
+                x, z, off, families[0], plain, funs, obj_weight, jac_local[0], L_x, reg
+            )
             self._ip = self._condensed_solver(x, nlp, options, g, jac, K)
         if self.solver == "ipopt" or self.fallback:
             self._solver = ca.nlpsol("stagewise_nlp", "ipopt", nlp, options)
@@ -466,24 +472,21 @@ class StagewiseNLP:
         self._ubx = np.r_[np.tile(prob.robot.upper, N), np.full(n_s, np.inf)]
         self.n_variables, self.n_constraints = n_x, n_g
 
-    def _condensed_matrix(self, x, z, off, families, plain, funs, w_m, L_x, reg):
+    def _condensed_matrix(self, x, z, off, stage, plain, funs, obj_weight, stage_jac, L_x, reg):
         """The condensed interior point's matrix K(x, y, sigma_x, S) = H + diag(sigma_x) +
         J' diag(S) J (its upper triangle): the local blocks H_k + J_k' S_k J_k compiled and
-        assembled like the Hessian, the linear rows' L' S L and the regularization's constant
-        curvature added in the graph. Returns (K, y, sigma_x, S) with the symbols."""
+        assembled like the Hessian (``stage_jac``: the stage family's local Jacobian nonzeros,
+        one column per step, the same graph node as the NLP's Jacobian, so evaluated once),
+        the linear rows' L' S L and the regularization's constant curvature added in the
+        graph. Returns (K, y, sigma_x, S) with the symbols."""
         n_x, n_g, n_r = x.numel(), len(self._lbg), self.n_rows
         y, S, sig_x = ca.MX.sym("y", n_g), ca.MX.sym("S", n_g), ca.MX.sym("sig_x", n_x)
-        stage = families[0]
-        N = self.problem.N
-        curvature = 0.0 if self.hessian == "convex-objective" else w_m
-        w_obj = curvature * ca.DM(np.r_[0.0, np.ones(N), 0.0][None, :])
-        _, J_local = self._mapped(funs["jac"], stage.n_blocks)(stage.windows(z), *stage.params)
         blocks = self._mapped(funs["cond"], stage.n_blocks)(
             stage.windows(z),
             stage.multipliers(y),
-            w_obj,
+            obj_weight,
             stage.multipliers(S),
-            J_local,
+            stage_jac,
             *stage.params,
         )
         cond = copy.copy(stage)
@@ -623,9 +626,7 @@ class StagewiseNLP:
             q, stats = self._fatrop.solve(q_init)
             x_opt = q[1:].ravel()
         elapsed = time.perf_counter() - tic
-        traj = finished_plan(
-            self, stats, x_opt, q_init, label, start_traj, elapsed, warn, solver
-        )
+        traj = finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn, solver)
         traj.info.update(
             fallback=fallback,
             compiled=self.compiled,
