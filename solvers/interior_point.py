@@ -286,9 +286,9 @@ class CondensedInteriorPoint:
         log = IterationLog()
         status, k = "Maximum_Iterations_Exceeded", 0
         t_eval = t_lin = 0.0
+        dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)  # the slacks
         while True:
             x, s = w[:n], w[n:]
-            dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)
             sig = zl / dl + zu / du
             # primal-dual regularization of the rows (Altman & Gondzio): Sigma_s^-1 + delta_d
             s_eff = sig[n:] / (1.0 + delta_dual * sig[n:])
@@ -375,7 +375,6 @@ class CondensedInteriorPoint:
             dphi = float(grad @ dw[:n] - mu * (bar @ dw))
             if mu != mu_filter:  # a new barrier objective: a new filter
                 filt, mu_filter = [], mu
-            switching = dphi < 0
             alpha, ls = a_max, 0
             tiny = float(np.max(np.abs(dw) / (1.0 + np.abs(w)))) < TINY_STEP
             while True:
@@ -407,8 +406,9 @@ class CondensedInteriorPoint:
                 filt.append(((1 - GAMMA_THETA) * theta, phi - GAMMA_PHI * theta))
             w, y = w_t, y + alpha * dy_mu
             zl, zu = zl + a_dual * dzl, zu + a_dual * dzu
-            # a slack below eps^(3/4) (relative) moves its bound by that much (Ipopt's
-            # slack_move): in floating point a step to 1 - tau of a tiny slack can round to 0
+            # the new slacks; one below eps^(3/4) (relative) moves its bound by that much
+            # (Ipopt's slack_move): in floating point a step to 1 - tau of a tiny slack can
+            # round to 0
             dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)
             floor_l = SLACK_MOVE * np.maximum(1.0, np.abs(wl0))
             floor_u = SLACK_MOVE * np.maximum(1.0, np.abs(wu0))
@@ -458,7 +458,7 @@ class CondensedInteriorPoint:
         n, m = self.n, self.m
         _, grad, _, J_nz, _ = self._newton_data(x, np.zeros(m), np.ones(n), np.ones(m))
         J = ca.DM(self.jac_sparsity, J_nz)
-        r = (zu[n:] - zl[n:]) - self._J(J_nz, np.asarray(grad).ravel() - zl[:n] + zu[:n])
+        r = (zu[n:] - zl[n:]) - self._J(J_nz, grad - zl[:n] + zu[:n])
         t = self._cholesky(
             np.array(self.gram(J).nonzeros()), np.column_stack([self._Jt(J_nz, r)] * 2)
         )
