@@ -36,6 +36,7 @@ from offline_sections import horizon_problem  # noqa: E402
 import ocp_slosh as osl  # noqa: E402
 from ocp_slosh.problem import Problem  # noqa: E402
 from ocp_slosh.report import markdown_table, write_json  # noqa: E402
+from ocp_slosh.solvers.horizon_start import COARSE_STEPS  # noqa: E402
 
 #: backend name -> (class path, options); "horizon" is today's default and the reference
 BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
@@ -87,15 +88,18 @@ def build(
     return planner, time.perf_counter() - tic
 
 
-def starts(problem: Problem, zeta: float, which: list[str]) -> dict[str, osl.Trajectory]:
-    """The start trajectories: warm (online rollout) and cold (the reference rollout)."""
+def starts(problem: Problem, zeta: float, which: list[str]) -> dict[str, osl.Trajectory | str]:
+    """The starts: warm (online rollout), cold (the reference rollout) and coarse (each
+    planner's ``warm_start="coarse"``: the plan on a coarse grid, counted in its solve time)."""
     from ocp_slosh.solvers import RecedingQP  # noqa: PLC0415
 
-    out = {}
+    out: dict[str, osl.Trajectory | str] = {}
     if "warm" in which:
         out["warm"] = RecedingQP(problem, zeta).run(warn=False)
     if "cold" in which:
         out["cold"] = RecedingQP(problem, 0.0, manipulability=False).run(warn=False)
+    if "coarse" in which and problem.N > COARSE_STEPS:  # a finer grid than the coarse one
+        out["coarse"] = "coarse"
     return out
 
 
@@ -154,6 +158,13 @@ def run_case(task: str, zeta: float, N: int, args: argparse.Namespace) -> list[d
     else:
         start_of = starts(problem, zeta, args.starts)
     for start_name, start in start_of.items():
+        if start_name == "coarse":  # build the coarse planners outside the timed solves
+            from ocp_slosh.solvers.horizon_start import coarse_planner  # noqa: PLC0415
+
+            for name, planner in planners.items():
+                tic = time.perf_counter()
+                coarse_planner(planner)
+                build_times[name] += time.perf_counter() - tic
         reps = {
             k: (args.reps if N <= args.reference_full_n or k != REFERENCE else 1) for k in planners
         }
@@ -169,8 +180,19 @@ def run_case(task: str, zeta: float, N: int, args: argparse.Namespace) -> list[d
                 build_time=build_times[name],
                 loadavg_after=load,
             )
+            coarse = last[name].info.get("coarse")
+            if coarse:
+                row["coarse"] = coarse
             rows.append(row)
             print(_line(row), file=sys.stderr, flush=True)
+    # the coarse start against today's default: HorizonNLP from the online rollout
+    warm = [r for r in rows if r["start"] == "warm" and r["backend"] == REFERENCE]
+    for r in rows:
+        if r["start"] == "coarse" and warm:
+            r["ratio_to_warm_reference"] = r["solve_time"] / warm[0]["solve_time"]
+            r["objective_rel_to_warm_reference"] = (r["objective"] - warm[0]["objective"]) / abs(
+                warm[0]["objective"]
+            )
     return rows
 
 
@@ -265,6 +287,7 @@ def report(res: dict[str, Any]) -> str:
         "",
         markdown_table(cols, table),
         "",
+        *coarse_section(rows),
         "## Growth with N (log-log slope of solve time)",
         "",
     ]
@@ -284,6 +307,44 @@ def report(res: dict[str, Any]) -> str:
         )
     )
     return "\n".join(lines)
+
+
+def coarse_section(rows: list[dict[str, Any]]) -> list[str]:
+    """The coarse-start rows against today's default (HorizonNLP from the online rollout at
+    the same N): the coarse plan's solver, iterations and time, and the whole solve."""
+    coarse = [r for r in rows if r.get("coarse") and "ratio_to_warm_reference" in r]
+    if not coarse:
+        return []
+    cols = ["task", "N", "backend", "coarse plan", "fine solve", "solve [s]", "x horizon warm"]
+    cols += ["J - J(horizon warm), relative", "status"]
+    table = []
+    for r in coarse:
+        c = r["coarse"]
+        table.append(
+            [
+                f"{r['task']} z={r['zeta']}",
+                r["N"],
+                r["backend"],
+                f"N={c['N']} {c['solver']} {c['iterations']} it {c['start_time']:.3f} s",
+                f"{_solver_label(r)} {r['iterations']} it {c['fine_solve_time']:.3f} s",
+                f"{r['solve_time']:.3f}",
+                f"{r['ratio_to_warm_reference']:.3f}",
+                f"{r['objective_rel_to_warm_reference']:+.1e}",
+                r["status"],
+            ]
+        )
+    return [
+        "## The coarse start against today's default",
+        "",
+        '`warm_start="coarse"`: the same NLP planned on at most 200 steps from its online '
+        "rollout, resampled by a rest-to-rest spline, then solved on the fine grid; its solve "
+        "time includes the coarse plan (rollout and solve). `x horizon warm`: against "
+        "HorizonNLP from the online rollout at the same N (today's default) in the same run; "
+        "J: the shared objective (maximized), relative to that plan's.",
+        "",
+        markdown_table(cols, table),
+        "",
+    ]
 
 
 def parse(argv: list[str]) -> argparse.Namespace:

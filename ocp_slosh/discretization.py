@@ -159,3 +159,45 @@ def grid_step(t: object, dt: float) -> int:
     if k < 0 or t < -1e-9 or abs(k * dt - t) > 1e-6:
         raise ValueError(f"t={t} is not on the control grid t = k*{dt} s, k >= 0")
     return k
+
+
+def rest_to_rest_spline(t: np.ndarray, y: np.ndarray, t_new: np.ndarray) -> np.ndarray:
+    """The cubic spline through (t_k, y_k) with zero slope at both ends (a motion from rest
+    to rest), evaluated at ``t_new``: twice continuously differentiable, so the accelerations
+    of a plan resampled onto a finer grid stay continuous (piecewise linear).
+
+    Args:
+        t: knot times (K,) [s], strictly increasing, K >= 2.
+        y: values at the knots (K,) or (K, d) (e.g. joint positions [rad]).
+        t_new: times to evaluate (M,) [s], within [t_0, t_{K-1}].
+    Returns:
+        (M,) or (M, d), as y.
+    """
+    t, t_new = np.asarray(t, float), np.asarray(t_new, float)
+    y = np.asarray(y, float)
+    Y = y.reshape(len(t), -1) if y.ndim == 1 else y
+    if t.ndim != 1 or len(t) < 2 or Y.shape[0] != len(t):
+        raise ValueError(f"t must be (K,) with K >= 2 and y (K, ...), got {t.shape}, {y.shape}")
+    h = np.diff(t)
+    if np.any(h <= 0):
+        raise ValueError("t must be strictly increasing")
+    if t_new.size and (t_new.min() < t[0] - 1e-12 or t_new.max() > t[-1] + 1e-12):
+        raise ValueError(f"t_new must lie within [{t[0]}, {t[-1]}] s")
+    # second derivatives M at the knots (clamped end conditions: y'(t_0) = y'(t_end) = 0)
+    K = len(t)
+    A = np.zeros((K, K))
+    r = np.zeros_like(Y)
+    A[0, :2] = 2 * h[0], h[0]
+    r[0] = 6 * (Y[1] - Y[0]) / h[0]
+    A[-1, -2:] = h[-1], 2 * h[-1]
+    r[-1] = -6 * (Y[-1] - Y[-2]) / h[-1]
+    i = np.arange(1, K - 1)
+    A[i, i - 1], A[i, i], A[i, i + 1] = h[:-1], 2 * (h[:-1] + h[1:]), h[1:]
+    r[1:-1] = 6 * ((Y[2:] - Y[1:-1]) / h[1:, None] - (Y[1:-1] - Y[:-2]) / h[:-1, None])
+    M = np.linalg.solve(A, r)
+    j = np.clip(np.searchsorted(t, t_new, side="right") - 1, 0, K - 2)
+    hj = h[j][:, None]
+    a = (t[j + 1] - t_new)[:, None] / hj
+    b = 1.0 - a
+    out = a * Y[j] + b * Y[j + 1] + ((a**3 - a) * M[j] + (b**3 - b) * M[j + 1]) * hj**2 / 6
+    return out.ravel() if y.ndim == 1 else out

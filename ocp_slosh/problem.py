@@ -110,6 +110,12 @@ class Problem:
         e.g. ``problem.with_options(joint_acceleration_limit=10.0)``."""
         return replace(self, options={**self.options, **options})
 
+    def with_steps(self, N: int) -> Problem:
+        """A copy of this problem on N control intervals over the same duration (dt = t_f / N)."""
+        if not isinstance(N, (int, np.integer)) or N < 3:
+            raise ValueError(f"N must be a whole number >= 3, got {N!r}")
+        return replace(self, dt=self.t_f / int(N))
+
     @property
     def joint_acceleration_limit(self) -> np.ndarray | None:
         """Per-joint bound on |u_k - u_{k-1}| / dt [rad/s^2] (the arm at rest before t_0 and

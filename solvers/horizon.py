@@ -193,9 +193,11 @@ class HorizonNLP:
 
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve the NLP from ``warm_start``: None / "online" (run the receding QP first, the
-        default), "reference" (the paper's reference rollout: a cold start), or a Trajectory.
-        With ``slosh_model``, None starts from the quasi-static offline plan (itself started
-        from the online rollout).
+        default), "reference" (the paper's reference rollout: a cold start), "coarse" (this
+        NLP planned on a coarse grid of at most 200 steps, itself started online, resampled
+        by a rest-to-rest spline; its time is counted in ``solve_time``, its report is in
+        ``info["coarse"]``), or a Trajectory. With ``slosh_model``, None starts from the
+        quasi-static offline plan (itself started from the online rollout).
         """
         prob, tr = self.problem, self.transcription
         q_init, label, start_traj = self.initial_guess(warm_start)
@@ -268,13 +270,19 @@ def finished_plan(
     n_q = prob.N * prob.robot.nq
     q = np.vstack([prob.q0, x_opt[:n_q].reshape(prob.N, prob.robot.nq)])
     traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
+    fine_time = elapsed
+    if label == "coarse":  # the coarse plan that started this solve is part of its time
+        elapsed += start_traj.info["start_time"]
     traj.info = info = solve_info(planner, stats, traj, q_init, label, elapsed, solver)
     if planner.slosh_model:
         nominal = n_q + 6 * (prob.N + 2) * planner.frequency_scales.index(1.0)
         info["slosh_model"] = True
         info["frequency_uncertainty"] = planner.frequency_uncertainty
         info["pendulum_states"] = x_opt[nominal : nominal + 6 * (prob.N + 2)].reshape(prob.N + 2, 6)
-    info.update(horizon_start.start_report(start_traj))
+    if label == "coarse":
+        info["coarse"] = {**horizon_start.coarse_report(start_traj), "fine_solve_time": fine_time}
+    else:
+        info.update(horizon_start.start_report(start_traj))
     if np.all(np.isfinite(q)):
         judged = verdict(traj, prob)
     else:  # never seen; the verdict cannot measure a non-finite plan

@@ -3,10 +3,13 @@ them, and what the start's own run reports (its objective, the online step times
 
 from __future__ import annotations
 
+import math
+import time
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from ocp_slosh.discretization import rest_to_rest_spline
 from ocp_slosh.liquid import interval_step_function, rotation_rate
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
@@ -15,6 +18,10 @@ from .horizon_transcription import pendulum_params, rest_state
 
 if TYPE_CHECKING:
     from .horizon import HorizonNLP
+
+#: warm_start="coarse": the coarse grid has at most this many steps (planners take their
+#: ``coarse_steps`` if they have one)
+COARSE_STEPS = 200
 
 
 def initial_guess(
@@ -42,9 +49,11 @@ def initial_guess(
         ).run(warn=False)
         return online.q, "online", online
     if isinstance(warm_start, str):
+        if warm_start == "coarse":
+            return coarse_start(nlp)
         if warm_start != "reference":
             raise ValueError(
-                f"warm_start must be None, 'online', 'reference' or a "
+                f"warm_start must be None, 'online', 'reference', 'coarse' or a "
                 f"Trajectory, got {warm_start!r}"
             )
         ref = RecedingQP(greedy_problem, 0.0, manipulability=False, **same_set).run(warn=False)
@@ -57,9 +66,74 @@ def initial_guess(
             raise ValueError("warm_start.q has non-finite entries")
         return warm_start.q, "trajectory", warm_start
     raise ValueError(
-        f"warm_start must be None, 'online', 'reference' or a Trajectory, got "
+        f"warm_start must be None, 'online', 'reference', 'coarse' or a Trajectory, got "
         f"{type(warm_start).__name__}"
     )
+
+
+def coarse_steps(N: int, most: int = COARSE_STEPS) -> int:
+    """The coarse grid's step count for a horizon of N steps: N / k for the smallest whole k
+    that brings it to at most ``most`` (rounded up): 1000 -> 200, 400 -> 200, 300 -> 150."""
+    return math.ceil(N / math.ceil(N / most))
+
+
+def coarse_planner(nlp: Any) -> Any:
+    """The quasi-static StagewiseNLP on the coarse grid of ``nlp``'s problem, with its
+    constraint set's options (built once per planner; compiled Functions come from the cache)."""
+    from .stagewise import StagewiseNLP  # noqa: PLC0415 - sibling solver
+
+    planner = getattr(nlp, "_coarse_planner", None)
+    if planner is None:
+        prob = nlp.problem
+        most = getattr(nlp, "coarse_steps", COARSE_STEPS)
+        N_c = coarse_steps(prob.N, most)
+        if N_c >= prob.N:
+            raise ValueError(
+                f"warm_start='coarse' needs a horizon longer than the coarse grid: N = {prob.N} "
+                f"steps, coarse_steps = {most}"
+            )
+        planner = StagewiseNLP(
+            prob.with_steps(N_c),
+            nlp.zeta,
+            tilt=nlp.tilt,
+            free_yaw=nlp.free_yaw,
+            acceleration_bounds=nlp.constraints.acceleration_bounds,
+            # HorizonNLP's "compiled" is its own Hessian's; the coarse planner is compiled
+            compiled=nlp.compiled if getattr(nlp, "backend", None) == "stagewise" else True,
+            cache_dir=getattr(nlp, "cache_dir", None),
+        )
+        nlp._coarse_planner = planner
+    return planner
+
+
+def coarse_start(nlp: Any) -> tuple[np.ndarray, str, Trajectory]:
+    """The plan of the same NLP on a coarse grid (see :func:`coarse_steps`; itself started
+    from its online rollout), resampled onto ``nlp``'s grid by a rest-to-rest cubic spline.
+    The coarse plan's info holds its solve time [s] (counted in the fine plan's)."""
+    planner = coarse_planner(nlp)
+    tic = time.perf_counter()
+    coarse = planner.solve(None, warn=False)
+    coarse.info["start_time"] = time.perf_counter() - tic  # the rollout and the solve
+    prob = nlp.problem
+    q = rest_to_rest_spline(coarse.t, coarse.q, prob.grid.t)
+    q[0] = prob.q0
+    return np.clip(q, prob.robot.lower, prob.robot.upper), "coarse", coarse
+
+
+def coarse_report(coarse: Trajectory) -> dict[str, Any]:
+    """What a coarse start reports in the fine plan's info["coarse"]."""
+    info = coarse.info
+    return {
+        "N": len(coarse.t) - 1,
+        "solver": info.get("solver"),
+        "solver_status": info.get("solver_status"),
+        "iterations": info.get("iterations"),
+        "solve_time": info.get("solve_time"),
+        "start_time": info.get("start_time"),
+        "objective": info.get("objective"),
+        "status": info.get("status"),
+        "fallback": info.get("fallback"),
+    }
 
 
 def pendulum_states(problem: Problem, q: np.ndarray, scale: float = 1.0) -> np.ndarray:

@@ -109,6 +109,11 @@ CONDENSED_MAX_N = 300
 #: (its successful solves on A and B take 17-57)
 AUTO_CONDENSED_MAX_ITER = 100
 _FORM = "smooth"
+#: Ipopt's barrier from a coarse plan (warm_start="coarse"): from its default start (mu 0.1,
+#: and the adaptive rule's first mu near 1) the first ~10 iterations leave the plan's
+#: neighbourhood. Measured on A and B at N = 1000 from their N = 200 plans: 32-38 iterations
+#: against 36-50 with Ipopt's defaults (benchmarks/results/backends.md)
+NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3}
 #: compiler flags of the pendulum's Functions: their Hessian is 5 MB of C (the RK4 interval
 #: map's curvature); -O1 -march=native compiles it in 30-45 s and runs it 3.8x faster than the
 #: VM (44 ms per mapped call at N = 200); -O2 -march=native runs 2.3x faster still but compiles
@@ -137,6 +142,7 @@ class StagewiseNLP:
             model and its bounds [deg], as for :class:`~ocp_slosh.solvers.HorizonNLP` (the
             same rows, exact Hessian).
         on_failure: ``"raise"`` (SolverError with Ipopt's status) or ``"return"``.
+        coarse_steps: the most steps of the coarse grid for ``solve(warm_start="coarse")``.
     """
 
     def __init__(
@@ -161,6 +167,7 @@ class StagewiseNLP:
         residual_bound_deg: float = 0.15,
         frequency_uncertainty: float = 0.0,
         on_failure: str = "return",
+        coarse_steps: int = horizon_start.COARSE_STEPS,
     ) -> None:
         if not isinstance(problem, Problem):
             raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
@@ -202,6 +209,9 @@ class StagewiseNLP:
         u = self.frequency_uncertainty
         self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
         one_of("on_failure", on_failure, ("raise", "return"))
+        if not isinstance(coarse_steps, (int, np.integer)) or coarse_steps < 3:
+            raise ValueError(f"coarse_steps must be a whole number >= 3, got {coarse_steps!r}")
+        self.coarse_steps = int(coarse_steps)
         self.on_failure = on_failure
         self.method = "horizon_nlp"  # the same NLP as HorizonNLP's; info["backend"] says whose
         self.backend = "stagewise"
@@ -468,6 +478,7 @@ class StagewiseNLP:
             self._ip = self._condensed_solver(x, nlp, options, g, jac, K)
         if self.solver == "ipopt" or self.fallback:
             self._solver = ca.nlpsol("stagewise_nlp", "ipopt", nlp, options)
+        self._ipopt_problem = (nlp, options)
         self._lbx = np.r_[np.tile(prob.robot.lower, N), np.full(n_s, -np.inf)]
         self._ubx = np.r_[np.tile(prob.robot.upper, N), np.full(n_s, np.inf)]
         self.n_variables, self.n_constraints = n_x, n_g
@@ -520,17 +531,33 @@ class StagewiseNLP:
             print_level=self.print_level,
         )
 
-    def _ipopt_solve(self, q_init: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
+    def _ipopt_solve(
+        self, q_init: np.ndarray, near: bool = False
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         """Ipopt from the joint positions q_init (N+1, n) (and, with the liquid model, the
-        pendulum states along them): x and Ipopt's statistics."""
+        pendulum states along them): x and Ipopt's statistics. ``near``: the start is a plan
+        of the same NLP on a coarser grid; Ipopt then starts with a small barrier parameter
+        (NEAR_START_IPOPT)."""
         prob = self.problem
         x0 = [q_init[1:].ravel()]
         for scale in self.frequency_scales if self.slosh_model else ():
             x0.append(horizon_start.pendulum_states(prob, q_init, scale).ravel())
-        sol = self._solver(
+        solver = self._near_solver() if near else self._solver
+        sol = solver(
             x0=np.concatenate(x0), lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg
         )
-        return np.asarray(sol["x"]).ravel(), self._solver.stats()
+        return np.asarray(sol["x"]).ravel(), solver.stats()
+
+    def _near_solver(self) -> Any:
+        """Ipopt with NEAR_START_IPOPT under the user's options (built on first use; its
+        build time is added to ``build_time``)."""
+        if getattr(self, "_near", None) is None:
+            tic = time.perf_counter()
+            nlp, options = self._ipopt_problem
+            ipopt = {**options["ipopt"], **NEAR_START_IPOPT, **self.solver_options}
+            self._near = ca.nlpsol("stagewise_nlp_near", "ipopt", nlp, {**options, "ipopt": ipopt})
+            self.build_time += time.perf_counter() - tic
+        return self._near
 
     def _linear_rows(self) -> tuple[ca.DM, np.ndarray, np.ndarray, np.ndarray]:
         """The rows linear in q: L x_q - c within [lo, hi]: the joint velocities
@@ -581,7 +608,8 @@ class StagewiseNLP:
     def initial_guess(self, warm_start: Trajectory | str | None) -> tuple[np.ndarray, str, Any]:
         """Joint positions (N+1, n) to start from, a label and the start's trajectory: None /
         "online" (the receding QP's rollout), "reference" (the paper's reference rollout: a
-        cold start) or a Trajectory; as for :class:`~ocp_slosh.solvers.HorizonNLP`."""
+        cold start), "coarse" (this NLP planned on at most ``coarse_steps`` steps and
+        resampled) or a Trajectory; as for :class:`~ocp_slosh.solvers.HorizonNLP`."""
         return horizon_start.initial_guess(self, warm_start)
 
     def quasi_static_planner(self) -> StagewiseNLP:
@@ -618,10 +646,10 @@ class StagewiseNLP:
                     "iterations": stats["iter_count"],
                     "solve_time": time.perf_counter() - tic,
                 }
-                x_opt, stats = self._ipopt_solve(q_init)
+                x_opt, stats = self._ipopt_solve(q_init, near=label == "coarse")
                 solver = "ipopt"
         elif self.solver == "ipopt":
-            x_opt, stats = self._ipopt_solve(q_init)
+            x_opt, stats = self._ipopt_solve(q_init, near=label == "coarse")
         else:
             q, stats = self._fatrop.solve(q_init)
             x_opt = q[1:].ravel()

@@ -149,6 +149,34 @@ def test_auto_solver_falls_back_to_ipopt_and_says_so(problem_a) -> None:
     assert StagewiseNLP(short, 0.0, compiled=False).solver == "ipopt"
 
 
+def test_coarse_start_plans_on_a_coarse_grid_first(problem_a) -> None:
+    """warm_start="coarse": the same NLP planned on at most coarse_steps steps (from its own
+    online rollout), resampled, then solved on the fine grid; the plan is HorizonNLP's from
+    the online start, and the coarse solve is counted in solve_time."""
+    from ocp_slosh.solvers import HorizonNLP
+
+    short = osl.Problem(problem_a.robot, problem_a.q0, [0.05, 0.1, 0.0], t_f=0.4, dt=0.01)
+    assert short.with_steps(20).dt == pytest.approx(0.02) and short.with_steps(20).N == 20
+    with pytest.raises(ValueError, match="N must be a whole number >= 3, got 2"):
+        short.with_steps(2)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reference = HorizonNLP(short, 0.1).solve()
+    planner = StagewiseNLP(short, 0.1, compiled=False, coarse_steps=20)
+    plan = planner.solve("coarse", warn=False)
+    coarse = plan.info["coarse"]
+    assert plan.info["warm_start"] == "coarse" and plan.info["solver_success"]
+    assert coarse["N"] == 20 and coarse["solver_status"] == "Solve_Succeeded"
+    total = coarse["start_time"] + coarse["fine_solve_time"]
+    assert plan.info["solve_time"] == pytest.approx(total)
+    assert plan.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
+    assert plan.info["status"] == reference.info["status"]
+    with pytest.raises(ValueError, match="N = 40 steps, coarse_steps = 40"):
+        StagewiseNLP(short, 0.1, compiled=False, coarse_steps=40).solve("coarse")
+    with pytest.raises(ValueError, match="coarse_steps must be a whole number >= 3"):
+        StagewiseNLP(short, 0.1, compiled=False, coarse_steps=2.5)
+
+
 def test_slosh_aware_stagewise_plan_is_the_horizon_nlps(problem_a) -> None:
     """With the liquid model, both backends reach the same plan from the same start (a short
     task; the stage-wise one on the VM, its derivatives checked above)."""

@@ -246,3 +246,23 @@ def test_check_matches_names_the_mismatch(grid_traj) -> None:
     q = traj.q.copy()
     q[0, 3] += 5e-7
     osl.Trajectory(traj.t, q, traj.u, traj.x, traj.R).check_matches(p)
+
+
+def test_rest_to_rest_spline_reproduces_a_cubic_motion() -> None:
+    """The clamped cubic spline is exact for any cubic with zero end slopes (here the
+    smoothstep 3 s^2 - 2 s^3, two joints): a coarse plan resampled for a finer grid keeps
+    its positions and its continuous accelerations."""
+    from ocp_slosh.discretization import rest_to_rest_spline
+
+    def motion(t):
+        s = t / 2.0
+        return np.column_stack([3 * s**2 - 2 * s**3, -0.5 * (3 * s**2 - 2 * s**3) + 0.2])
+
+    coarse, fine = np.linspace(0.0, 2.0, 11), np.linspace(0.0, 2.0, 201)
+    assert np.allclose(rest_to_rest_spline(coarse, motion(coarse), fine), motion(fine), atol=1e-14)
+    one = rest_to_rest_spline(coarse, motion(coarse)[:, 0], fine)
+    assert one.shape == (201,) and np.allclose(one, motion(fine)[:, 0], atol=1e-14)
+    with pytest.raises(ValueError, match="strictly increasing"):
+        rest_to_rest_spline(coarse[::-1], motion(coarse), fine)
+    with pytest.raises(ValueError, match=r"t_new must lie within \[0.0, 2.0\] s"):
+        rest_to_rest_spline(coarse, motion(coarse), np.array([2.5]))
