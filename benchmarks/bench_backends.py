@@ -338,7 +338,8 @@ def coarse_section(rows: list[dict[str, Any]]) -> list[str]:
         "",
         '`warm_start="coarse"`: the same NLP planned on at most 200 steps from its online '
         "rollout, resampled by a rest-to-rest spline, then solved on the fine grid; its solve "
-        "time includes the coarse plan (rollout and solve). `x horizon warm`: against "
+        "time includes the coarse plan (rollout and solve; the columns coarse plan and fine "
+        "solve are the last repetition's, solve [s] the median). `x horizon warm`: against "
         "HorizonNLP from the online rollout at the same N (today's default) in the same run; "
         "J: the shared objective (maximized), relative to that plan's.",
         "",

@@ -304,10 +304,12 @@ def _bad_inputs(tmp_path: Path) -> list[list[str]]:
         ["plan", "--warm-start", str(tmp_path / "missing.npz"), *out],
         ["plan", "--warm-start", str(other), *out],
         ["receding", "--csv-rate", "0", *out],
+        # A's 200 steps are no longer than the coarse grid
+        ["plan", "--warm-start", "coarse", *out],
     ]
 
 
-@pytest.mark.parametrize("case", range(17))
+@pytest.mark.parametrize("case", range(18))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, capsys) -> None:
     argv = _bad_inputs(tmp_path)[case]
     rc = main(argv)
@@ -325,6 +327,7 @@ def test_bad_inputs_name_the_field(tmp_path, capsys) -> None:
         11: r"bad.toml: \[options\] must be a table",
         13: r"corrupt.npz' is not a readable trajectory file",
         15: r"--warm-start .*other.npz.*11 samples",
+        17: r"warm_start='coarse' needs a horizon longer .*N = 200 steps, coarse_steps = 200",
     }
     for case, pattern in expected.items():
         assert main(cases[case]) == 1
@@ -381,6 +384,8 @@ def test_plan_passes_every_option_to_the_planner(tmp_path, capsys, monkeypatch) 
     ]
     main(argv)
     assert calls[-1] == (0.2, None, {"on_failure": "return"})
+    main([*argv[:4], "coarse", *argv[5:]])
+    assert calls[-1] == (0.2, "coarse", {"on_failure": "return"})
 
 
 def _console_script() -> str:

@@ -243,8 +243,9 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
         p.add_argument(
             "--warm-start",
             default="online",
-            metavar="online|none|FILE.npz",
-            help="initial guess: the online run (default), none, or a saved trajectory",
+            metavar="online|none|coarse|FILE.npz",
+            help="initial guess: the online run (default), none, coarse (the same plan on "
+            "at most 200 steps first, for longer horizons), or a saved trajectory",
         )
     _add_outputs(p)
     p.set_defaults(func=cmd_plan if offline else cmd_receding)

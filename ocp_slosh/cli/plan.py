@@ -21,11 +21,14 @@ from .runs import (
 
 
 def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
-    """The initial guess of ``--warm-start``: None, the online run or a saved trajectory."""
+    """The initial guess of ``--warm-start``: None, the online run, "coarse" or a saved
+    trajectory."""
     from ocp_slosh.trajectory import Trajectory
 
     if args.warm_start == "none":
         return None
+    if args.warm_start == "coarse":  # the same NLP on a coarse grid first (long horizons)
+        return "coarse"
     if args.warm_start == "online":
         tic = time.perf_counter()
         # the greedy step imposes no joint-acceleration limit: its rollout is only a start
