@@ -35,9 +35,14 @@ step lengths apart, the filter line search with its switching rule and Armijo co
 inertia correction (delta from 1e-4, x100 the first time, x8 later, /3 at the next
 iteration), the bound multipliers kept within 1e10 of mu / slack, and the termination test
 (scaled optimality error <= tol, violation of the original bounds <= constr_viol_tol;
-StagewiseNLP passes tol for it where Ipopt gets tol/100, see above). Left
-out: the restoration phase (a step shorter than 1e-12 ends the solve with
-``Restoration_Failed``), second-order corrections, and Ipopt's fallback to monotone mu.
+StagewiseNLP passes tol for it where Ipopt gets tol/100, see above), and Ipopt's soft
+restoration: when the line search finds no step, the step to the boundary fraction is taken
+and kept if it reduces the primal-dual error |grad L|_1 + |g - s|_1 + sum |s z - mu| by a
+factor 0.9999 (at most 10 in a row; measured: it finishes the solves that ended in a failed
+line search on A and B at N = 200-400 and on generated tasks, see the README). Left out:
+the full restoration phase (a soft step that does not reduce the error is undone and ends
+the solve with ``Restoration_Failed``), second-order corrections, and Ipopt's fallback to
+monotone mu.
 """
 
 from __future__ import annotations
@@ -63,6 +68,8 @@ MULT_INIT_MAX = 1e3
 #: filter line search (Ipopt's gamma_theta, gamma_phi, delta, s_theta, s_phi, eta_phi)
 GAMMA_THETA, GAMMA_PHI, DELTA, S_THETA, S_PHI, ETA_PHI = 1e-5, 1e-8, 1.0, 1.1, 2.3, 1e-8
 ALPHA_MIN = 1e-12
+#: soft restoration (Ipopt's soft_resto_pderror_reduction_factor, max_soft_resto_iters)
+SOFT_RESTO_FACTOR, SOFT_RESTO_MAX = 0.9999, 10
 #: regularization of the rows' block of the Newton system, Sigma_s^-1 + delta_d (a proximal
 #: term on the row multipliers: the iteration's fixed point, the KKT point, is unchanged): it
 #: starts at DELTA_DUAL; when Cholesky breaks down it grows x100 up to DELTA_DUAL_MAX (before
@@ -281,6 +288,7 @@ class CondensedInteriorPoint:
         y = self._least_squares_multipliers(x, zl, zu)
         n_compl = max(int(hl.sum() + hu.sum()), 1)
         mu, mu_filter, delta_last = MU_INIT, -1.0, 0.0
+        soft_ref, soft_back, soft_steps, soft_total = None, None, 0, 0
         delta_dual = DELTA_DUAL
         filt: list[tuple[float, float]] = []
         log = IterationLog()
@@ -302,9 +310,21 @@ class CondensedInteriorPoint:
             z1 = float(zl.sum() + zu.sum())
             s_d = max(S_MAX, (np.abs(y).sum() + z1) / (m + n)) / S_MAX
             s_c = max(S_MAX, z1 / n_compl) / S_MAX
-            inf_du = float(np.max(np.abs(np.r_[grad + Jty, -y] - zl + zu)))
+            dual = np.abs(np.r_[grad + Jty, -y] - zl + zu)
+            inf_du = float(np.max(dual))
             inf_pr = float(np.max(np.abs(c), initial=0.0))
             viol = _violation(g / self.row_scale, lbg, ubg)  # the original rows and bounds
+            # Ipopt's primal-dual error (soft restoration's measure) without its mu term
+            pd_fixed = float(dual.sum() + np.abs(c).sum())
+            if soft_ref is not None:  # the last step was a soft-restoration step, at this mu
+                if (
+                    pd_fixed + _compl_error(dl, du, zl, zu, hl, hu, mu)
+                    > SOFT_RESTO_FACTOR * soft_ref
+                ):
+                    w, y, zl, zu = soft_back  # it did not reduce the error: undone
+                    status = "Restoration_Failed"
+                    break
+                soft_ref = None
             if max(inf_du / s_d, inf_pr, compl / s_c) <= self.tol and viol <= self.constr_viol_tol:
                 status = "Solve_Succeeded"
                 break
@@ -399,10 +419,22 @@ class CondensedInteriorPoint:
                     break
                 alpha *= 0.5
                 ls += 1
-            if not (accepted or tiny):
-                status = "Restoration_Failed"
-                break
-            if not armijo:
+            soft = not (accepted or tiny)
+            if soft:
+                # Ipopt's soft restoration: the step to the boundary fraction, kept if it
+                # reduces the primal-dual error (tested at the next iterate)
+                if soft_steps >= SOFT_RESTO_MAX:
+                    status = "Restoration_Failed"
+                    break
+                soft_steps += 1
+                soft_total += 1
+                soft_ref = pd_fixed + _compl_error(dl, du, zl, zu, hl, hu, mu)
+                soft_back = (w.copy(), y.copy(), zl.copy(), zu.copy())
+                alpha = a_max
+                w_t = w + alpha * dw
+            else:
+                soft_steps = 0
+            if not armijo and not soft:
                 filt.append(((1 - GAMMA_THETA) * theta, phi - GAMMA_PHI * theta))
             w, y = w_t, y + alpha * dy_mu
             zl, zu = zl + a_dual * dzl, zu + a_dual * dzu
@@ -433,6 +465,7 @@ class CondensedInteriorPoint:
             "t_wall_linear_solves": t_lin,
             "log": log,
             "lam_g": self.row_scale * y,
+            "soft_restoration_steps": soft_total,
         }
         return w[:n].copy(), stats
 
@@ -501,6 +534,12 @@ def _to_boundary_dual(zl, zu, dzl, dzu, tau):
         if neg.any():
             a = min(a, float(np.min(-tau * z[neg] / dz[neg])))
     return a
+
+
+def _compl_error(dl, du, zl, zu, hl, hu, mu):
+    """sum |slack z - mu| over the bounds (the complementarity part of Ipopt's primal-dual
+    error)."""
+    return float(np.abs(dl * zl - mu)[hl].sum() + np.abs(du * zu - mu)[hu].sum())
 
 
 def _barrier(f, dl, du, hl, hu, mu):

@@ -103,7 +103,9 @@ SOLVERS = ("auto", "condensed", "ipopt", "fatrop")
 #: N = 100 and 200; at N = 400 on A but not on B, at N = 1000 on neither. The finer the grid,
 #: the stiffer the tilt rows (gradients ~1 / (g dt^2): 1,000 at N = 200, 25,000 at
 #: N = 1000): in the end game the condensed matrix passes 1e13, and its regularized steps
-#: leave the multipliers inexact until the line search stalls (Restoration_Failed).
+#: leave the multipliers inexact until the line search stalls. Its soft restoration finishes
+#: those solves (B at N = 400 in 79 / 244 iterations, A and B at N = 1000 in 81 / 87), but
+#: slower there than Ipopt (README, "Fast backend").
 CONDENSED_MAX_N = 300
 #: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
 #: (its successful solves on A and B take 17-57)
@@ -656,6 +658,8 @@ class StagewiseNLP:
         elapsed = time.perf_counter() - tic
         traj = finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn, solver)
         traj.info.update(
+            # the condensed solver's steps kept by its soft restoration (None: not its plan)
+            soft_restoration_steps=stats.get("soft_restoration_steps"),
             fallback=fallback,
             compiled=self.compiled,
             threads=self.threads,

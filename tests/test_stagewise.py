@@ -149,6 +149,24 @@ def test_auto_solver_falls_back_to_ipopt_and_says_so(problem_a) -> None:
     assert StagewiseNLP(short, 0.0, compiled=False).solver == "ipopt"
 
 
+def test_condensed_solver_recovers_from_a_failed_line_search(problem_a) -> None:
+    """A's motion over 1 s at dt = 5 ms: the condensed solver's filter line search finds no
+    step (before its soft restoration the solve ended there, Restoration_Failed at 48
+    iterations); a soft-restoration step, kept because it reduces the primal-dual error,
+    takes it on to Ipopt's plan."""
+    from ocp_slosh.solvers import RecedingQP
+
+    fast = osl.Problem(problem_a.robot, problem_a.q0, problem_a.displacement, t_f=1.0, dt=0.005)
+    online = RecedingQP(fast, 0.3).run(warn=False)
+    plan = StagewiseNLP(fast, 0.3, solver="condensed", compiled=False).solve(online, warn=False)
+    ipopt = StagewiseNLP(fast, 0.3, solver="ipopt", compiled=False).solve(online, warn=False)
+    assert plan.info["soft_restoration_steps"] >= 1
+    assert plan.info["solver_success"] and ipopt.info["solver_success"]
+    assert plan.info["objective"] == pytest.approx(ipopt.info["objective"], rel=1e-6)
+    assert plan.info["status"] == ipopt.info["status"]
+    assert ipopt.info["soft_restoration_steps"] is None  # not the condensed solver's plan
+
+
 def test_coarse_start_plans_on_a_coarse_grid_first(problem_a) -> None:
     """warm_start="coarse": the same NLP planned on at most coarse_steps steps (from its own
     online rollout), resampled, then solved on the fine grid; the plan is HorizonNLP's from
