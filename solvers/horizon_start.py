@@ -84,6 +84,11 @@ def coarse_planner(nlp: Any) -> Any:
 
     planner = getattr(nlp, "_coarse_planner", None)
     if planner is None:
+        if not nlp.manipulability:
+            raise ValueError(
+                "warm_start='coarse' plans the coarse grid with StagewiseNLP, which has the "
+                "shared objective only; manipulability=False has no coarse start"
+            )
         prob = nlp.problem
         most = getattr(nlp, "coarse_steps", COARSE_STEPS)
         N_c = coarse_steps(prob.N, most)
@@ -108,8 +113,9 @@ def coarse_planner(nlp: Any) -> Any:
 
 def coarse_start(nlp: Any) -> tuple[np.ndarray, str, Trajectory]:
     """The plan of the same NLP on a coarse grid (see :func:`coarse_steps`; itself started
-    from its online rollout), resampled onto ``nlp``'s grid by a rest-to-rest cubic spline.
-    The coarse plan's info holds its solve time [s] (counted in the fine plan's)."""
+    from its online rollout; with the liquid model, the quasi-static plan), resampled onto
+    ``nlp``'s grid by a rest-to-rest cubic spline. The coarse plan's info holds its solve
+    time [s] (counted in the fine plan's)."""
     planner = coarse_planner(nlp)
     tic = time.perf_counter()
     coarse = planner.solve(None, warn=False)

@@ -193,6 +193,8 @@ def test_coarse_start_plans_on_a_coarse_grid_first(problem_a) -> None:
         StagewiseNLP(short, 0.1, compiled=False, coarse_steps=40).solve("coarse")
     with pytest.raises(ValueError, match="coarse_steps must be a whole number >= 3"):
         StagewiseNLP(short, 0.1, compiled=False, coarse_steps=2.5)
+    with pytest.raises(ValueError, match="manipulability=False has no coarse start"):
+        HorizonNLP(short, 0.1, manipulability=False).solve("coarse")
 
 
 def test_slosh_aware_stagewise_plan_is_the_horizon_nlps(problem_a) -> None:
