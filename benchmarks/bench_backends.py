@@ -2,8 +2,10 @@
 
 For every task (problem:zeta), horizon length N (same duration, dt = t_f/N) and start (warm:
 the online receding-QP rollout; cold: the paper's reference rollout, zeta 0 and no
-manipulability), every backend is built once (build time reported on its own: it includes
-compiling the per-step C code the first time, later builds load it from the cache) and solved
+manipulability; coarse, with ``--starts coarse`` and N > 200: each planner's
+``warm_start="coarse"``, its coarse plan counted in the solve time), every backend is built
+once (build time reported on its own: it includes compiling the per-step C code the first
+time, later builds load it from the cache) and solved
 ``--reps`` times, the backends interleaved and their order alternating, so that the load of
 the shared machine falls on all alike. Reported per row: iterations, median solve time, its
 ratio to HorizonNLP's in the same run, the shared objective, its relative difference and the

@@ -114,7 +114,8 @@ _FORM = "smooth"
 #: Ipopt's barrier from a coarse plan (warm_start="coarse"): from its default start (mu 0.1,
 #: and the adaptive rule's first mu near 1) the first ~10 iterations leave the plan's
 #: neighbourhood. Measured on A and B at N = 1000 from their N = 200 plans: 32-38 iterations
-#: against 36-50 with Ipopt's defaults (benchmarks/results/backends.md)
+#: against 36-50 with Ipopt's defaults (session 11's note; the fine solves with these options
+#: are in benchmarks/results/backends_coarse.md)
 NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3}
 #: compiler flags of the pendulum's Functions: their Hessian is 5 MB of C (the RK4 interval
 #: map's curvature); -O1 -march=native compiles it in 30-45 s and runs it 3.8x faster than the
