@@ -33,7 +33,6 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
-from offline_sections import horizon_problem  # noqa: E402
 
 import ocp_slosh as osl  # noqa: E402
 from ocp_slosh.problem import Problem  # noqa: E402
@@ -62,11 +61,6 @@ BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
 }
 DEFAULT_BACKENDS = ("horizon", "stagewise-ipopt", "stagewise")
 REFERENCE = "horizon"
-
-
-def problem_with_n(base: Problem, N: int) -> Problem:
-    """``base`` with N control intervals over the same duration."""
-    return horizon_problem(base, base.t_f / N)
 
 
 def build(
@@ -147,7 +141,7 @@ def row_of(name: str, traj: Any, times: list[float], ref: Any, ref_time: float) 
 
 def run_case(task: str, zeta: float, N: int, args: argparse.Namespace) -> list[dict[str, Any]]:
     """All backends on one task at one N, warm and cold."""
-    problem = problem_with_n(osl.problems.load(task), N)
+    problem = osl.problems.load(task).with_steps(N)
     extra = {"slosh_model": True} if args.slosh_aware else {}
     planners, build_times = {}, {}
     for name in args.backends:

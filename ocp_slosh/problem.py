@@ -11,7 +11,7 @@ import numpy as np
 from .discretization import Grid
 from .liquid import Container
 from .robot import Robot
-from .validation import as_vector, positive, short_repr
+from .validation import as_vector, positive, short_repr, whole
 
 #: options every solver reads, with their defaults
 DEFAULT_OPTIONS: dict[str, Any] = {
@@ -112,9 +112,7 @@ class Problem:
 
     def with_steps(self, N: int) -> Problem:
         """A copy of this problem on N control intervals over the same duration (dt = t_f / N)."""
-        if not isinstance(N, (int, np.integer)) or N < 3:
-            raise ValueError(f"N must be a whole number >= 3, got {N!r}")
-        return replace(self, dt=self.t_f / int(N))
+        return replace(self, dt=self.t_f / whole(N, "N", 3, what="a whole number"))
 
     @property
     def joint_acceleration_limit(self) -> np.ndarray | None:

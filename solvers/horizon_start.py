@@ -104,7 +104,7 @@ def coarse_planner(nlp: Any) -> Any:
             free_yaw=nlp.free_yaw,
             acceleration_bounds=nlp.constraints.acceleration_bounds,
             # HorizonNLP's "compiled" is its own Hessian's; the coarse planner is compiled
-            compiled=nlp.compiled if getattr(nlp, "backend", None) == "stagewise" else True,
+            compiled=nlp.compiled if nlp.backend == "stagewise" else True,
             cache_dir=getattr(nlp, "cache_dir", None),
         )
         nlp._coarse_planner = planner

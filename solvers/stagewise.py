@@ -83,7 +83,7 @@ import numpy as np
 from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import one_of, positive
+from ocp_slosh.validation import one_of, positive, whole
 
 from . import horizon_start
 from .horizon import checked_uncertainty, finished_plan
@@ -212,9 +212,7 @@ class StagewiseNLP:
         u = self.frequency_uncertainty
         self.frequency_scales = (1.0,) if u == 0 else (1.0 - u, 1.0, 1.0 + u)
         one_of("on_failure", on_failure, ("raise", "return"))
-        if not isinstance(coarse_steps, (int, np.integer)) or coarse_steps < 3:
-            raise ValueError(f"coarse_steps must be a whole number >= 3, got {coarse_steps!r}")
-        self.coarse_steps = int(coarse_steps)
+        self.coarse_steps = whole(coarse_steps, "coarse_steps", 3, what="a whole number")
         self.on_failure = on_failure
         self.method = "horizon_nlp"  # the same NLP as HorizonNLP's; info["backend"] says whose
         self.backend = "stagewise"
