@@ -314,13 +314,8 @@ class CondensedInteriorPoint:
             inf_du = float(np.max(dual))
             inf_pr = float(np.max(np.abs(c), initial=0.0))
             viol = _violation(g / self.row_scale, lbg, ubg)  # the original rows and bounds
-            # Ipopt's primal-dual error (soft restoration's measure) without its mu term
-            pd_fixed = float(dual.sum() + np.abs(c).sum())
             if soft_ref is not None:  # the last step was a soft-restoration step, at this mu
-                if (
-                    pd_fixed + _compl_error(dl, du, zl, zu, hl, hu, mu)
-                    > SOFT_RESTO_FACTOR * soft_ref
-                ):
+                if _pd_error(dual, c, dl, du, zl, zu, hl, hu, mu) > SOFT_RESTO_FACTOR * soft_ref:
                     w, y, zl, zu = soft_back  # it did not reduce the error: undone
                     status = "Restoration_Failed"
                     break
@@ -428,7 +423,7 @@ class CondensedInteriorPoint:
                     break
                 soft_steps += 1
                 soft_total += 1
-                soft_ref = pd_fixed + _compl_error(dl, du, zl, zu, hl, hu, mu)
+                soft_ref = _pd_error(dual, c, dl, du, zl, zu, hl, hu, mu)
                 soft_back = (w.copy(), y.copy(), zl.copy(), zu.copy())
                 alpha = a_max
                 w_t = w + alpha * dw
@@ -536,10 +531,11 @@ def _to_boundary_dual(zl, zu, dzl, dzu, tau):
     return a
 
 
-def _compl_error(dl, du, zl, zu, hl, hu, mu):
-    """sum |slack z - mu| over the bounds (the complementarity part of Ipopt's primal-dual
-    error)."""
-    return float(np.abs(dl * zl - mu)[hl].sum() + np.abs(du * zu - mu)[hu].sum())
+def _pd_error(dual, c, dl, du, zl, zu, hl, hu, mu):
+    """Ipopt's primal-dual error, soft restoration's measure: |grad L|_1 (``dual``: its
+    absolute entries) + |g - s|_1 + sum |slack z - mu| over the bounds."""
+    compl = np.abs(dl * zl - mu)[hl].sum() + np.abs(du * zu - mu)[hu].sum()
+    return float(dual.sum() + np.abs(c).sum() + compl)
 
 
 def _barrier(f, dl, du, hl, hu, mu):
