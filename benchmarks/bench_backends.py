@@ -54,6 +54,9 @@ BACKENDS: dict[str, tuple[str, dict[str, Any]]] = {
     # MUMPS options (session 9): its work space at 100 % above the estimate (Ipopt's default
     # 1000 %), and without MUMPS's own scaling and permutation
     "stagewise-mem100": ("StagewiseNLP", {"solver_options": {"mumps_mem_percent": 100}}),
+    # Ipopt's residual check and refinement of each step (the stage-wise default before session
+    # 12 turned it off, STEP_IPOPT)
+    "stagewise-checked": ("StagewiseNLP", {"solver_options": {"fast_step_computation": "no"}}),
     "stagewise-noscale": (
         "StagewiseNLP",
         {"solver_options": {"mumps_permuting_scaling": 0, "mumps_scaling": 0}},

@@ -26,7 +26,8 @@ Two solvers read this NLP (``solver=``):
   Its per-step block H_k + J_k' S_k J_k is one more compiled local Function ("cond"); the
   matrix is assembled like the Hessian. It takes no equality rows (zeta = 0) and no liquid
   model.
-* ``"ipopt"``: the reference, with HorizonNLP's options.
+* ``"ipopt"``: the reference, with HorizonNLP's options (less the residual check of each step,
+  :data:`STEP_IPOPT`).
 * ``"auto"`` (the default): condensed where it applies and is measured to converge
   (inequality rows only, no liquid model, no Ipopt options, N <= CONDENSED_MAX_N), Ipopt
   otherwise; a condensed solve that does not succeed within AUTO_CONDENSED_MAX_ITER
@@ -35,8 +36,9 @@ Two solvers read this NLP (``solver=``):
   benchmarks/results/backends.md (README, "Performance").
 
 Ipopt gets the derivatives as ``grad_f``, ``jac_g`` and ``hess_lag``; its options are HorizonNLP's
-(adaptive barrier with the probing oracle, tol 1e-8, constraint tolerance tol/100), so it
-takes the same (or nearly the same) iterations to the same point (A zeta=0.3 and B
+(adaptive barrier with the probing oracle, tol 1e-8, constraint tolerance tol/100), without
+the residual check of each step (:data:`STEP_IPOPT`), so it takes the same (or nearly the
+same) iterations to the same point (A zeta=0.3 and B
 zeta=0.1, N=100..2000, warm and cold: see benchmarks/results/backends.md).
 Measured on this 2-core machine (issue 13):
 
@@ -117,6 +119,15 @@ _FORM = "smooth"
 #: against 36-50 with Ipopt's defaults (session 11's note; the fine solves with these options
 #: are in benchmarks/results/backends_coarse.md)
 NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3}
+#: Ipopt takes MUMPS's solve of each step as it is (``fast_step_computation``): it does not
+#: compute the residual of the unreduced system, nor refine the step against it. HorizonNLP,
+#: the reference, keeps the check. Measured at N = 1000 (session 12, interleaved; the same
+#: iterations, objectives equal to 4e-11): medians of A from the rollout 2.47 -> 2.13 s and
+#: 2.09 -> 1.85 s, of B from the coarse start 3.22 -> 2.86 s and 3.00 -> 2.68 s (two runs of
+#: 8 solves each, B 6 in the second); of 12 solves on A, B and four generated tasks 9 faster,
+#: 3 slower (benchmarks/results/ipopt_options_n1000.md); a loaded bench_backends run (3 solves
+#: each) between 9 % faster and 5 % slower
+STEP_IPOPT = {"fast_step_computation": "yes"}
 #: compiler flags of the pendulum's Functions: their Hessian is 5 MB of C (the RK4 interval
 #: map's curvature); -O1 -march=native compiles it in 30-45 s and runs it 3.8x faster than the
 #: VM (44 ms per mapped call at N = 200); -O2 -march=native runs 2.3x faster still but compiles
@@ -590,6 +601,7 @@ class StagewiseNLP:
             "constr_viol_tol": self.tol / 100,
             "mu_strategy": "adaptive",
             "mu_oracle": "probing",
+            **STEP_IPOPT,
             **self.solver_options,
         }
         return {"print_time": False, "error_on_fail": False, "no_nlp_grad": True, "ipopt": ipopt}
