@@ -335,7 +335,8 @@ def coarse_section(rows: list[dict[str, Any]]) -> list[str]:
     return [
         "## The coarse start against today's default",
         "",
-        '`warm_start="coarse"`: the same NLP planned on at most 200 steps from its online '
+        '`warm_start="coarse"`: the same NLP planned on at most `COARSE_STEPS` steps (125 since '
+        "session 12, 200 before) from its online "
         "rollout, resampled by a rest-to-rest spline, then solved on the fine grid; its solve "
         "time includes the coarse plan (rollout and solve; the columns coarse plan and fine "
         "solve are the last repetition's, solve [s] the median). `x horizon warm`: against "

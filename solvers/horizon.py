@@ -194,9 +194,10 @@ class HorizonNLP:
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve the NLP from ``warm_start``: None / "online" (run the receding QP first, the
         default), "reference" (the paper's reference rollout: a cold start), "coarse" (this
-        NLP planned on a coarse grid of at most 200 steps, itself started online (with the
-        liquid model: the quasi-static plan), resampled by a rest-to-rest spline; its time
-        is counted in ``solve_time``, its report is in ``info["coarse"]``), or a Trajectory.
+        NLP planned on a coarse grid of at most ``COARSE_STEPS`` (125) steps, itself started
+        online (with the liquid model: the quasi-static plan), resampled by a rest-to-rest
+        spline; its time is counted in ``solve_time``, its report is in ``info["coarse"]``),
+        or a Trajectory.
         With ``slosh_model``, None starts from the quasi-static offline plan (itself started
         from the online rollout).
         """

@@ -20,8 +20,13 @@ if TYPE_CHECKING:
     from .horizon import HorizonNLP
 
 #: warm_start="coarse": the coarse grid has at most this many steps (planners take their
-#: ``coarse_steps`` if they have one)
-COARSE_STEPS = 200
+#: ``coarse_steps`` if they have one). Measured at N = 1000 (session 12, the stage-wise Ipopt
+#: on A, B and generated tasks 0-3, interleaved), the fine solve's iterations from coarse
+#: grids of 60 / 80 / 100 / 125 / 200 steps: 244 / 253 / 223 / 223 / 260 in all; 125 is the
+#: one no worse than 200 on any task (A, B, tasks 0-3: 32, 34, 46, 40, 40, 31 against 32, 38,
+#: 60, 48, 48, 34), and its coarse plan costs about half (0.2-0.6 s against 0.45-0.85 s)
+#: (README, "The coarse start")
+COARSE_STEPS = 125
 
 
 def initial_guess(
@@ -73,7 +78,8 @@ def initial_guess(
 
 def coarse_steps(N: int, most: int = COARSE_STEPS) -> int:
     """The coarse grid's step count for a horizon of N steps: N / k for the smallest whole k
-    that brings it to at most ``most`` (rounded up): 1000 -> 200, 400 -> 200, 300 -> 150."""
+    that brings it to at most ``most`` (rounded up): with 125, 1000 -> 125, 400 -> 100,
+    300 -> 100."""
     return math.ceil(N / math.ceil(N / most))
 
 

@@ -262,6 +262,14 @@ def test_bench_prints_step_timing(coarse_toml, capsys) -> None:
     assert 0 < median <= p99 <= worst
 
 
+#: scenario A's motion over 1 s at A's dt: 100 steps, fewer than the coarse grid's 125
+SHORT_TOML = """[motion]
+q0_deg = [-7.702, 87.837603, -107.217, -35.204117, 102.975218, -78.384328, 0.0]
+displacement = [0.0, 0.25, 0.0]
+t_f = 1.0
+dt = 0.01
+"""
+
 BAD_TOML = """options = [1, 2]
 [motion]
 q0_deg = [-7.7, 87.8, -107.2, -35.2, 103.0, -78.4, 0.0]
@@ -274,6 +282,8 @@ def _bad_inputs(tmp_path: Path) -> list[list[str]]:
     blocker.write_text("not a folder")
     bad_toml = tmp_path / "bad.toml"
     bad_toml.write_text(BAD_TOML)
+    short_toml = tmp_path / "short.toml"
+    short_toml.write_text(SHORT_TOML)
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"PK\x03\x04 truncated")
     other = tmp_path / "other.npz"
@@ -304,8 +314,8 @@ def _bad_inputs(tmp_path: Path) -> list[list[str]]:
         ["plan", "--warm-start", str(tmp_path / "missing.npz"), *out],
         ["plan", "--warm-start", str(other), *out],
         ["receding", "--csv-rate", "0", *out],
-        # A's 200 steps are no longer than the coarse grid
-        ["plan", "--warm-start", "coarse", *out],
+        # 100 steps are no longer than the coarse grid (125)
+        ["plan", "--problem", str(short_toml), "--warm-start", "coarse", *out],
     ]
 
 
@@ -327,7 +337,7 @@ def test_bad_inputs_name_the_field(tmp_path, capsys) -> None:
         11: r"bad.toml: \[options\] must be a table",
         13: r"corrupt.npz' is not a readable trajectory file",
         15: r"--warm-start .*other.npz.*11 samples",
-        17: r"warm_start='coarse' needs a horizon longer .*N = 200 steps, coarse_steps = 200",
+        17: r"warm_start='coarse' needs a horizon longer .*N = 100 steps, coarse_steps = 125",
     }
     for case, pattern in expected.items():
         assert main(cases[case]) == 1
