@@ -1,0 +1,112 @@
+"""The coarse start's grid size: fine-solve iterations and time at one N for several sizes.
+
+Issue 13's N = 1000 point: ``StagewiseNLP(solver="ipopt", coarse_steps=...)`` solved from
+``warm_start="coarse"`` (the coarse plan's rollout and solve in the time) on A zeta 0.3,
+B zeta 0.1 and the first four tasks of ``generate(6, seed=21)`` at zeta 0.3, each over its
+own duration. Every size is built and solved once first (a new coarse dt compiles its
+per-step code once), then ``--reps`` times, the sizes interleaved and their order alternating.
+Reported per task and size: the median solve time, the fine solve's iterations, the coarse
+plan's solver, iterations and time, the objective's relative difference to the last size's.
+
+    python benchmarks/coarse_steps.py                        # 100,125,200 at N = 1000, ~15 min
+    python benchmarks/coarse_steps.py --sizes 60,80,100 --out ''
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+from ipopt_options import cases  # noqa: E402
+
+from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
+
+
+def run(N: int, sizes: list[int], reps: int) -> list[dict[str, Any]]:
+    rows = []
+    for name, base, zeta in cases():
+        problem = base.with_steps(N)
+        planners = {s: StagewiseNLP(problem, zeta, solver="ipopt", coarse_steps=s) for s in sizes}
+        for planner in planners.values():
+            planner.solve("coarse", warn=False)  # compiles the coarse grid's code once
+        runs: dict[int, list[dict[str, Any]]] = {s: [] for s in sizes}
+        for rep in range(reps):
+            for s in sizes if rep % 2 == 0 else sizes[::-1]:
+                traj = planners[s].solve("coarse", warn=False)
+                coarse = traj.info["coarse"]
+                runs[s].append(
+                    {
+                        "solve_time": traj.info["solve_time"],
+                        "iterations": traj.info["iterations"],
+                        "objective": traj.info["objective"],
+                        "solver_status": traj.info["solver_status"],
+                        "coarse_N": coarse["N"],
+                        "coarse_solver": coarse["solver"],
+                        "coarse_iterations": coarse["iterations"],
+                        "coarse_time": coarse["solve_time"] + coarse["start_time"],
+                    }
+                )
+        rows.append({"case": name, "N": N, "runs": {str(s): r for s, r in runs.items()}})
+        print(line(rows[-1]), flush=True)
+    return rows
+
+
+def line(row: dict[str, Any]) -> str:
+    sizes = list(row["runs"])
+    ref = row["runs"][sizes[-1]][0]["objective"]
+    cells = []
+    for s in sizes:
+        r = row["runs"][s]
+        first = r[0]
+        cells.append(
+            f"{np.median([x['solve_time'] for x in r]):.2f} s, {first['iterations']} it "
+            f"(coarse {first['coarse_N']}: {first['coarse_solver']} {first['coarse_iterations']}"
+            f" it, {first['coarse_time']:.2f} s), dJ {(first['objective'] - ref) / abs(ref):+.0e}"
+        )
+    return f"| {row['case']} | " + " | ".join(cells) + " |"
+
+
+def report(res: dict[str, Any]) -> str:
+    rows = res["rows"]
+    sizes = list(rows[0]["runs"])
+    totals = {s: sum(r["runs"][s][0]["iterations"] for r in rows) for s in sizes}
+    return "\n".join(
+        [
+            *header(f"Coarse grid sizes at N = {rows[0]['N']}", "coarse_steps.py", res),
+            *([res["note"]] if res.get("note") else []),
+            "",
+            "| case | " + " | ".join(f"coarse_steps = {s}" for s in sizes) + " |",
+            "|---|" + "---|" * len(sizes),
+            *(line(r) for r in rows),
+            "",
+            "Fine iterations in all: " + ", ".join(f"{s}: {t}" for s, t in totals.items()),
+            "",
+        ]
+    )
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--N", type=int, default=1000)
+    p.add_argument("--sizes", default="100,125,200", help="comma-separated coarse_steps")
+    p.add_argument("--reps", type=int, default=2)
+    p.add_argument("--out", default=str(RESULTS / "coarse_steps_n1000"), help="'' for none")
+    args = p.parse_args(argv)
+    warnings.simplefilter("ignore")
+    res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
+    res["rows"] = run(args.N, [int(v) for v in args.sizes.split(",")], args.reps)
+    res["machine"]["loadavg_at_end"] = loadavg()
+    write_results(res, report(res), Path(args.out) if args.out else None)
+
+
+if __name__ == "__main__":
+    main()
