@@ -262,14 +262,6 @@ def test_bench_prints_step_timing(coarse_toml, capsys) -> None:
     assert 0 < median <= p99 <= worst
 
 
-#: scenario A's motion over 1 s at A's dt: 100 steps, fewer than the coarse grid's 125
-SHORT_TOML = """[motion]
-q0_deg = [-7.702, 87.837603, -107.217, -35.204117, 102.975218, -78.384328, 0.0]
-displacement = [0.0, 0.25, 0.0]
-t_f = 1.0
-dt = 0.01
-"""
-
 BAD_TOML = """options = [1, 2]
 [motion]
 q0_deg = [-7.7, 87.8, -107.2, -35.2, 103.0, -78.4, 0.0]
@@ -277,13 +269,11 @@ displacement = [0.0, 0.5, 0.0]
 """
 
 
-def _bad_inputs(tmp_path: Path) -> list[list[str]]:
+def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
     blocker = tmp_path / "a_file"
     blocker.write_text("not a folder")
     bad_toml = tmp_path / "bad.toml"
     bad_toml.write_text(BAD_TOML)
-    short_toml = tmp_path / "short.toml"
-    short_toml.write_text(SHORT_TOML)
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"PK\x03\x04 truncated")
     other = tmp_path / "other.npz"
@@ -314,14 +304,14 @@ def _bad_inputs(tmp_path: Path) -> list[list[str]]:
         ["plan", "--warm-start", str(tmp_path / "missing.npz"), *out],
         ["plan", "--warm-start", str(other), *out],
         ["receding", "--csv-rate", "0", *out],
-        # 100 steps are no longer than the coarse grid (125)
-        ["plan", "--problem", str(short_toml), "--warm-start", "coarse", *out],
+        # coarse_toml's 100 steps are no longer than the coarse grid (125)
+        ["plan", "--problem", str(coarse_toml), "--warm-start", "coarse", *out],
     ]
 
 
 @pytest.mark.parametrize("case", range(18))
-def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, capsys) -> None:
-    argv = _bad_inputs(tmp_path)[case]
+def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
+    argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
     out, err = capsys.readouterr()
     assert rc != 0
@@ -331,8 +321,8 @@ def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, capsys) -> None:
     assert out == ""
 
 
-def test_bad_inputs_name_the_field(tmp_path, capsys) -> None:
-    cases = _bad_inputs(tmp_path)
+def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
+    cases = _bad_inputs(tmp_path, coarse_toml)
     expected = {
         11: r"bad.toml: \[options\] must be a table",
         13: r"corrupt.npz' is not a readable trajectory file",
