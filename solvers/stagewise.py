@@ -115,7 +115,8 @@ AUTO_CONDENSED_MAX_ITER = 100
 _FORM = "smooth"
 #: Ipopt's barrier from a coarse plan (warm_start="coarse"): from its default start (mu 0.1,
 #: and the adaptive rule's first mu near 1) the first ~10 iterations leave the plan's
-#: neighbourhood. Measured on A and B at N = 1000 from their N = 200 plans: 32-38 iterations
+#: neighbourhood. Measured on A and B at N = 1000 from their N = 200 plans (the coarse grid's
+#: size then; 125 since session 12, horizon_start.COARSE_STEPS): 32-38 iterations
 #: against 36-50 with Ipopt's defaults (session 11's note; the fine solves with these options
 #: are in benchmarks/results/backends_coarse.md)
 NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3}
