@@ -154,8 +154,11 @@ def report(res: dict) -> str:
                              _counts(r["saturated_substeps"])])  # fmt: skip
     lines += [markdown_table(head, body), "", "![A offline on MuJoCo]"
               "(../../docs/tracking_A_offline_mujoco.png)", ""]  # fmt: skip
-    lines += ["## Issue 16's criterion on MuJoCo (no noise): arrival <= 2 mm, peak and residual "
-              "slosh within 0.1 deg or 10 % of the ideal rollout, torques within limits", ""]
+    lines += [
+        "## Issue 16's criterion on MuJoCo (no noise): arrival <= 2 mm, peak and residual "
+        "slosh within 0.1 deg or 10 % of the ideal rollout, torques within limits",
+        "",
+    ]
     body = []
     for name in ("A", "B"):
         for run, loops in res[name].items():

@@ -226,9 +226,7 @@ def make_plant(
     allowed = () if name == "ideal" else MUJOCO_OPTIONS
     unknown = sorted(set(options) - set(allowed))
     if unknown:
-        raise ValueError(
-            f"plant {name!r} takes the options {list(allowed)}, got unknown {unknown}"
-        )
+        raise ValueError(f"plant {name!r} takes the options {list(allowed)}, got unknown {unknown}")
     if name == "ideal":
         return IdealPlant(robot)
     return MujocoPlant(robot, container, **options)

@@ -122,9 +122,7 @@ def test_vertical_acceleration_retunes_the_modes_like_the_pendulum() -> None:
         assert _half_periods(ref.t, ref.first_mode_mm, 0.5, 2.9) == pytest.approx(
             expected, rel=2e-3
         )
-        assert _half_periods(pend.t, pend.angle_deg, 0.5, 2.9) == pytest.approx(
-            expected, rel=2e-3
-        )
+        assert _half_periods(pend.t, pend.angle_deg, 0.5, 2.9) == pytest.approx(expected, rel=2e-3)
 
 
 def test_rotation_lever_is_the_stokes_zhukovsky_projection() -> None:
