@@ -51,13 +51,22 @@ def desired_axis(a: np.ndarray, g: float = G) -> np.ndarray:
 
 
 def minimal_rotation(a: Array, b: Array) -> Array:
-    """Rotation taking unit vector ``a`` onto unit vector ``b`` about a x b (numpy or CasADi).
+    """Rotation taking unit vector ``a`` onto unit vector ``b`` about a x b (numpy or CasADi;
+    numpy also for ``b`` of shape (n, 3): the n rotations, shape (n, 3, 3)).
 
     Undefined for b = -a (never met: tilts stay far below 90 degrees)."""
     if isinstance(a, np.ndarray) and isinstance(b, np.ndarray):
         c = np.cross(a, b)
-        K = np.array([[0, -c[2], c[1]], [c[2], 0, -c[0]], [-c[1], c[0], 0]])
-        return np.eye(3) + K + K @ K / (1.0 + a @ b)
+        zero = np.zeros_like(c[..., 0])
+        K = np.stack(
+            [
+                np.stack([zero, -c[..., 2], c[..., 1]], -1),
+                np.stack([c[..., 2], zero, -c[..., 0]], -1),
+                np.stack([-c[..., 1], c[..., 0], zero], -1),
+            ],
+            -2,
+        )
+        return np.eye(3) + K + K @ K / (1.0 + b @ a)[..., None, None]
     K = ca.skew(ca.cross(a, b))
     return ca.SX.eye(3) + K + (K @ K) / (1.0 + ca.dot(a, b))
 

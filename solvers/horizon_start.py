@@ -14,6 +14,7 @@ from ocp_slosh.liquid import interval_step_function, rotation_rate
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 
+from .corridor_start import corridor_start
 from .horizon_transcription import pendulum_params, rest_state
 
 if TYPE_CHECKING:
@@ -27,6 +28,11 @@ if TYPE_CHECKING:
 #: 60, 48, 48, 34), and its coarse plan costs about half (0.2-0.6 s against 0.45-0.85 s)
 #: (README, "The coarse start")
 COARSE_STEPS = 125
+#: warm_start="coarse": the resampled coarse plan is moved onto the fine grid's corridor
+#: centre with the target tilt (:mod:`.corridor_start`). Measured at N = 1000 (session 13,
+#: benchmarks/results/coarse_steps_n1000.md): fewer fine iterations on A, B and generated
+#: tasks 0-3, to the same objectives. False: the resampled plan as it is (for measurements)
+CORRIDOR_PROJECTION = True
 
 
 def initial_guess(
@@ -120,16 +126,28 @@ def coarse_planner(nlp: Any) -> Any:
 def coarse_start(nlp: Any) -> tuple[np.ndarray, str, Trajectory]:
     """The plan of the same NLP on a coarse grid (see :func:`coarse_steps`; itself started
     from its online rollout; with the liquid model, the quasi-static plan), resampled onto
-    ``nlp``'s grid by a rest-to-rest cubic spline. The coarse plan's info holds its solve
-    time [s] (counted in the fine plan's)."""
+    ``nlp``'s grid by a rest-to-rest cubic spline and moved onto the fine grid's corridor
+    centre with the target tilt (:func:`~.corridor_start.corridor_start`). The coarse plan's
+    info holds its solve time [s] and the projection's time and report (both counted in the
+    fine plan's solve time, as ``start_time``)."""
     planner = coarse_planner(nlp)
     tic = time.perf_counter()
     coarse = planner.solve(None, warn=False)
-    coarse.info["start_time"] = time.perf_counter() - tic  # the rollout and the solve
     prob = nlp.problem
     q = rest_to_rest_spline(coarse.t, coarse.q, prob.grid.t)
     q[0] = prob.q0
-    return np.clip(q, prob.robot.lower, prob.robot.upper), "coarse", coarse
+    q = np.clip(q, prob.robot.lower, prob.robot.upper)
+    moved = time.perf_counter()
+    projection = None
+    if CORRIDOR_PROJECTION:
+        q, projection = corridor_start(nlp, q)
+    done = time.perf_counter()
+    if projection is not None:
+        projection["time"] = done - moved
+    coarse.info["projection"] = projection
+    # the rollout, the coarse solve, the resampling and the projection
+    coarse.info["start_time"] = done - tic
+    return q, "coarse", coarse
 
 
 def coarse_report(coarse: Trajectory) -> dict[str, Any]:
@@ -145,6 +163,7 @@ def coarse_report(coarse: Trajectory) -> dict[str, Any]:
         "objective": info.get("objective"),
         "status": info.get("status"),
         "fallback": info.get("fallback"),
+        "projection": info.get("projection"),
     }
 
 

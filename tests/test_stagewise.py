@@ -169,8 +169,9 @@ def test_condensed_solver_recovers_from_a_failed_line_search(problem_a) -> None:
 
 def test_coarse_start_plans_on_a_coarse_grid_first(problem_a) -> None:
     """warm_start="coarse": the same NLP planned on at most coarse_steps steps (from its own
-    online rollout), resampled, then solved on the fine grid; the plan is HorizonNLP's from
-    the online start, and the coarse solve is counted in solve_time."""
+    online rollout), resampled, moved onto the corridor centre, then solved on the fine grid;
+    the plan is HorizonNLP's from the online start, and the coarse solve is counted in
+    solve_time."""
     from ocp_slosh.solvers import HorizonNLP
 
     short = osl.Problem(problem_a.robot, problem_a.q0, [0.05, 0.1, 0.0], t_f=0.4, dt=0.01)
@@ -185,6 +186,8 @@ def test_coarse_start_plans_on_a_coarse_grid_first(problem_a) -> None:
     coarse = plan.info["coarse"]
     assert plan.info["warm_start"] == "coarse" and plan.info["solver_success"]
     assert coarse["N"] == 20 and coarse["solver_status"] == "Solve_Succeeded"
+    # the resampled plan was moved onto the fine grid's corridor centre (corridor_start)
+    assert coarse["projection"]["applied"] and coarse["projection"]["position_error"] < 1e-9
     total = coarse["start_time"] + coarse["fine_solve_time"]
     assert plan.info["solve_time"] == pytest.approx(total)
     assert plan.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
