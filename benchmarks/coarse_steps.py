@@ -1,15 +1,22 @@
-"""The coarse start's grid size: fine-solve iterations and time at one N for several sizes.
+"""The coarse start's grid size and its projection onto the corridor centre: fine-solve
+iterations and time at one N.
 
 Issue 13's N = 1000 point: ``StagewiseNLP(solver="ipopt", coarse_steps=...)`` solved from
 ``warm_start="coarse"`` (the coarse plan's rollout and solve in the time) on A zeta 0.3,
 B zeta 0.1 and the first four tasks of ``generate(6, seed=21)`` at zeta 0.3, each over its
 own duration. Every size is built and solved once first (a new coarse dt compiles its
 per-step code once), then ``--reps`` times, the sizes interleaved and their order alternating.
-Reported per task and size: the median solve time, the fine solve's iterations, the coarse
-plan's solver, iterations and time, the objective's relative difference to the last size's.
+With ``--projection both`` every size is also solved from the resampled coarse plan as it is
+(``horizon_start.CORRIDOR_PROJECTION`` off; column "<size> spline"), interleaved with the
+projected one (:mod:`ocp_slosh.solvers.corridor_start`). Reported per task and column: the
+median solve time, the fine solve's iterations, the coarse plan's solver, iterations and time
+(rollout, solve, resampling and projection), the objective's relative difference to the last
+column's.
 
     python benchmarks/coarse_steps.py                        # 100,125,200 at N = 1000, ~15 min
     python benchmarks/coarse_steps.py --sizes 60,80,100 --out ''
+    python benchmarks/coarse_steps.py --sizes 125 --projection both --reps 3 \
+        --out benchmarks/results/corridor_start_n1000
 """
 
 from __future__ import annotations
@@ -28,22 +35,42 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
 from ipopt_options import cases  # noqa: E402
 
+from ocp_slosh.solvers import horizon_start  # noqa: E402
 from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
 
 
-def run(N: int, sizes: list[int], reps: int) -> list[dict[str, Any]]:
+def columns(sizes: list[int], projection: str) -> list[tuple[str, int, bool]]:
+    """(label, coarse_steps, projected) per column: "off" / "on" / "both" projections."""
+    kinds = {"on": [True], "off": [False], "both": [False, True]}[projection]
+    return [(f"{s}" if p else f"{s} spline", s, p) for s in sizes for p in kinds]
+
+
+def solve(planner: StagewiseNLP, projected: bool) -> Any:
+    horizon_start.CORRIDOR_PROJECTION = projected
+    try:
+        return planner.solve("coarse", warn=False)
+    finally:
+        horizon_start.CORRIDOR_PROJECTION = True
+
+
+def run(N: int, cols: list[tuple[str, int, bool]], reps: int) -> list[dict[str, Any]]:
     rows = []
     for name, base, zeta in cases():
         problem = base.with_steps(N)
-        planners = {s: StagewiseNLP(problem, zeta, solver="ipopt", coarse_steps=s) for s in sizes}
-        for planner in planners.values():
-            planner.solve("coarse", warn=False)  # compiles the coarse grid's code once
-        runs: dict[int, list[dict[str, Any]]] = {s: [] for s in sizes}
+        planners = {
+            label: StagewiseNLP(problem, zeta, solver="ipopt", coarse_steps=s)
+            for label, s, _ in cols
+        }
+        projected = {label: p for label, _, p in cols}
+        for label, planner in planners.items():
+            solve(planner, projected[label])  # compiles the coarse grid's code once
+        labels = list(planners)
+        runs: dict[str, list[dict[str, Any]]] = {label: [] for label in labels}
         for rep in range(reps):
-            for s in sizes if rep % 2 == 0 else sizes[::-1]:
-                traj = planners[s].solve("coarse", warn=False)
+            for label in labels if rep % 2 == 0 else labels[::-1]:
+                traj = solve(planners[label], projected[label])
                 coarse = traj.info["coarse"]
-                runs[s].append(
+                runs[label].append(
                     {
                         "solve_time": traj.info["solve_time"],
                         "iterations": traj.info["iterations"],
@@ -52,10 +79,11 @@ def run(N: int, sizes: list[int], reps: int) -> list[dict[str, Any]]:
                         "coarse_N": coarse["N"],
                         "coarse_solver": coarse["solver"],
                         "coarse_iterations": coarse["iterations"],
-                        "coarse_time": coarse["solve_time"] + coarse["start_time"],
+                        "coarse_time": coarse["start_time"],
+                        "projection": coarse["projection"],
                     }
                 )
-        rows.append({"case": name, "N": N, "runs": {str(s): r for s, r in runs.items()}})
+        rows.append({"case": name, "N": N, "runs": runs})
         print(line(rows[-1]), flush=True)
     return rows
 
@@ -98,12 +126,14 @@ def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--N", type=int, default=1000)
     p.add_argument("--sizes", default="100,125,200", help="comma-separated coarse_steps")
+    p.add_argument("--projection", choices=("on", "off", "both"), default="on")
     p.add_argument("--reps", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "coarse_steps_n1000"), help="'' for none")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore")
     res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
-    res["rows"] = run(args.N, [int(v) for v in args.sizes.split(",")], args.reps)
+    sizes = [int(v) for v in args.sizes.split(",")]
+    res["rows"] = run(args.N, columns(sizes, args.projection), args.reps)
     res["machine"]["loadavg_at_end"] = loadavg()
     write_results(res, report(res), Path(args.out) if args.out else None)
 
