@@ -1,25 +1,31 @@
 """A start on the corridor's centre: joint positions whose container poses are the centre of
 the minimum-jerk corridor, tilted exactly to the target axis (issue 13).
 
-The coarse start resamples a plan of a coarser grid onto the fine one; between the coarse
-knots its container leaves the fine grid's corridors, which are narrow (half-widths of
-1e-6-1e-4 m/s on B), and its tilt drifts off the specific force. At N = 1000 that start
-violated the fine rows by up to 0.8 (scaled), and Ipopt's first iterations took steps of
-1e-4-1e-2 from it. This module moves every step's joints, by a few damped least-norm
-Gauss-Newton steps on the container pose, onto
+The coarse start resamples a plan of a coarser grid onto the fine one. Between the coarse
+knots its container leaves the fine grid's per-step corridors, which are narrow (half-widths
+of 1e-6-1e-4 m/s on B), and its tilt drifts off the specific force: at N = 1000 that start
+violated the fine rows by up to 0.8 (scaled), and Ipopt's first iterations from it took steps
+of 1e-4-1e-2. This module moves every step's joints, by damped least-norm Gauss-Newton steps
+on the container pose, onto
 
 * the position x_k of the corridor centre path: x_0 the start, x_{k+1} the centre of step k's
   velocity corridor, ``ConstraintSet.velocity_centre`` (the replan from x_{k-2}, x_{k-1}, x_k
-  towards the goal), so that every velocity and acceleration residual is zero;
+  towards the goal), so that every velocity and acceleration residual is zero. This is the
+  minimum-jerk path itself, not the nearest feasible pose: the plans bend away from it
+  within the corridor (by 5-16 cm on A, B and generated tasks at zeta 0.1-0.3), so the
+  joints move by 0.2-0.6 rad, in the Jacobian's row space (the coarse plan keeps the
+  posture in the redundant direction);
 * the rotation that swings the start rotation's axis onto the target axis of the path's
   acceleration at step k (``ConstraintSet.target_axis``: the specific force, eq. 1), with no
   twist about it (the yaw residual is zero).
 
-Measured at N = 1000 (stage-wise Ipopt from the coarse start, README "The coarse start"): the
-fine solve's iterations on A, B and generated tasks 0-3 fell from 32, 34, 46, 40, 40, 31 to
-23, 24, 35, 29, 32, 27, to the same objectives. The same projection of the online rollout was
-mixed (B's rollout is too far off for it; task 2 took 180 iterations), so only the coarse
-start uses it.
+The start is then feasible in every corridor, tilt and yaw row, though farther from the
+optimum than the resampled plan. Measured at N = 1000 (stage-wise Ipopt from the coarse start,
+interleaved, benchmarks/results/corridor_start_n1000.md): the fine solve's iterations on A, B
+and generated tasks 0-3 fell from 32, 34, 46, 40, 40, 31 to 23, 24, 23, 29, 23, 24, to the
+same objectives (within 6e-11). The same projection of the online rollout was mixed (B's
+rollout is too far off for it to converge; task 2 took 180 iterations against 46), so only
+the coarse start uses it.
 """
 
 from __future__ import annotations

@@ -196,7 +196,9 @@ class HorizonNLP:
         default), "reference" (the paper's reference rollout: a cold start), "coarse" (this
         NLP planned on a coarse grid of at most ``COARSE_STEPS`` (125) steps, itself started
         online (with the liquid model: the quasi-static plan), resampled by a rest-to-rest
-        spline; its time is counted in ``solve_time``, its report is in ``info["coarse"]``),
+        spline and moved onto the corridor centre with the target tilt
+        (:mod:`.corridor_start`); its time is counted in ``solve_time``, its report is in
+        ``info["coarse"]``),
         or a Trajectory.
         With ``slosh_model``, None starts from the quasi-static offline plan (itself started
         from the online rollout).

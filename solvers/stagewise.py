@@ -622,8 +622,9 @@ class StagewiseNLP:
     def initial_guess(self, warm_start: Trajectory | str | None) -> tuple[np.ndarray, str, Any]:
         """Joint positions (N+1, n) to start from, a label and the start's trajectory: None /
         "online" (the receding QP's rollout), "reference" (the paper's reference rollout: a
-        cold start), "coarse" (this NLP planned on at most ``coarse_steps`` steps and
-        resampled) or a Trajectory; as for :class:`~ocp_slosh.solvers.HorizonNLP`."""
+        cold start), "coarse" (this NLP planned on at most ``coarse_steps`` steps,
+        resampled and moved onto the corridor centre) or a Trajectory; as for
+        :class:`~ocp_slosh.solvers.HorizonNLP`."""
         return horizon_start.initial_guess(self, warm_start)
 
     def quasi_static_planner(self) -> StagewiseNLP:
