@@ -38,11 +38,28 @@ from ipopt_options import cases  # noqa: E402
 from ocp_slosh.solvers import horizon_start  # noqa: E402
 from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
 
+#: ``--corrector``: Ipopt's options of a column without the corrector step (the fine solve
+#: from the coarse start has ``corrector_type="affine"`` since session 13, NEAR_START_IPOPT)
+NO_CORRECTOR = {"corrector_type": "none"}
 
-def columns(sizes: list[int], projection: str) -> list[tuple[str, int, bool]]:
-    """(label, coarse_steps, projected) per column: "off" / "on" / "both" projections."""
-    kinds = {"on": [True], "off": [False], "both": [False, True]}[projection]
-    return [(f"{s}" if p else f"{s} spline", s, p) for s in sizes for p in kinds]
+
+def columns(
+    sizes: list[int], projection: str, corrector: str = "on"
+) -> list[tuple[str, int, bool, dict[str, Any] | None]]:
+    """(label, coarse_steps, projected, Ipopt options) per column: "off" / "on" / "both"
+    projections and correctors."""
+    kinds = {"on": [True], "off": [False], "both": [False, True]}
+    return [
+        (
+            f"{s}" + ("" if p else " spline") + ("" if c else " no corrector"),
+            s,
+            p,
+            None if c else NO_CORRECTOR,
+        )
+        for s in sizes
+        for p in kinds[projection]
+        for c in kinds[corrector]
+    ]
 
 
 def solve(planner: StagewiseNLP, projected: bool) -> Any:
@@ -53,15 +70,15 @@ def solve(planner: StagewiseNLP, projected: bool) -> Any:
         horizon_start.CORRIDOR_PROJECTION = True
 
 
-def run(N: int, cols: list[tuple[str, int, bool]], reps: int) -> list[dict[str, Any]]:
+def run(N: int, cols: list[tuple[str, int, bool, Any]], reps: int) -> list[dict[str, Any]]:
     rows = []
     for name, base, zeta in cases():
         problem = base.with_steps(N)
         planners = {
-            label: StagewiseNLP(problem, zeta, solver="ipopt", coarse_steps=s)
-            for label, s, _ in cols
+            label: StagewiseNLP(problem, zeta, solver="ipopt", coarse_steps=s, solver_options=o)
+            for label, s, _, o in cols
         }
-        projected = {label: p for label, _, p in cols}
+        projected = {label: p for label, _, p, _ in cols}
         for label, planner in planners.items():
             solve(planner, projected[label])  # compiles the coarse grid's code once
         labels = list(planners)
@@ -127,13 +144,14 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--N", type=int, default=1000)
     p.add_argument("--sizes", default="100,125,200", help="comma-separated coarse_steps")
     p.add_argument("--projection", choices=("on", "off", "both"), default="on")
+    p.add_argument("--corrector", choices=("on", "off", "both"), default="on")
     p.add_argument("--reps", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "coarse_steps_n1000"), help="'' for none")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore")
     res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
     sizes = [int(v) for v in args.sizes.split(",")]
-    res["rows"] = run(args.N, columns(sizes, args.projection), args.reps)
+    res["rows"] = run(args.N, columns(sizes, args.projection, args.corrector), args.reps)
     res["machine"]["loadavg_at_end"] = loadavg()
     write_results(res, report(res), Path(args.out) if args.out else None)
 

@@ -119,7 +119,14 @@ _FORM = "smooth"
 #: size then; 125 since session 12, horizon_start.COARSE_STEPS): 32-38 iterations
 #: against 36-50 with Ipopt's defaults (session 11's note; the fine solves with these options
 #: are in benchmarks/results/backends_coarse.md)
-NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3}
+#: Since session 13 also Ipopt's corrector step (``corrector_type="affine"``: a second,
+#: Mehrotra-type correction of each step, one more back-solve): from the coarse start moved
+#: onto the corridor centre it took 109 instead of 146 fine iterations on A, B and generated
+#: tasks 0-3 at N = 1000 (interleaved medians of three: A 2.20 -> 1.70 s, B 2.03 -> 1.86 s,
+#: tasks 0-3 8-18 % less), to the same objectives (within 4e-10;
+#: benchmarks/results/corrector_n1000.md). From the online rollout it saved iterations but
+#: not time (A: 24 against 30, 2.95 s against 2.98 s, one solve), so only here.
+NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3, "corrector_type": "affine"}
 #: Ipopt takes MUMPS's solve of each step as it is (``fast_step_computation``): it does not
 #: compute the residual of the unreduced system, nor refine the step against it. HorizonNLP,
 #: the reference, keeps the check. Measured at N = 1000 (session 12, interleaved; the same
