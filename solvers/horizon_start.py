@@ -30,7 +30,7 @@ if TYPE_CHECKING:
 COARSE_STEPS = 125
 #: warm_start="coarse": the resampled coarse plan is moved onto the fine grid's corridor
 #: centre with the target tilt (:mod:`.corridor_start`). Measured at N = 1000 (session 13,
-#: benchmarks/results/coarse_steps_n1000.md): fewer fine iterations on A, B and generated
+#: benchmarks/results/corridor_start_n1000.md): fewer fine iterations on A, B and generated
 #: tasks 0-3, to the same objectives. False: the resampled plan as it is (for measurements)
 CORRIDOR_PROJECTION = True
 
