@@ -35,6 +35,7 @@ import numpy as np
 from .container import Container
 from .discretization import integration_grid
 from .slosh_summary import SloshSummary
+from .tilt import rotation_log
 
 _CHUNK = 512  # steps per mapaccum call in simulate_slosh
 
@@ -132,14 +133,9 @@ class SloshResult(SloshSummary):
 
 
 def _log_so3(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Rotation vectors (n, 3) and angles (n,) of rotation matrices M (n, 3, 3), angles < pi."""
-    vee = np.stack([M[:, 2, 1] - M[:, 1, 2], M[:, 0, 2] - M[:, 2, 0], M[:, 1, 0] - M[:, 0, 1]], 1)
-    cos = np.clip((np.trace(M, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    ang = np.arccos(cos)
-    s = np.sin(ang)
-    small = ang < 1e-6
-    factor = np.where(small, 0.5 + ang**2 / 12.0, ang / (2.0 * np.where(small, 1.0, s)))
-    return factor[:, None] * vee, ang
+    """Rotation vectors (n, 3) and angles (n,) of rotation matrices M (n, 3, 3), angles < pi
+    (:func:`~ocp_slosh.tilt.rotation_log`)."""
+    return rotation_log(M)
 
 
 def _second_difference(t: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -50,6 +50,19 @@ def desired_axis(a: np.ndarray, g: float = G) -> np.ndarray:
     return n / np.linalg.norm(n, axis=-1, keepdims=True)
 
 
+def rotation_log(R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The log map of rotation matrices R (n, 3, 3): rotation vectors (n, 3) [rad] for angles
+    below pi, and the angles (n,) [rad] in [0, pi] (by atan2, so exact near 0 and near pi)."""
+    w = 0.5 * np.stack(
+        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1
+    )
+    s = np.linalg.norm(w, axis=1)
+    c = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arctan2(s, c)
+    factor = np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 1.0 + angle**2 / 6.0)
+    return w * factor[:, None], angle
+
+
 def minimal_rotation(a: Array, b: Array) -> Array:
     """Rotation taking unit vector ``a`` onto unit vector ``b`` about a x b (numpy or CasADi;
     numpy also for ``b`` of shape (n, 3): the n rotations, shape (n, 3, 3)).

@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ocp_slosh.tilt import minimal_rotation
+from ocp_slosh.tilt import minimal_rotation, rotation_log
 
 #: Gauss-Newton steps at most, and the pose error [m, rad] at which they stop
 MAX_STEPS, POSE_TOL = 6, 1e-10
@@ -71,18 +71,6 @@ def target_rotations(constraints: Any, problem: Any, X: np.ndarray) -> np.ndarra
     return minimal_rotation(R0[:, 2], axes) @ R0
 
 
-def rotation_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vectors (n, 3) of rotations R (n, 3, 3) with angles below pi [rad]."""
-    w = 0.5 * np.stack(
-        [R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]], 1
-    )
-    s = np.linalg.norm(w, axis=1)
-    c = np.clip((np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)
-    angle = np.arctan2(s, c)
-    factor = np.where(s > 1e-12, angle / np.maximum(s, 1e-300), 1.0 + angle**2 / 6.0)
-    return w * factor[:, None]
-
-
 def project_poses(
     kinematics: Any, q: np.ndarray, X: np.ndarray, R_target: np.ndarray
 ) -> tuple[np.ndarray, float, float, int]:
@@ -97,7 +85,7 @@ def project_poses(
     def errors(qs: np.ndarray) -> np.ndarray:
         p, R = fk(qs.T)
         R = np.asarray(R).reshape(3, N, 3).transpose(1, 0, 2)
-        e_rot = rotation_log(np.einsum("kij,klj->kil", R_target, R))  # R_target R'
+        e_rot = rotation_log(np.einsum("kij,klj->kil", R_target, R))[0]  # R_target R'
         return np.hstack([X[1:] - np.asarray(p).T, e_rot])
 
     e, steps = errors(q[1:]), 0
@@ -131,4 +119,4 @@ def corridor_start(nlp: Any, q: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]
     return (moved if applied else q), report
 
 
-__all__ = ["centre_path", "corridor_start", "project_poses", "rotation_log", "target_rotations"]
+__all__ = ["centre_path", "corridor_start", "project_poses", "target_rotations"]

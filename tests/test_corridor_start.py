@@ -11,9 +11,9 @@ import pytest
 import ocp_slosh as osl
 from ocp_slosh.metrics import contract_violations
 from ocp_slosh.solvers import RecedingQP
-from ocp_slosh.solvers.corridor_start import corridor_start, rotation_log
+from ocp_slosh.solvers.corridor_start import corridor_start
 from ocp_slosh.solvers.stagewise import StagewiseNLP
-from ocp_slosh.tilt import minimal_rotation
+from ocp_slosh.tilt import minimal_rotation, rotation_log
 
 PROJECTED_FAMILIES = ("velocity_corridor", "acceleration_corridor", "tilt", "yaw")
 
@@ -64,7 +64,9 @@ def test_rotation_log_matches_pinocchio() -> None:
     angles = np.r_[0.0, 1e-9, 1e-4, rng.uniform(0.0, 3.0, 47)]
     R = np.array([pin.exp3(a * w) for a, w in zip(angles, axes, strict=True)])
     expected = np.array([pin.log3(r) for r in R])
-    np.testing.assert_allclose(rotation_log(R), expected, atol=1e-12)
+    rotvec, angle = rotation_log(R)
+    np.testing.assert_allclose(rotvec, expected, atol=1e-12)
+    np.testing.assert_allclose(angle, np.linalg.norm(expected, axis=1), atol=1e-12)
 
 
 def test_minimal_rotation_of_many_targets_takes_the_axis_onto_each() -> None:
