@@ -337,8 +337,9 @@ def coarse_section(rows: list[dict[str, Any]]) -> list[str]:
         "",
         '`warm_start="coarse"`: the same NLP planned on at most `COARSE_STEPS` steps (125 since '
         "session 12, 200 before) from its online "
-        "rollout, resampled by a rest-to-rest spline, then solved on the fine grid; its solve "
-        "time includes the coarse plan (rollout and solve; the columns coarse plan and fine "
+        "rollout, resampled by a rest-to-rest spline, moved onto the fine grid's corridor centre "
+        "(since session 13), then solved on the fine grid; its solve time includes the coarse "
+        "plan (rollout, solve, resampling and projection; the columns coarse plan and fine "
         "solve are the last repetition's, solve [s] the median). `x horizon warm`: against "
         "HorizonNLP from the online rollout at the same N (today's default) in the same run; "
         "J: the shared objective (maximized), relative to that plan's.",

@@ -198,8 +198,7 @@ class HorizonNLP:
         online (with the liquid model: the quasi-static plan), resampled by a rest-to-rest
         spline and moved onto the corridor centre with the target tilt
         (:mod:`.corridor_start`); its time is counted in ``solve_time``, its report is in
-        ``info["coarse"]``),
-        or a Trajectory.
+        ``info["coarse"]``), or a Trajectory.
         With ``slosh_model``, None starts from the quasi-static offline plan (itself started
         from the online rollout).
         """

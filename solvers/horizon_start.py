@@ -137,16 +137,14 @@ def coarse_start(nlp: Any) -> tuple[np.ndarray, str, Trajectory]:
     q = rest_to_rest_spline(coarse.t, coarse.q, prob.grid.t)
     q[0] = prob.q0
     q = np.clip(q, prob.robot.lower, prob.robot.upper)
-    moved = time.perf_counter()
     projection = None
     if CORRIDOR_PROJECTION:
+        moved = time.perf_counter()
         q, projection = corridor_start(nlp, q)
-    done = time.perf_counter()
-    if projection is not None:
-        projection["time"] = done - moved
+        projection["time"] = time.perf_counter() - moved
     coarse.info["projection"] = projection
     # the rollout, the coarse solve, the resampling and the projection
-    coarse.info["start_time"] = done - tic
+    coarse.info["start_time"] = time.perf_counter() - tic
     return q, "coarse", coarse
 
 
