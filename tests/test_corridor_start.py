@@ -48,6 +48,29 @@ def test_a_perturbed_plan_is_moved_onto_the_corridor_centre_with_the_target_tilt
     assert after["joint_position"] == 0.0
 
 
+def test_the_projection_meets_the_contract_on_a_generated_task() -> None:
+    """Beyond A: generated task 0 of generate(6, seed=21) (another start, direction, length
+    and duration), with the constraint set alone (corridor_start reads the planner's problem
+    and constraints only)."""
+    from types import SimpleNamespace
+
+    from ocp_slosh.constraints import ConstraintSet
+    from ocp_slosh.problems.task_generator import generate
+
+    problem = generate(6, seed=21)[0].problem()
+    planner = SimpleNamespace(problem=problem, constraints=ConstraintSet(problem, 0.3))
+    rollout = RecedingQP(problem, 0.3).run(warn=False)
+    t = problem.grid.t
+    seed = rollout.q + 0.02 * np.sin(np.pi * t / t[-1])[:, None]
+    before = _violations(problem, seed)
+    assert min(before[f] for f in PROJECTED_FAMILIES) > 1e-3
+    q, report = corridor_start(planner, seed)
+    assert report["applied"]
+    after = _violations(problem, q)
+    for family in PROJECTED_FAMILIES:
+        assert after[family] == pytest.approx(0.0, abs=1e-9), family
+
+
 def test_a_start_it_cannot_reach_is_left_as_it_was(planner_and_rollout) -> None:
     planner, rollout = planner_and_rollout
     seed = -rollout.q  # the arm mirrored: six Gauss-Newton steps do not reach the path
