@@ -28,6 +28,7 @@ from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of, positive, whole
 
 from . import horizon_start
+from .heap import heap_is_kept, kept_heap
 from .horizon_hessian import hessian_of_lagrangian
 from .horizon_transcription import HorizonTranscription
 
@@ -200,8 +201,15 @@ class HorizonNLP:
         (:mod:`.corridor_start`); its time is counted in ``solve_time``, its report is in
         ``info["coarse"]``), or a Trajectory.
         With ``slosh_model``, None starts from the quasi-static offline plan (itself started
-        from the online rollout).
+        from the online rollout). It runs inside :func:`~.heap.kept_heap`
+        (``info["kept_heap"]``).
         """
+        with kept_heap():
+            traj = self._solve(warm_start, warn)
+            traj.info["kept_heap"] = heap_is_kept()
+        return traj
+
+    def _solve(self, warm_start: Trajectory | str | None, warn: bool) -> Trajectory:
         prob, tr = self.problem, self.transcription
         q_init, label, start_traj = self.initial_guess(warm_start)
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
