@@ -4,8 +4,10 @@ it."""
 
 from __future__ import annotations
 
+import json
 import platform
-import resource
+import subprocess
+import sys
 import threading
 
 import numpy as np
@@ -20,23 +22,37 @@ glibc = pytest.mark.skipif(
 )
 
 
-def page_faults_of_large_arrays(times: int = 3) -> list[int]:
-    """Minor page faults of allocating, filling and freeing a 48 MB array, ``times`` times."""
+#: run in a fresh interpreter: glibc's settings and heap are the process's, and earlier tests
+#: leave the heap holding free blocks that would serve the arrays without new pages
+FAULTS_SCRIPT = """
+import json, resource
+import numpy as np
+from ocp_slosh.solvers import heap
+
+def faults(times=3):
     out = []
     for _ in range(times):
         before = resource.getrusage(resource.RUSAGE_SELF).ru_minflt
-        block = np.ones(6_000_000)
+        block = np.ones(6_000_000)  # 48 MB, filled
         del block
         out.append(resource.getrusage(resource.RUSAGE_SELF).ru_minflt - before)
     return out
 
+outside = faults()
+with heap.kept_heap(True):
+    inside = faults()
+print(json.dumps({"outside": outside, "inside": inside, "after": faults()}))
+"""
+
 
 @glibc
 def test_freed_blocks_are_reused_inside_and_returned_after() -> None:
-    outside = page_faults_of_large_arrays()
-    with heap.kept_heap(True):
-        inside = page_faults_of_large_arrays()
-    after = page_faults_of_large_arrays()
+    """Minor page faults of allocating, filling and freeing a 48 MB array three times."""
+    run = subprocess.run(
+        [sys.executable, "-c", FAULTS_SCRIPT], capture_output=True, text=True, check=True
+    )
+    faults = json.loads(run.stdout.strip().splitlines()[-1])
+    outside, inside, after = faults["outside"], faults["inside"], faults["after"]
     # glibc maps a fresh block each time: every fill faults its pages in
     assert min(outside) > 100
     # kept: the second and third arrays reuse the first one's pages
