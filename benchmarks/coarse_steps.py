@@ -38,23 +38,25 @@ from ipopt_options import cases  # noqa: E402
 from ocp_slosh.solvers import horizon_start  # noqa: E402
 from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
 
-#: ``--corrector``: Ipopt's options of a column without the corrector step (the fine solve
-#: from the coarse start has ``corrector_type="affine"`` since session 13, NEAR_START_IPOPT)
-NO_CORRECTOR = {"corrector_type": "none"}
+#: ``--corrector``: Ipopt's options of a column with and without the corrector step (the
+#: fine solve from the coarse start takes it up to stagewise.CORRECTOR_MAX_N steps; both are
+#: given explicitly, so "on" means the corrector at any N; "default": the planner's choice)
+CORRECTOR = {True: {"corrector_type": "affine"}, False: {"corrector_type": "none"}, None: None}
+LABEL = {True: " corrector", False: " no corrector", None: ""}
 
 
 def columns(
-    sizes: list[int], projection: str, corrector: str = "on"
+    sizes: list[int], projection: str, corrector: str = "default"
 ) -> list[tuple[str, int, bool, dict[str, Any] | None]]:
     """(label, coarse_steps, projected, Ipopt options) per column: "off" / "on" / "both"
     projections and correctors."""
-    kinds = {"on": [True], "off": [False], "both": [False, True]}
+    kinds = {"on": [True], "off": [False], "both": [False, True], "default": [None]}
     return [
         (
-            f"{s}" + ("" if p else " spline") + ("" if c else " no corrector"),
+            f"{s}" + ("" if p else " spline") + LABEL[c],
             s,
             p,
-            None if c else NO_CORRECTOR,
+            CORRECTOR[c],
         )
         for s in sizes
         for p in kinds[projection]
@@ -144,7 +146,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--N", type=int, default=1000)
     p.add_argument("--sizes", default="100,125,200", help="comma-separated coarse_steps")
     p.add_argument("--projection", choices=("on", "off", "both"), default="on")
-    p.add_argument("--corrector", choices=("on", "off", "both"), default="on")
+    p.add_argument("--corrector", choices=("default", "on", "off", "both"), default="default")
     p.add_argument("--reps", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "coarse_steps_n1000"), help="'' for none")
     args = p.parse_args(argv)

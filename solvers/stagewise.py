@@ -120,14 +120,31 @@ _FORM = "smooth"
 #: size then; 125 since session 12, horizon_start.COARSE_STEPS): 32-38 iterations
 #: against 36-50 with Ipopt's defaults (session 11's note; the fine solves with these options
 #: are in benchmarks/results/backends_coarse.md)
+NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3}
 #: Since session 13 also Ipopt's corrector step (``corrector_type="affine"``: a second,
-#: Mehrotra-type correction of each step, one more back-solve): from the coarse start moved
-#: onto the corridor centre it took 109 instead of 146 fine iterations on A, B and generated
-#: tasks 0-3 at N = 1000 (interleaved medians of three: A 2.20 -> 1.70 s, B 2.03 -> 1.86 s,
-#: tasks 0-3 8-18 % less), to the same objectives (within 4e-10;
-#: benchmarks/results/corrector_n1000.md). From the online rollout it saved iterations but
-#: not time (A: 24 against 30, 2.95 s against 2.98 s, one solve), so only here.
-NEAR_START_IPOPT = {"mu_init": 1e-4, "mu_max": 1e-3, "corrector_type": "affine"}
+#: Mehrotra-type correction of each step, one more back-solve) on horizons of at most
+#: CORRECTOR_MAX_N steps. From the coarse start moved onto the corridor centre at N = 1000 it
+#: took 109 instead of 146 fine iterations on A, B and generated tasks 0-3 (interleaved
+#: medians of three: A 2.20 -> 1.70 s, B 2.03 -> 1.86 s, tasks 0-3 8-18 % less), to the same
+#: objectives (within 4e-10; benchmarks/results/corrector_n1000.md), and 154 instead of 182
+#: on tasks 4-9 (session 14; fewer on five of the six, 42 against 34 on task 7). From the
+#: online rollout it saved iterations but not time (A: 24 against 30, 2.95 s against 2.98 s,
+#: one solve), so only here.
+NEAR_START_CORRECTOR = {"corrector_type": "affine"}
+#: ... and not beyond: at N = 2000 (session 14, A, B and tasks 0-3, one solve each, from 125
+#: and 60 coarse steps) it took 498 / 419 fine iterations against 196 / 214 without it; on
+#: task 3 344 / 283 against 42 / 34 (a step at iteration 11 broke a tilt row by 60 while its
+#: scaled violation stayed small, and Ipopt took 280 iterations to recover), on the others
+#: 154 / 136 against 154 / 180 (benchmarks/results/corrector_n2000.md)
+CORRECTOR_MAX_N = 1000
+
+
+def near_start_options(N: int) -> dict[str, Any]:
+    """Ipopt's options for the fine solve from a coarse plan on N steps (before the user's):
+    NEAR_START_IPOPT, with NEAR_START_CORRECTOR up to CORRECTOR_MAX_N steps."""
+    return {**NEAR_START_IPOPT, **(NEAR_START_CORRECTOR if N <= CORRECTOR_MAX_N else {})}
+
+
 #: Ipopt takes MUMPS's solve of each step as it is (``fast_step_computation``): it does not
 #: compute the residual of the unreduced system, nor refine the step against it. HorizonNLP,
 #: the reference, keeps the check. Measured at N = 1000 (session 12, interleaved; the same
@@ -558,7 +575,7 @@ class StagewiseNLP:
         """Ipopt from the joint positions q_init (N+1, n) (and, with the liquid model, the
         pendulum states along them): x and Ipopt's statistics. ``near``: the start is a plan
         of the same NLP on a coarser grid; Ipopt then starts with a small barrier parameter
-        (NEAR_START_IPOPT)."""
+        (:func:`near_start_options`)."""
         prob = self.problem
         x0 = [q_init[1:].ravel()]
         for scale in self.frequency_scales if self.slosh_model else ():
@@ -570,12 +587,13 @@ class StagewiseNLP:
         return np.asarray(sol["x"]).ravel(), solver.stats()
 
     def _near_solver(self) -> Any:
-        """Ipopt with NEAR_START_IPOPT under the user's options (built on first use; its
+        """Ipopt with :func:`near_start_options` under the user's options (built on first use; its
         build time is added to ``build_time``)."""
         if getattr(self, "_near", None) is None:
             tic = time.perf_counter()
             nlp, options = self._ipopt_problem
-            ipopt = {**options["ipopt"], **NEAR_START_IPOPT, **self.solver_options}
+            near = near_start_options(self.problem.N)
+            ipopt = {**options["ipopt"], **near, **self.solver_options}
             self._near = ca.nlpsol("stagewise_nlp_near", "ipopt", nlp, {**options, "ipopt": ipopt})
             self.build_time += time.perf_counter() - tic
         return self._near
