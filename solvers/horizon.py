@@ -195,7 +195,7 @@ class HorizonNLP:
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve the NLP from ``warm_start``: None / "online" (run the receding QP first, the
         default), "reference" (the paper's reference rollout: a cold start), "coarse" (this
-        NLP planned on a coarse grid of at most ``COARSE_STEPS`` (125) steps, itself started
+        NLP planned on a coarse grid of at most ``COARSE_STEPS`` (60) steps, itself started
         online (with the liquid model: the quasi-static plan), resampled by a rest-to-rest
         spline and moved onto the corridor centre with the target tilt
         (:mod:`.corridor_start`); its time is counted in ``solve_time``, its report is in

@@ -21,13 +21,14 @@ if TYPE_CHECKING:
     from .horizon import HorizonNLP
 
 #: warm_start="coarse": the coarse grid has at most this many steps (planners take their
-#: ``coarse_steps`` if they have one). Measured at N = 1000 (session 12, the stage-wise Ipopt
-#: on A, B and generated tasks 0-3, interleaved), the fine solve's iterations from coarse
-#: grids of 60 / 80 / 100 / 125 / 200 steps: 244 / 253 / 223 / 223 / 260 in all; 125 is the
-#: one no worse than 200 on any task (A, B, tasks 0-3: 32, 34, 46, 40, 40, 31 against 32, 38,
-#: 60, 48, 48, 34), and its coarse plan costs about half (0.2-0.6 s against 0.45-0.85 s)
-#: (README, "The coarse start")
-COARSE_STEPS = 125
+#: ``coarse_steps`` if they have one). Session 12 (before the corridor projection) chose 125
+#: at N = 1000 (A, B, generated tasks 0-3: 223 fine iterations in all from 100 or 125 coarse
+#: steps, 244 from 60, 260 from 200). With the projection the grid's size hardly matters, and
+#: 60 steps cost less (session 14, benchmarks/results/coarse_steps_60_n*.md, 125 -> 60): the
+#: coarse plan 0.25-0.31 s -> 0.17-0.19 s at N = 1000; the fine iterations on the six tasks
+#: 92 -> 93 at N = 400 (coarse grid 100 -> 58; each task 0.03-0.21 s faster), 109 -> 106 at
+#: N = 1000 (session 13), and 196 -> 214 at N = 2000 without the corrector step
+COARSE_STEPS = 60
 #: warm_start="coarse": the resampled coarse plan is moved onto the fine grid's corridor
 #: centre with the target tilt (:mod:`.corridor_start`). Measured at N = 1000 (session 13,
 #: benchmarks/results/corridor_start_n1000.md): fewer fine iterations on A, B and generated
@@ -84,8 +85,8 @@ def initial_guess(
 
 def coarse_steps(N: int, most: int = COARSE_STEPS) -> int:
     """The coarse grid's step count for a horizon of N steps: N / k for the smallest whole k
-    that brings it to at most ``most`` (rounded up): with 125, 1000 -> 125, 400 -> 100,
-    300 -> 100."""
+    that brings it to at most ``most`` (rounded up): with 60, 1000 -> 59, 400 -> 58,
+    300 -> 60."""
     return math.ceil(N / math.ceil(N / most))
 
 

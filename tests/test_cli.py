@@ -276,6 +276,8 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
     bad_toml.write_text(BAD_TOML)
     corrupt = tmp_path / "corrupt.npz"
     corrupt.write_bytes(b"PK\x03\x04 truncated")
+    short_toml = tmp_path / "short.toml"  # coarse_toml on a 40 ms grid: 50 steps
+    short_toml.write_text(coarse_toml.read_text().replace("dt = 0.02", "dt = 0.04"))
     other = tmp_path / "other.npz"
     n = 11
     Trajectory(
@@ -304,8 +306,8 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["plan", "--warm-start", str(tmp_path / "missing.npz"), *out],
         ["plan", "--warm-start", str(other), *out],
         ["receding", "--csv-rate", "0", *out],
-        # coarse_toml's 100 steps are no longer than the coarse grid (125)
-        ["plan", "--problem", str(coarse_toml), "--warm-start", "coarse", *out],
+        # 50 steps are no longer than the coarse grid (60)
+        ["plan", "--problem", str(short_toml), "--warm-start", "coarse", *out],
     ]
 
 
@@ -327,7 +329,7 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         11: r"bad.toml: \[options\] must be a table",
         13: r"corrupt.npz' is not a readable trajectory file",
         15: r"--warm-start .*other.npz.*11 samples",
-        17: r"warm_start='coarse' needs a horizon longer .*N = 100 steps, coarse_steps = 125",
+        17: r"warm_start='coarse' needs a horizon longer .*N = 50 steps, coarse_steps = 60",
     }
     for case, pattern in expected.items():
         assert main(cases[case]) == 1

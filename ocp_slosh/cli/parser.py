@@ -245,7 +245,7 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
             default="online",
             metavar="online|none|coarse|FILE.npz",
             help="initial guess: the online run (default), none, coarse (the same plan on "
-            "at most 125 steps first, for longer horizons), or a saved trajectory",
+            "at most 60 steps first, for longer horizons), or a saved trajectory",
         )
     _add_outputs(p)
     p.set_defaults(func=cmd_plan if offline else cmd_receding)
