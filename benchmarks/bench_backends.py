@@ -32,7 +32,14 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    header,
+    loadavg,
+    machine_info,
+    task_problem,
+    write_results,
+)
 
 import ocp_slosh as osl  # noqa: E402
 from ocp_slosh.problem import Problem  # noqa: E402
@@ -144,7 +151,7 @@ def row_of(name: str, traj: Any, times: list[float], ref: Any, ref_time: float) 
 
 def run_case(task: str, zeta: float, N: int, args: argparse.Namespace) -> list[dict[str, Any]]:
     """All backends on one task at one N, warm and cold."""
-    problem = osl.problems.load(task).with_steps(N)
+    problem = task_problem(task).with_steps(N)
     extra = {"slosh_model": True} if args.slosh_aware else {}
     planners, build_times = {}, {}
     for name in args.backends:
@@ -351,7 +358,11 @@ def coarse_section(rows: list[dict[str, Any]]) -> list[str]:
 
 def parse(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--tasks", default="A:0.3,B:0.1", help="problem:zeta pairs")
+    p.add_argument(
+        "--tasks",
+        default="A:0.3,B:0.1",
+        help="problem:zeta pairs (A, B or generated tasks gen0..gen11)",
+    )
     p.add_argument("--N", default="100,200,400,1000,2000", help="horizon lengths")
     p.add_argument("--starts", default="warm,cold")
     p.add_argument(
