@@ -137,12 +137,24 @@ NEAR_START_CORRECTOR = {"corrector_type": "affine"}
 #: scaled violation stayed small, and Ipopt took 280 iterations to recover), on the others
 #: 154 / 136 against 154 / 180 (benchmarks/results/corrector_n2000.md)
 CORRECTOR_MAX_N = 1000
+#: Beyond this many steps the fine solve from a coarse plan scales the objective by
+#: N / OBJECTIVE_SCALE_N (Ipopt's ``obj_scaling_factor``): the objective is a mean over the
+#: steps, so its gradient per step falls as 1/N while the rows' stay; scaled, it is that of
+#: N = 1000 again. Measured at N = 2000 (session 14, A, B and generated tasks 0-9, one solve
+#: each, without the corrector step): 399 fine iterations against 437, the three slowest
+#: tasks 52 / 45 / 50 -> 32 / 34 / 36, the others within +-3; objectives 4e-8-6e-8 (relative)
+#: higher, the barrier's bias on the objective halved (README, "what session 14 measured")
+OBJECTIVE_SCALE_N = 1000
 
 
 def near_start_options(N: int) -> dict[str, Any]:
     """Ipopt's options for the fine solve from a coarse plan on N steps (before the user's):
-    NEAR_START_IPOPT, with NEAR_START_CORRECTOR up to CORRECTOR_MAX_N steps."""
-    return {**NEAR_START_IPOPT, **(NEAR_START_CORRECTOR if N <= CORRECTOR_MAX_N else {})}
+    NEAR_START_IPOPT, with NEAR_START_CORRECTOR up to CORRECTOR_MAX_N steps and the objective
+    scaled by N / OBJECTIVE_SCALE_N beyond OBJECTIVE_SCALE_N steps."""
+    options = {**NEAR_START_IPOPT, **(NEAR_START_CORRECTOR if N <= CORRECTOR_MAX_N else {})}
+    if N > OBJECTIVE_SCALE_N:
+        options["obj_scaling_factor"] = N / OBJECTIVE_SCALE_N
+    return options
 
 
 #: Ipopt takes MUMPS's solve of each step as it is (``fast_step_computation``): it does not
