@@ -3,13 +3,14 @@
 MUMPS, inside Ipopt, allocates its factorization's workspace (tens of MB at N = 1000) anew
 in every iteration. glibc serves blocks that large by ``mmap`` and returns them to the
 kernel when freed, so every iteration faults the same pages in again and the kernel zeroes
-them: on A at N = 1000 from the coarse start, 80,000 minor page faults and 1.4 s of system
-time in a 1.7 s solve (two threads). Inside :func:`kept_heap` glibc takes large blocks from
-the heap (``M_MMAP_MAX = 0``) and keeps what is freed (``M_TRIM_THRESHOLD`` at its
-maximum), so the second and later factorizations reuse the pages of the first: 6,000 page
-faults, the same iterates, 12-18 % less wall time (benchmarks/results/heap_n1000.md). On
-leaving the outermost block glibc's defaults come back and ``malloc_trim(0)`` returns the
-kept memory to the kernel.
+them: on A at N = 1000 from the coarse start, 80,000 minor page faults per solve (1.6-1.9 s;
+1.4 s of system time, the rest of it OpenBLAS's spin-waiting second thread). Inside
+:func:`kept_heap` glibc takes large blocks from the heap (``M_MMAP_MAX = 0``) and keeps what
+is freed (``M_TRIM_THRESHOLD`` at its maximum), so the second and later factorizations reuse
+the pages of the first: about 6,000 page faults, the same iterates, 4-20 % less wall time on
+A, B and generated tasks 0-3 (benchmarks/results/heap_n1000.md). On leaving the outermost
+block glibc's defaults come back and ``malloc_trim(0)`` returns the kept memory to the
+kernel. Planners' ``solve`` methods run inside it (:func:`solved_in_kept_heap`).
 
 The settings are the process's, so nested and concurrent blocks are counted: the first to
 enter sets them, the last to leave restores them. One side effect stays: glibc stops
@@ -21,10 +22,14 @@ from __future__ import annotations
 
 import ctypes
 import ctypes.util
+import functools
 import platform
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from typing import Any, TypeVar
+
+Solve = TypeVar("Solve", bound=Callable[..., Any])
 
 #: solvers run inside :func:`kept_heap` (False: glibc's defaults throughout, to measure)
 KEEP_HEAP = True
@@ -78,3 +83,17 @@ def kept_heap(enabled: bool | None = None) -> Iterator[None]:
                 _LIBC.mallopt(_M_MMAP_MAX, _DEFAULT_MMAP_MAX)
                 _LIBC.mallopt(_M_TRIM_THRESHOLD, _DEFAULT_TRIM_THRESHOLD)
                 _LIBC.malloc_trim(0)
+
+
+def solved_in_kept_heap(solve: Solve) -> Solve:
+    """Decorator of a planner's ``solve(...) -> Trajectory``: it runs inside :func:`kept_heap`
+    and its plan's ``info["kept_heap"]`` says whether the heap was kept."""
+
+    @functools.wraps(solve)
+    def wrapper(*args: Any, **kwargs: Any) -> Any:
+        with kept_heap():
+            traj = solve(*args, **kwargs)
+            traj.info["kept_heap"] = heap_is_kept()
+        return traj
+
+    return wrapper  # type: ignore[return-value]

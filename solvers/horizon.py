@@ -28,7 +28,7 @@ from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of, positive, whole
 
 from . import horizon_start
-from .heap import heap_is_kept, kept_heap
+from .heap import solved_in_kept_heap
 from .horizon_hessian import hessian_of_lagrangian
 from .horizon_transcription import HorizonTranscription
 
@@ -192,6 +192,7 @@ class HorizonNLP:
         with the discretization of the NLP (and of simulate_slosh)."""
         return horizon_start.pendulum_states(self.problem, q)
 
+    @solved_in_kept_heap
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve the NLP from ``warm_start``: None / "online" (run the receding QP first, the
         default), "reference" (the paper's reference rollout: a cold start), "coarse" (this
@@ -204,12 +205,6 @@ class HorizonNLP:
         from the online rollout). It runs inside :func:`~.heap.kept_heap`
         (``info["kept_heap"]``).
         """
-        with kept_heap():
-            traj = self._solve(warm_start, warn)
-            traj.info["kept_heap"] = heap_is_kept()
-        return traj
-
-    def _solve(self, warm_start: Trajectory | str | None, warn: bool) -> Trajectory:
         prob, tr = self.problem, self.transcription
         q_init, label, start_traj = self.initial_guess(warm_start)
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])

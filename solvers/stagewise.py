@@ -88,7 +88,7 @@ from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import one_of, positive, whole
 
 from . import horizon_start
-from .heap import heap_is_kept, kept_heap
+from .heap import solved_in_kept_heap
 from .horizon import checked_uncertainty, finished_plan
 from .horizon_transcription import SLOSH_ROWS, rest_state, slosh_bounds
 from .interior_point import CondensedInteriorPoint
@@ -679,17 +679,12 @@ class StagewiseNLP:
             on_failure="raise",
         )
 
+    @solved_in_kept_heap
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
         """Solve from ``warm_start`` (see :meth:`initial_guess`; with the liquid model, None
         starts from this planner's quasi-static plan); the status is the verdict of
         :mod:`ocp_slosh.contract` on the exact set, the solver's own in ``solver_status``.
         It runs inside :func:`~.heap.kept_heap` (``info["kept_heap"]``)."""
-        with kept_heap():
-            traj = self._solve(warm_start, warn)
-            traj.info["kept_heap"] = heap_is_kept()
-        return traj
-
-    def _solve(self, warm_start: Trajectory | str | None, warn: bool) -> Trajectory:
         prob = self.problem
         q_init, label, start_traj = self.initial_guess(warm_start)
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
