@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import ctypes
+import functools
 import gc
 import os
 import platform
@@ -33,21 +34,28 @@ from ocp_slosh.simulate import simulate
 REPO = Path(__file__).resolve().parents[1]
 RESULTS = Path(__file__).resolve().parent / "results"
 #: generated tasks by name ("gen0", "gen1", ...): ``generate(GENERATED, seed=GENERATED_SEED)``
-#: (the first four are those of ipopt_options.cases and coarse_steps.py)
+#: (ipopt_options.cases, and with it coarse_steps.py and heap.py, use the first four)
 GENERATED, GENERATED_SEED = 12, 21
+
+
+@functools.cache
+def generated_tasks() -> tuple[Any, ...]:
+    """The generated tasks that ``task_problem`` names (drawn once per process)."""
+    from ocp_slosh.problems.task_generator import generate  # noqa: PLC0415
+
+    return tuple(generate(GENERATED, seed=GENERATED_SEED))
 
 
 def task_problem(name: str) -> Any:
     """A built-in problem ("A", "B") or a generated task by name ("gen0".."gen11", each over
     its own duration)."""
     import ocp_slosh as osl  # noqa: PLC0415 - the scripts import the package after sys.path
-    from ocp_slosh.problems.task_generator import generate  # noqa: PLC0415
 
     if name.startswith("gen") and name[3:].isdigit():
         index = int(name[3:])
         if index >= GENERATED:
             raise ValueError(f"generated tasks are gen0..gen{GENERATED - 1}, got {name!r}")
-        return generate(GENERATED, seed=GENERATED_SEED)[index].problem()
+        return generated_tasks()[index].problem()
     return osl.problems.load(name)
 
 

@@ -27,10 +27,16 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    header,
+    loadavg,
+    machine_info,
+    task_problem,
+    write_results,
+)
 
 import ocp_slosh as osl  # noqa: E402
-from ocp_slosh.problems.task_generator import generate  # noqa: E402
 from ocp_slosh.solvers import RecedingQP  # noqa: E402
 from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
 
@@ -43,11 +49,9 @@ VARIANTS: dict[str, dict[str, Any]] = {
 
 
 def cases() -> list[tuple[str, osl.Problem, float]]:
-    """(name, problem, zeta): A, B and four generated tasks."""
-    out = [("A", osl.problems.load("A"), 0.3), ("B", osl.problems.load("B"), 0.1)]
-    for i, task in enumerate(generate(6, seed=21)[:4]):
-        out.append((f"gen{i}", task.problem(), 0.3))
-    return out
+    """(name, problem, zeta): A, B and generated tasks 0-3 (common.task_problem)."""
+    zetas = {"A": 0.3, "B": 0.1, "gen0": 0.3, "gen1": 0.3, "gen2": 0.3, "gen3": 0.3}
+    return [(name, task_problem(name), zeta) for name, zeta in zetas.items()]
 
 
 def run(N: int) -> list[dict[str, Any]]:
