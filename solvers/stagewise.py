@@ -110,6 +110,14 @@ SOLVERS = ("auto", "condensed", "ipopt", "fatrop")
 #: those solves (B at N = 400 in 79 / 244 iterations, A and B at N = 1000 in 81 / 87), but
 #: slower there than Ipopt (README, "Fast backend").
 CONDENSED_MAX_N = 300
+#: warm_start=None starts from the coarse plan (warm_start="coarse") on horizons longer than
+#: this, from the online rollout up to it (where "auto" takes the condensed solver). Measured
+#: (session 15, stage-wise Ipopt, wall time of solve() with the rollout counted; A, B and
+#: generated tasks 0-11; README, "The default start"): at N = 1000 the coarse start takes
+#: 1.2-2.3 s where the rollout takes 2.1-32 s, to the same objectives (within 3e-10) except
+#: on B, whose rollout reaches a distinct, 1.7 % higher optimum (0.5995 against 0.5893, the
+#: one B's rollout reaches at N = 200 and 400) in 24 s against 1.4 s; N = 400: see the README
+DEFAULT_COARSE_N = CONDENSED_MAX_N
 #: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
 #: (its successful solves on A and B take 17-57)
 AUTO_CONDENSED_MAX_ITER = 100
@@ -147,14 +155,39 @@ CORRECTOR_MAX_N = 1000
 OBJECTIVE_SCALE_N = 1000
 
 
-def near_start_options(N: int) -> dict[str, Any]:
+#: The fine solve from a coarse plan also ends at Ipopt's "acceptable" level
+#: (``Solved_To_Acceptable_Level``, reported in ``info["solver_status"]``): the scaled NLP error
+#: within ACCEPTABLE_FACTOR x tol for ACCEPTABLE_ITER iterations in a row, with the regular
+#: test's constraint violation (tol / 100), complementarity within tol and the unscaled dual
+#: infeasibility within Ipopt's dual_inf_tol (1). Why: on a fine grid the stiff tilt rows put a
+#: floor under the dual infeasibility that can sit just above tol. Generated task 9 at
+#: N = 1000 (session 15) reached its objective at iteration 18 and then took 7 steps of
+#: 4e-6-8e-5 rad at 1.38e-8 > 1e-8: 20 iterations instead of 25, 1.96 -> 1.67 s, the same
+#: objective to 1e-10. On A, B and the other eleven generated tasks at N = 1000 and on seven
+#: tasks at N = 2000 the regular test ends first (the same iterations).
+ACCEPTABLE_FACTOR, ACCEPTABLE_ITER = 10.0, 3
+
+
+def acceptable_options(tol: float) -> dict[str, Any]:
+    """Ipopt's acceptable-level termination for a planner's tol (see ACCEPTABLE_FACTOR)."""
+    return {
+        "acceptable_tol": ACCEPTABLE_FACTOR * tol,
+        "acceptable_iter": ACCEPTABLE_ITER,
+        "acceptable_constr_viol_tol": tol / 100,
+        "acceptable_compl_inf_tol": tol,
+        "acceptable_dual_inf_tol": 1.0,
+    }
+
+
+def near_start_options(N: int, tol: float = 1e-8) -> dict[str, Any]:
     """Ipopt's options for the fine solve from a coarse plan on N steps (before the user's):
-    NEAR_START_IPOPT, with NEAR_START_CORRECTOR up to CORRECTOR_MAX_N steps and the objective
-    scaled by N / OBJECTIVE_SCALE_N beyond OBJECTIVE_SCALE_N steps."""
+    NEAR_START_IPOPT, with NEAR_START_CORRECTOR up to CORRECTOR_MAX_N steps, the objective
+    scaled by N / OBJECTIVE_SCALE_N beyond OBJECTIVE_SCALE_N steps, and the acceptable-level
+    termination for ``tol`` (:func:`acceptable_options`)."""
     options = {**NEAR_START_IPOPT, **(NEAR_START_CORRECTOR if N <= CORRECTOR_MAX_N else {})}
     if N > OBJECTIVE_SCALE_N:
         options["obj_scaling_factor"] = N / OBJECTIVE_SCALE_N
-    return options
+    return {**options, **acceptable_options(tol)}
 
 
 #: Ipopt takes MUMPS's solve of each step as it is (``fast_step_computation``): it does not
@@ -604,7 +637,7 @@ class StagewiseNLP:
         if getattr(self, "_near", None) is None:
             tic = time.perf_counter()
             nlp, options = self._ipopt_problem
-            near = near_start_options(self.problem.N)
+            near = near_start_options(self.problem.N, self.tol)
             ipopt = {**options["ipopt"], **near, **self.solver_options}
             self._near = ca.nlpsol("stagewise_nlp_near", "ipopt", nlp, {**options, "ipopt": ipopt})
             self.build_time += time.perf_counter() - tic
@@ -658,11 +691,14 @@ class StagewiseNLP:
 
     # ------------------------------------------------------------------ solve
     def initial_guess(self, warm_start: Trajectory | str | None) -> tuple[np.ndarray, str, Any]:
-        """Joint positions (N+1, n) to start from, a label and the start's trajectory: None /
-        "online" (the receding QP's rollout), "reference" (the paper's reference rollout: a
-        cold start), "coarse" (this NLP planned on at most ``coarse_steps`` steps,
-        resampled and moved onto the corridor centre) or a Trajectory; as for
-        :class:`~ocp_slosh.solvers.HorizonNLP`."""
+        """Joint positions (N+1, n) to start from, a label and the start's trajectory: "online"
+        (the receding QP's rollout), "reference" (the paper's reference rollout: a cold start),
+        "coarse" (this NLP planned on at most ``coarse_steps`` steps, resampled and moved onto
+        the corridor centre) or a Trajectory, as for :class:`~ocp_slosh.solvers.HorizonNLP`;
+        None: "online" up to DEFAULT_COARSE_N steps, "coarse" beyond (with the liquid model
+        the quasi-static plan, itself planned so)."""
+        if warm_start is None and not self.slosh_model and self.problem.N > DEFAULT_COARSE_N:
+            warm_start = "coarse"
         return horizon_start.initial_guess(self, warm_start)
 
     def quasi_static_planner(self) -> StagewiseNLP:
@@ -681,7 +717,8 @@ class StagewiseNLP:
 
     @solved_in_kept_heap
     def solve(self, warm_start: Trajectory | str | None = None, warn: bool = True) -> Trajectory:
-        """Solve from ``warm_start`` (see :meth:`initial_guess`; with the liquid model, None
+        """Solve from ``warm_start`` (see :meth:`initial_guess`: None is the online rollout up
+        to DEFAULT_COARSE_N steps and the coarse start beyond; with the liquid model, None
         starts from this planner's quasi-static plan); the status is the verdict of
         :mod:`ocp_slosh.contract` on the exact set, the solver's own in ``solver_status``.
         It runs inside :func:`~.heap.kept_heap` (``info["kept_heap"]``)."""

@@ -445,3 +445,19 @@ def test_receding_on_the_mujoco_plant_and_bad_closed_loop_options(tmp_path) -> N
     record = json.loads(next(tmp_path.glob("*.json")).read_text())
     assert record["info"]["plant"] == "mujoco"
     assert main(["receding", "--problem", "A", "--latency", "-1", "--out", str(tmp_path)]) == 2
+
+
+def test_plan_default_start_is_coarse_beyond_the_stagewise_threshold(problem_a) -> None:
+    """``plan``'s default ``--warm-start auto`` asks for the coarse start on a horizon longer
+    than the stage-wise planner's DEFAULT_COARSE_N (without running the online QP first), and
+    an explicit ``online`` still runs it first."""
+    from ocp_slosh.cli.parser import build_parser
+    from ocp_slosh.cli.plan import _warm_start
+    from ocp_slosh.solvers.stagewise import DEFAULT_COARSE_N
+
+    args = build_parser().parse_args(["plan"])
+    assert args.warm_start == "auto"
+    long = problem_a.with_steps(DEFAULT_COARSE_N + 1)
+    assert _warm_start(args, long) == "coarse"
+    args.warm_start = "online"
+    assert isinstance(_warm_start(args, problem_a.with_steps(40)), Trajectory)

@@ -167,12 +167,12 @@ def test_condensed_solver_recovers_from_a_failed_line_search(problem_a) -> None:
     assert ipopt.info["soft_restoration_steps"] is None  # not the condensed solver's plan
 
 
-def test_coarse_start_plans_on_a_coarse_grid_first(problem_a) -> None:
+def test_coarse_start_plans_on_a_coarse_grid_first(problem_a, monkeypatch) -> None:
     """warm_start="coarse": the same NLP planned on at most coarse_steps steps (from its own
     online rollout), resampled, moved onto the corridor centre, then solved on the fine grid;
     the plan is HorizonNLP's from the online start, and the coarse solve is counted in
-    solve_time."""
-    from ocp_slosh.solvers import HorizonNLP
+    solve_time; it is the default start beyond DEFAULT_COARSE_N steps."""
+    from ocp_slosh.solvers import HorizonNLP, stagewise
 
     short = osl.Problem(problem_a.robot, problem_a.q0, [0.05, 0.1, 0.0], t_f=0.4, dt=0.01)
     assert short.with_steps(20).dt == pytest.approx(0.02) and short.with_steps(20).N == 20
@@ -192,6 +192,13 @@ def test_coarse_start_plans_on_a_coarse_grid_first(problem_a) -> None:
     assert plan.info["solve_time"] == pytest.approx(total)
     assert plan.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
     assert plan.info["status"] == reference.info["status"]
+    # on a horizon longer than DEFAULT_COARSE_N the default start is this coarse start
+    monkeypatch.setattr(stagewise, "DEFAULT_COARSE_N", short.N - 1)
+    default = planner.solve(None, warn=False)
+    assert default.info["warm_start"] == "coarse"
+    assert default.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
+    monkeypatch.setattr(stagewise, "DEFAULT_COARSE_N", short.N)
+    assert planner.solve(None, warn=False).info["warm_start"] == "online"
     with pytest.raises(ValueError, match="N = 40 steps, coarse_steps = 40"):
         StagewiseNLP(short, 0.1, compiled=False, coarse_steps=40).solve("coarse")
     with pytest.raises(ValueError, match="coarse_steps must be a whole number >= 3"):

@@ -242,10 +242,11 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
     if offline:
         p.add_argument(
             "--warm-start",
-            default="online",
-            metavar="online|none|coarse|FILE.npz",
-            help="initial guess: the online run (default), none, coarse (the same plan on "
-            "at most 60 steps first, for longer horizons), or a saved trajectory",
+            default="auto",
+            metavar="auto|online|none|coarse|FILE.npz",
+            help="initial guess: auto (default: the online run up to 300 steps, coarse "
+            "beyond), online, none, coarse (the same plan on at most 60 steps first), or a "
+            "saved trajectory",
         )
     _add_outputs(p)
     p.set_defaults(func=cmd_plan if offline else cmd_receding)

@@ -21,15 +21,21 @@ from .runs import (
 
 
 def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
-    """The initial guess of ``--warm-start``: None, the online run, "coarse" or a saved
-    trajectory."""
+    """The initial guess of ``--warm-start``: None, the online run, "coarse", a saved
+    trajectory; "auto": the online run up to DEFAULT_COARSE_N steps, "coarse" beyond (as the
+    stage-wise planner's own default)."""
     from ocp_slosh.trajectory import Trajectory
 
-    if args.warm_start == "none":
+    choice = args.warm_start
+    if choice == "none":
         return None
-    if args.warm_start == "coarse":  # the same NLP on a coarse grid first (long horizons)
+    if choice == "auto":  # the stage-wise planner's default start
+        from ocp_slosh.solvers.stagewise import DEFAULT_COARSE_N
+
+        choice = "coarse" if problem.N > DEFAULT_COARSE_N else "online"
+    if choice == "coarse":  # the same NLP on a coarse grid first (long horizons)
         return "coarse"
-    if args.warm_start == "online":
+    if choice == "online":
         tic = time.perf_counter()
         # the greedy step imposes no joint-acceleration limit: its rollout is only a start
         greedy_problem = problem.with_options(joint_acceleration_limit=None)
