@@ -112,11 +112,14 @@ SOLVERS = ("auto", "condensed", "ipopt", "fatrop")
 CONDENSED_MAX_N = 300
 #: warm_start=None starts from the coarse plan (warm_start="coarse") on horizons longer than
 #: this, from the online rollout up to it (where "auto" takes the condensed solver). Measured
-#: (session 15, stage-wise Ipopt, wall time of solve() with the rollout counted; A, B and
-#: generated tasks 0-11; README, "The default start"): at N = 1000 the coarse start takes
-#: 1.2-2.3 s where the rollout takes 2.1-32 s, to the same objectives (within 3e-10) except
-#: on B, whose rollout reaches a distinct, 1.7 % higher optimum (0.5995 against 0.5893, the
-#: one B's rollout reaches at N = 200 and 400) in 24 s against 1.4 s; N = 400: see the README
+#: (session 15, benchmarks/results/default_start.md: Ipopt, wall time of solve() with the
+#: rollout counted, A, B and generated tasks 0-11): at N = 1000 the coarse start takes
+#: 1.4-2.6 s where the rollout takes 2.1-35 s (task 4: no plan in 120 s), at N = 400
+#: 0.5-0.9 s against 0.7-5.7 s, faster on 27 of the 28 and to the same objectives (within
+#: 9e-9) except three distinct local optima: B at N = 1000 (the rollout's 1.7 % higher, in
+#: 27 s against 1.6 s), task 4 at N = 400 (the rollout's 9e-4 higher, in 5.7 s against
+#: 0.85 s) and task 7 (the coarse start's 2.9 % higher; at N = 400 the one slower case,
+#: 0.93 s against 0.80 s)
 DEFAULT_COARSE_N = CONDENSED_MAX_N
 #: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
 #: (its successful solves on A and B take 17-57)
