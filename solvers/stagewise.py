@@ -160,14 +160,17 @@ OBJECTIVE_SCALE_N = 1000
 
 #: The fine solve from a coarse plan also ends at Ipopt's "acceptable" level
 #: (``Solved_To_Acceptable_Level``, reported in ``info["solver_status"]``): the scaled NLP error
-#: within ACCEPTABLE_FACTOR x tol for ACCEPTABLE_ITER iterations in a row, with the regular
-#: test's constraint violation (tol / 100), complementarity within tol and the unscaled dual
-#: infeasibility within Ipopt's dual_inf_tol (1). Why: on a fine grid the stiff tilt rows put a
-#: floor under the dual infeasibility that can sit just above tol. Generated task 9 at
-#: N = 1000 (session 15) reached its objective at iteration 18 and then took 7 steps of
-#: 4e-6-8e-5 rad at 1.38e-8 > 1e-8: 20 iterations instead of 25, 1.96 -> 1.67 s, the same
-#: objective to 1e-10. On A, B and the other eleven generated tasks at N = 1000 and on seven
-#: tasks at N = 2000 the regular test ends first (the same iterations).
+#: within ACCEPTABLE_FACTOR x tol for ACCEPTABLE_ITER iterations in a row, the constraint
+#: violation within tol (the regular test: tol / 100), the complementarity within tol and the
+#: unscaled dual infeasibility within Ipopt's dual_inf_tol (1). Why: on a fine grid the stiff
+#: tilt rows put a floor under the dual infeasibility and the rows' violation that can sit just
+#: above the regular test. Measured at N = 1000 (session 15, one solve each): generated task 9
+#: reached its objective at iteration 18 and then took 7 steps of 4e-6-8e-5 rad at a dual
+#: infeasibility of 1.38e-8 > 1e-8 (now 20 iterations instead of 25, 1.96 -> 1.67 s); task 11
+#: met the dual test at iteration 18 and took 5 more at a violation of 1.2e-10-1.5e-10 > 1e-10
+#: (now 20 instead of 23). Both end at the same objective (within 1e-10). On A, B and the other
+#: ten generated tasks at N = 1000, and on all fourteen at N = 2000, the regular test ends
+#: first, after the same iterations as with Ipopt's default acceptable level.
 ACCEPTABLE_FACTOR, ACCEPTABLE_ITER = 10.0, 3
 
 
@@ -176,7 +179,7 @@ def acceptable_options(tol: float) -> dict[str, Any]:
     return {
         "acceptable_tol": ACCEPTABLE_FACTOR * tol,
         "acceptable_iter": ACCEPTABLE_ITER,
-        "acceptable_constr_viol_tol": tol / 100,
+        "acceptable_constr_viol_tol": tol,
         "acceptable_compl_inf_tol": tol,
         "acceptable_dual_inf_tol": 1.0,
     }
