@@ -29,12 +29,6 @@ if TYPE_CHECKING:
 #: 92 -> 93 at N = 400 (coarse grid 100 -> 58; each task 0.03-0.21 s faster), 109 -> 106 at
 #: N = 1000 (session 13), and 196 -> 214 at N = 2000 without the corrector step
 COARSE_STEPS = 60
-#: warm_start="coarse": the coarse grid is solved by Ipopt, not by "auto"'s condensed interior
-#: point. Measured at N = 1000 (session 15, A, B and generated tasks 0-11, two solves each):
-#: the condensed solver took 21-28 iterations on thirteen tasks but 92 on task 7 (its coarse
-#: start 0.49-0.52 s against 0.21-0.22 s with Ipopt); Ipopt costs 0.00-0.04 s more on the
-#: others; the fine solves took the same iterations from either coarse plan
-COARSE_SOLVER = "ipopt"
 #: warm_start="coarse": the resampled coarse plan is moved onto the fine grid's corridor
 #: centre with the target tilt (:mod:`.corridor_start`). Measured at N = 1000 (session 13,
 #: benchmarks/results/corridor_start_n1000.md): fewer fine iterations on A, B and generated
@@ -119,7 +113,6 @@ def coarse_planner(nlp: Any) -> Any:
         planner = StagewiseNLP(
             prob.with_steps(N_c),
             nlp.zeta,
-            solver=COARSE_SOLVER,
             tilt=nlp.tilt,
             free_yaw=nlp.free_yaw,
             acceleration_bounds=nlp.constraints.acceleration_bounds,
