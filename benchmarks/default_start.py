@@ -7,8 +7,8 @@ every ``--N``, solved from ``warm_start="online"`` (the receding QP's rollout fi
 the wall time of ``solve()``, so it counts the rollout too (``solve_time`` counts the coarse
 plan but not the rollout). Each planner is built and solved from the coarse start once first
 (it compiles or loads the per-step code of both grids). Since session 15 ``warm_start=None``
-is the coarse start beyond ``stagewise.DEFAULT_COARSE_N`` steps; the report says what None
-resolves to.
+is the coarse start beyond ``stagewise.DEFAULT_COARSE_N`` steps (``stagewise.default_start``);
+the report says what None resolves to.
 
     python benchmarks/default_start.py --N 400,1000 --out benchmarks/results/default_start
 """
@@ -29,7 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from common import RESULTS, header, loadavg, machine_info, task_problem, write_results  # noqa: E402
 
-from ocp_slosh.solvers.stagewise import DEFAULT_COARSE_N, StagewiseNLP  # noqa: E402
+from ocp_slosh.solvers.stagewise import StagewiseNLP, default_start  # noqa: E402
 
 STARTS = ("online", "coarse")
 TASKS = "A,B," + ",".join(f"gen{i}" for i in range(12))
@@ -61,8 +61,9 @@ def run(sizes: list[int], names: list[str], reps: int, max_wall_time: float) -> 
             for rep in range(reps):
                 for start in STARTS if rep % 2 == 0 else STARTS[::-1]:
                     runs[start].append(timed_solve(planner, start))
-            default = "coarse" if N > DEFAULT_COARSE_N else "online"
-            rows.append({"case": name, "N": N, "zeta": zeta, "default": default, "runs": runs})
+            rows.append(
+                {"case": name, "N": N, "zeta": zeta, "default": default_start(N), "runs": runs}
+            )
             print(line(rows[-1]), flush=True)
     return rows
 

@@ -121,6 +121,14 @@ CONDENSED_MAX_N = 300
 #: 0.85 s) and task 7 (the coarse start's 2.9 % higher; at N = 400 the one slower case,
 #: 0.93 s against 0.80 s)
 DEFAULT_COARSE_N = CONDENSED_MAX_N
+
+
+def default_start(N: int) -> str:
+    """What ``warm_start=None`` means for the quasi-static NLP on N steps: "coarse" beyond
+    DEFAULT_COARSE_N steps, "online" up to it."""
+    return "coarse" if N > DEFAULT_COARSE_N else "online"
+
+
 #: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
 #: (its successful solves on A and B take 17-57)
 AUTO_CONDENSED_MAX_ITER = 100
@@ -185,7 +193,7 @@ def acceptable_options(tol: float) -> dict[str, Any]:
     }
 
 
-def near_start_options(N: int, tol: float = 1e-8) -> dict[str, Any]:
+def near_start_options(N: int, tol: float) -> dict[str, Any]:
     """Ipopt's options for the fine solve from a coarse plan on N steps (before the user's):
     NEAR_START_IPOPT, with NEAR_START_CORRECTOR up to CORRECTOR_MAX_N steps, the objective
     scaled by N / OBJECTIVE_SCALE_N beyond OBJECTIVE_SCALE_N steps, and the acceptable-level
@@ -703,8 +711,8 @@ class StagewiseNLP:
         the corridor centre) or a Trajectory, as for :class:`~ocp_slosh.solvers.HorizonNLP`;
         None: "online" up to DEFAULT_COARSE_N steps, "coarse" beyond (with the liquid model
         the quasi-static plan, itself planned so)."""
-        if warm_start is None and not self.slosh_model and self.problem.N > DEFAULT_COARSE_N:
-            warm_start = "coarse"
+        if warm_start is None and not self.slosh_model:
+            warm_start = default_start(self.problem.N)
         return horizon_start.initial_guess(self, warm_start)
 
     def quasi_static_planner(self) -> StagewiseNLP:

@@ -30,9 +30,9 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
     if choice == "none":
         return None
     if choice == "auto":  # the stage-wise planner's default start
-        from ocp_slosh.solvers.stagewise import DEFAULT_COARSE_N
+        from ocp_slosh.solvers.stagewise import default_start
 
-        choice = "coarse" if problem.N > DEFAULT_COARSE_N else "online"
+        choice = default_start(problem.N)
     if choice == "coarse":  # the same NLP on a coarse grid first (long horizons)
         return "coarse"
     if choice == "online":
