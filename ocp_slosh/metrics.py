@@ -235,6 +235,8 @@ def _compute_stats(info: dict[str, Any]) -> dict[str, Any]:
             "solver_status",
             "iterations",
             "solve_time",
+            "start_time",
+            "wall_time",
             "qp_failures",
             "fallback_steps",
             "slack_max",

@@ -203,10 +203,15 @@ class HorizonNLP:
         ``info["coarse"]``), or a Trajectory.
         With ``slosh_model``, None starts from the quasi-static offline plan (itself started
         from the online rollout). It runs inside :func:`~.heap.kept_heap`
-        (``info["kept_heap"]``).
+        (``info["kept_heap"]``). ``info["start_time"]`` [s] is the time taken to make the
+        start: the rollout, the quasi-static plan, the coarse plan (without its planner's
+        one-time build), about 0 for a Trajectory. Only the coarse start's is counted in
+        ``solve_time``. ``info["wall_time"]`` [s] is the whole call.
         """
+        entered = time.perf_counter()
         prob, tr = self.problem, self.transcription
         q_init, label, start_traj = self.initial_guess(warm_start)
+        start_time = time.perf_counter() - entered
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
         x0 = [q_init[1:].ravel()]
         for scale in self.frequency_scales if self.slosh_model else ():
@@ -215,7 +220,11 @@ class HorizonNLP:
         sol = self._solver(x0=np.concatenate(x0), lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
         elapsed = time.perf_counter() - tic
         x_opt, stats = np.asarray(sol["x"]).ravel(), self._solver.stats()
-        return finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn)
+        traj = finished_plan(
+            self, stats, x_opt, q_init, label, start_traj, elapsed, warn, start_time=start_time
+        )
+        traj.info["wall_time"] = time.perf_counter() - entered
+        return traj
 
 
 def solve_info(
@@ -268,18 +277,23 @@ def finished_plan(
     elapsed: float,
     warn: bool,
     solver: str | None = None,
+    start_time: float = 0.0,
 ) -> Trajectory:
     """The planned trajectory from the solver's statistics and x = (vec(Q), the pendulums'
     vec(S)), with its info and the contract's verdict; SolverError if the solver failed and
-    the planner's ``on_failure`` is "raise"."""
+    the planner's ``on_failure`` is "raise". ``start_time`` [s]: the time taken to make the
+    start (``info["start_time"]``; for the coarse start the coarse plan's own)."""
     prob = planner.problem
     n_q = prob.N * prob.robot.nq
     q = np.vstack([prob.q0, x_opt[:n_q].reshape(prob.N, prob.robot.nq)])
     traj = Trajectory.from_joints(prob.robot, prob.grid.t, q)
     fine_time = elapsed
     if label == "coarse":  # the coarse plan that started this solve is part of its time
-        elapsed += start_traj.info["start_time"]
+        # (its planner's one-time build is not, as a planner's own build is not)
+        start_time = start_traj.info["start_time"]
+        elapsed += start_time
     traj.info = info = solve_info(planner, stats, traj, q_init, label, elapsed, solver)
+    info["start_time"] = start_time
     if planner.slosh_model:
         nominal = n_q + 6 * (prob.N + 2) * planner.frequency_scales.index(1.0)
         info["slosh_model"] = True

@@ -735,9 +735,12 @@ class StagewiseNLP:
         to DEFAULT_COARSE_N steps and the coarse start beyond; with the liquid model, None
         starts from this planner's quasi-static plan); the status is the verdict of
         :mod:`ocp_slosh.contract` on the exact set, the solver's own in ``solver_status``.
-        It runs inside :func:`~.heap.kept_heap` (``info["kept_heap"]``)."""
+        It runs inside :func:`~.heap.kept_heap` (``info["kept_heap"]``). ``info["start_time"]``
+        and ``info["wall_time"]`` [s] as for :meth:`HorizonNLP.solve`."""
+        entered = time.perf_counter()
         prob = self.problem
         q_init, label, start_traj = self.initial_guess(warm_start)
+        start_time = time.perf_counter() - entered
         q_init = np.vstack([prob.q0, np.clip(q_init[1:], prob.robot.lower, prob.robot.upper)])
         tic = time.perf_counter()
         fallback, solver = None, self.solver
@@ -760,7 +763,9 @@ class StagewiseNLP:
             q, stats = self._fatrop.solve(q_init)
             x_opt = q[1:].ravel()
         elapsed = time.perf_counter() - tic
-        traj = finished_plan(self, stats, x_opt, q_init, label, start_traj, elapsed, warn, solver)
+        traj = finished_plan(
+            self, stats, x_opt, q_init, label, start_traj, elapsed, warn, solver, start_time
+        )
         traj.info.update(
             # the condensed solver's steps kept by its soft restoration (None: not its plan)
             soft_restoration_steps=stats.get("soft_restoration_steps"),
@@ -770,4 +775,5 @@ class StagewiseNLP:
             build_time=self.build_time,
             compile_time=getattr(self, "compile_time", 0.0),
         )
+        traj.info["wall_time"] = time.perf_counter() - entered
         return traj

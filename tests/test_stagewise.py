@@ -190,6 +190,15 @@ def test_coarse_start_plans_on_a_coarse_grid_first(problem_a, monkeypatch) -> No
     assert coarse["projection"]["applied"] and coarse["projection"]["position_error"] < 1e-9
     total = coarse["start_time"] + coarse["fine_solve_time"]
     assert plan.info["solve_time"] == pytest.approx(total)
+    # start_time: the time to make the start (the coarse plan's, counted in solve_time);
+    # wall_time: the whole call
+    assert plan.info["start_time"] == coarse["start_time"]
+    assert plan.info["wall_time"] >= plan.info["solve_time"]
+    # from the online start the rollout is in start_time but not in solve_time (both backends)
+    for online_plan in (reference, planner.solve("online", warn=False)):
+        assert online_plan.info["warm_start"] == "online" and online_plan.info["start_time"] > 0
+        spent = online_plan.info["start_time"] + online_plan.info["solve_time"]
+        assert online_plan.info["wall_time"] >= spent
     assert plan.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
     assert plan.info["status"] == reference.info["status"]
     # on a horizon longer than DEFAULT_COARSE_N the default start is this coarse start

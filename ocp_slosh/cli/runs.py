@@ -263,6 +263,10 @@ def print_run_summary(
         status += f", {info['iterations']} iterations"
     if "solve_time" in info:
         status += f", solve time {float(info['solve_time']):.2f} s"
+        # the offline planners' time to make their start (a given trajectory costs nothing)
+        if "start_time" in info and info.get("warm_start") != "trajectory":
+            counted = "in it" if info.get("warm_start") == "coarse" else "not in it"
+            status += f" (start {float(info['start_time']):.2f} s, {counted})"
     print(status)
     c = metrics.compute
     if "step_time_mean_ms" in c:
