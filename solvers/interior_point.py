@@ -286,6 +286,18 @@ class CondensedInteriorPoint:
         w = np.r_[x, _pushed(g, wl0[n:], wu0[n:], hl[n:], hu[n:])]
         zl, zu = hl.astype(float), hu.astype(float)
         y = self._least_squares_multipliers(x, zl, zu)
+        if y is None or not np.all(np.isfinite(g)):  # Ipopt's verdict on such a start
+            return x.copy(), {
+                "iter_count": 0,
+                "return_status": "Invalid_Number_Detected",
+                "success": False,
+                "t_wall_total": time.perf_counter() - tic,
+                "t_wall_newton_data": 0.0,
+                "t_wall_linear_solves": 0.0,
+                "log": IterationLog(),
+                "lam_g": np.zeros(m),
+                "soft_restoration_steps": 0,
+            }
         n_compl = max(int(hl.sum() + hu.sum()), 1)
         mu, mu_filter, delta_last = MU_INIT, -1.0, 0.0
         soft_ref, soft_back, soft_steps, soft_total = None, None, 0, 0
@@ -482,14 +494,19 @@ class CondensedInteriorPoint:
     def _least_squares_multipliers(self, x, zl, zu):
         """Ipopt's start for the row multipliers: y minimizing the dual infeasibility
         |grad f + J'y - z_x|^2 + |-y - z_s|^2 (by Woodbury on the n x n matrix I + J'J); zero
-        when it exceeds MULT_INIT_MAX."""
+        when it exceeds MULT_INIT_MAX or I + J'J cannot be factored; None when the gradient or
+        the Jacobian at x is not finite (e.g. sqrt(det J J') at an exactly singular pose)."""
         n, m = self.n, self.m
         _, grad, _, J_nz, _ = self._newton_data(x, np.zeros(m), np.ones(n), np.ones(m))
+        if not (np.all(np.isfinite(grad)) and np.all(np.isfinite(J_nz))):
+            return None
         J = ca.DM(self.jac_sparsity, J_nz)
         r = (zu[n:] - zl[n:]) - self._J(J_nz, grad - zl[:n] + zu[:n])
         t = self._cholesky(
             np.array(self.gram(J).nonzeros()), np.column_stack([self._Jt(J_nz, r)] * 2)
         )
+        if t is None:
+            return np.zeros(m)
         y = r - self._J(J_nz, t[:, 0])
         return y if np.max(np.abs(y), initial=0.0) <= MULT_INIT_MAX else np.zeros(m)
 

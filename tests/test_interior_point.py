@@ -76,3 +76,23 @@ def test_bad_bounds_are_named() -> None:
     sol, stats = ip.solve(np.zeros(2), [-2.0, -np.inf], [2.0, np.inf], [-np.inf], [1.0])
     assert stats["success"] and np.allclose(sol, [-1.0, 2.0], atol=1e-7)
     assert stats["lam_g"][0] == pytest.approx(2.0, rel=1e-6)
+
+
+def test_a_start_with_an_undefined_gradient_fails_with_ipopts_status() -> None:
+    """|x| = sqrt(x'x) has no gradient at 0 (CasADi evaluates 0/0): the condensed solver
+    stops before its first iteration with Ipopt's status for it, as Ipopt does on the same
+    NLP, instead of raising."""
+    x = ca.MX.sym("x", 2)
+    f, g = ca.sqrt(ca.sumsqr(x)), x[0] + x[1]
+    ip = _solver(x, f, g)
+    sol, stats = ip.solve(np.zeros(2), -np.ones(2), np.ones(2), [-np.inf], [1.0])
+    ipopt = ca.nlpsol(
+        "s",
+        "ipopt",
+        {"x": x, "f": f, "g": g},
+        {"print_time": False, "error_on_fail": False, "ipopt": {"print_level": 0, "sb": "yes"}},
+    )
+    ipopt(x0=np.zeros(2), lbx=-np.ones(2), ubx=np.ones(2), lbg=-np.inf, ubg=1.0)
+    assert ipopt.stats()["return_status"] == "Invalid_Number_Detected"
+    assert stats["return_status"] == "Invalid_Number_Detected" and not stats["success"]
+    assert stats["iter_count"] == 0 and np.all(np.isfinite(sol))
