@@ -105,8 +105,9 @@ class Problem:
                 f"{self.options['max_start_tilt_deg']:g} deg; choose an upright q0 or raise "
                 "max_start_tilt_deg to allow this start"
             )
+        # (with fewer than six joints J J^T is singular everywhere: nothing to tell apart)
         m0 = float(self.robot.kinematics.manipulability(ca.DM(self.q0)))
-        if not m0 > 0.0:
+        if self.robot.nq >= 6 and not m0 > 0.0:
             raise ValueError(
                 f"q0 = {np.round(self.q0, 4).tolist()} rad is a kinematic singularity: its "
                 f"manipulability sqrt(det(J J^T)) is {m0:g}, so the container cannot move in "
