@@ -6,7 +6,6 @@ from dataclasses import dataclass, field, replace
 from functools import cached_property
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
 from .discretization import Grid
@@ -104,15 +103,6 @@ class Problem:
                 f"upright, within options.max_start_tilt_deg = "
                 f"{self.options['max_start_tilt_deg']:g} deg; choose an upright q0 or raise "
                 "max_start_tilt_deg to allow this start"
-            )
-        # (with fewer than six joints J J^T is singular everywhere: nothing to tell apart)
-        m0 = float(self.robot.kinematics.manipulability(ca.DM(self.q0)))
-        if self.robot.nq >= 6 and not m0 > 0.0:
-            raise ValueError(
-                f"q0 = {np.round(self.q0, 4).tolist()} rad is a kinematic singularity: its "
-                f"manipulability sqrt(det(J J^T)) is {m0:g}, so the container cannot move in "
-                "every direction from it and the objective's gradient is not defined there; "
-                "choose a q0 with manipulability > 0 (e.g. with the elbow bent)"
             )
 
     def with_options(self, **options: Any) -> Problem:

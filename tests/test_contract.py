@@ -165,7 +165,9 @@ def test_fallback_steps_give_the_fallback_status(problem_a) -> None:
 def test_exactly_singular_start_runs(iiwa) -> None:
     """q = 0 (arm straight up: m = 0, the AD gradient 0/0) runs. Along x the arm can move
     and arrives; along y, a direction the singular arm cannot move in at all, it stays and
-    the status says so."""
+    the status says so. The offline planner, started from that rollout, returns a plan with
+    the solvers' statuses (it raised a TypeError in the condensed solver's first multipliers
+    before session 16, when the rollout never left q = 0)."""
     assert iiwa.kinematics.manipulability(np.zeros(7)) == 0.0
     for displacement, arrives in (([0.1, 0.0, -0.1], True), ([0.0, 0.1, -0.1], False)):
         problem = osl.Problem(iiwa, np.zeros(7), displacement, t_f=1.0)
@@ -175,6 +177,15 @@ def test_exactly_singular_start_runs(iiwa) -> None:
         m = osl.evaluate(traj, problem)
         assert (m.arrival_error_mm < 1.0) == arrives
         assert m.status != "success"  # the acceleration corridor is left while escaping
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            plan = osl.plan_offline(problem, 0.3, on_failure="return")
+        assert np.all(np.isfinite(plan.q))
+        assert (plan.info["status"] == "success") == arrives == plan.info["solver_success"]
+        if not arrives:  # every solver's status is the one for a non-finite gradient
+            assert plan.info["solver_status"] == "Invalid_Number_Detected"
+            fallback = plan.info["fallback"]
+            assert fallback is None or fallback["solver_status"] == "Invalid_Number_Detected"
 
 
 def test_randomized_control_loop_commands_are_always_safe(problem_a, problem_b) -> None:

@@ -81,20 +81,3 @@ def test_problem_validation_in_code(iiwa: osl.Robot) -> None:
     with pytest.raises(ValueError, match="unknown problem 'C'"):
         osl.problems.load("C")
 
-
-def test_a_singular_start_is_refused(iiwa: osl.Robot) -> None:
-    """The zero configuration of the iiwa (arm stretched upright, container upright) is a
-    kinematic singularity: Pinocchio's flange Jacobian has rank 3 there (joints 1, 3, 5, 7
-    on one vertical line, 2, 4, 6 parallel), so sqrt(det J J^T) is 0 and its gradient
-    undefined. Such a q0 is refused with the manipulability named; a
-    start 1e-3 rad off it is not."""
-    import pinocchio as pin
-
-    data = iiwa.model.createData()
-    frame = iiwa.model.getFrameId(iiwa.flange_frame)
-    J = pin.computeFrameJacobian(iiwa.model, data, np.zeros(7), frame, pin.LOCAL_WORLD_ALIGNED)
-    assert np.linalg.matrix_rank(J, tol=1e-9) == 3
-    with pytest.raises(ValueError, match=r"q0 = \[0.0, .*kinematic singularity.*is 0,"):
-        osl.Problem(iiwa, np.zeros(7), [0.2, 0.0, 0.0])
-    bent = osl.Problem(iiwa, np.r_[0.0, 0.0, 0.0, 1e-3, 0.0, 0.0, 0.0], [0.2, 0.0, 0.0])
-    assert bent.N == 200

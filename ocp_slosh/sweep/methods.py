@@ -42,6 +42,8 @@ VOLATILE = (
     "host",
     "finished_at",
     "compute_solve_time",
+    "compute_start_time",
+    "compute_wall_time",
     "compute_step_time_mean_ms",
     "compute_step_time_max_ms",
 )
