@@ -287,17 +287,8 @@ class CondensedInteriorPoint:
         zl, zu = hl.astype(float), hu.astype(float)
         y = self._least_squares_multipliers(x, zl, zu)
         if y is None or not np.all(np.isfinite(g)):  # Ipopt's verdict on such a start
-            return x.copy(), {
-                "iter_count": 0,
-                "return_status": "Invalid_Number_Detected",
-                "success": False,
-                "t_wall_total": time.perf_counter() - tic,
-                "t_wall_newton_data": 0.0,
-                "t_wall_linear_solves": 0.0,
-                "log": IterationLog(),
-                "lam_g": np.zeros(m),
-                "soft_restoration_steps": 0,
-            }
+            stats = _statistics("Invalid_Number_Detected", 0, tic, 0.0, 0.0, IterationLog())
+            return x.copy(), {**stats, "lam_g": np.zeros(m), "soft_restoration_steps": 0}
         n_compl = max(int(hl.sum() + hu.sum()), 1)
         mu, mu_filter, delta_last = MU_INIT, -1.0, 0.0
         soft_ref, soft_back, soft_steps, soft_total = None, None, 0, 0
@@ -463,17 +454,8 @@ class CondensedInteriorPoint:
             if self.print_level:
                 print(log.line(log.rows[-1]))
             k += 1
-        stats = {
-            "iter_count": k,
-            "return_status": status,
-            "success": status == "Solve_Succeeded",
-            "t_wall_total": time.perf_counter() - tic,
-            "t_wall_newton_data": t_eval,
-            "t_wall_linear_solves": t_lin,
-            "log": log,
-            "lam_g": self.row_scale * y,
-            "soft_restoration_steps": soft_total,
-        }
+        stats = _statistics(status, k, tic, t_eval, t_lin, log)
+        stats.update(lam_g=self.row_scale * y, soft_restoration_steps=soft_total)
         return w[:n].copy(), stats
 
     # ------------------------------------------------------------------ the linear algebra
@@ -509,6 +491,21 @@ class CondensedInteriorPoint:
             return np.zeros(m)
         y = r - self._J(J_nz, t[:, 0])
         return y if np.max(np.abs(y), initial=0.0) <= MULT_INIT_MAX else np.zeros(m)
+
+
+def _statistics(
+    status: str, iterations: int, tic: float, t_eval: float, t_lin: float, log: IterationLog
+) -> dict[str, Any]:
+    """Ipopt-like statistics of a solve that started at perf_counter() = ``tic`` [s]."""
+    return {
+        "iter_count": iterations,
+        "return_status": status,
+        "success": status == "Solve_Succeeded",
+        "t_wall_total": time.perf_counter() - tic,
+        "t_wall_newton_data": t_eval,
+        "t_wall_linear_solves": t_lin,
+        "log": log,
+    }
 
 
 def _pushed(v, lo, hi, hl, hu):
