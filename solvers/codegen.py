@@ -53,6 +53,7 @@ __all__ = [
     "cache_directory",
     "codegen_supported",
     "compile_function",
+    "compile_library",
     "find_compiler",
     "unsupported_functions",
 ]
@@ -214,8 +215,12 @@ def _renamed(f: ca.Function, name: str) -> ca.Function:
     return ca.Function(name, args, f.call(args), f.name_in(), f.name_out())
 
 
-def _fail(message: str) -> None:
-    log.warning("compile_function: %s; using the CasADi virtual machine", message)
+#: what a caller of compile_function does when it returns None
+VM_FALLBACK = "using the CasADi virtual machine"
+
+
+def _fail(message: str, fallback: str = VM_FALLBACK) -> None:
+    log.warning("compile_function: %s; %s", message, fallback)
 
 
 def compile_function(
@@ -283,6 +288,37 @@ def compile_function(
     except RuntimeError as err:
         _fail(f"loading {lib_path} failed: {err}")
         return None
+
+
+def compile_library(
+    name: str,
+    source: str,
+    fallback: str,
+    cache_dir: Path | str | None = None,
+    flags: tuple[str, ...] | list[str] = DEFAULT_FLAGS,
+    compiler: str | None = None,
+    timeout: float = 120.0,
+) -> Path | None:
+    """A hand-written C ``source`` compiled to a shared library in the cache (keyed like
+    :func:`compile_function`'s), for ``ctypes``; None when no compiler is found or compiling
+    fails, with a logged warning that ends with ``fallback`` (what the caller does then)."""
+    if not re.fullmatch(r"[A-Za-z_]\w*", name):
+        raise ValueError(f"name must be a C identifier, got {name!r}")
+    cc = compiler or find_compiler()
+    if cc is None or shutil.which(cc) is None:
+        _fail(f"no C compiler found (looked for $CC, cc, gcc, clang); {name!r}", fallback)
+        return None
+    cc = shutil.which(cc) or cc
+    flags, link = list(flags), ["-lm"]
+    stem = f"{name}_{_cache_key(source, cc, flags, link)}"
+    folder = _writable_folder(cache_directory(cache_dir))
+    suffix = ".dylib" if sys.platform == "darwin" else ".so"
+    lib_path = folder / f"{stem}{suffix}"
+    if not lib_path.is_file():
+        compile_flags = [*flags, "-fPIC", "-shared"]
+        if not _compile(cc, compile_flags, link, source, folder / stem, suffix, timeout, fallback):
+            return None
+    return lib_path
 
 
 def _include_and_link_flags(source: str) -> tuple[list[str], list[str]]:
@@ -354,6 +390,7 @@ def _compile(
     stem: Path,
     suffix: str,
     timeout: float,
+    fallback: str = VM_FALLBACK,
 ) -> bool:
     """Write ``source`` to stem.c and compile it to stem + suffix (through temporary files,
     so a concurrent build never sees half a file); False (with a warning) on failure."""
@@ -376,19 +413,19 @@ def _compile(
             start_new_session=hasattr(os, "killpg"),
         )
     except (OSError, subprocess.SubprocessError) as err:
-        _fail(f"running {cc} failed: {err}")
+        _fail(f"running {cc} failed: {err}", fallback)
         return False
     try:
         stdout, stderr = proc.communicate(timeout=timeout)
     except subprocess.TimeoutExpired:
         _stop_group(proc)
         tmp_lib.unlink(missing_ok=True)
-        _fail(f"{Path(cc).name} did not finish {c_path} in {timeout:g} s (stopped)")
+        _fail(f"{Path(cc).name} did not finish {c_path} in {timeout:g} s (stopped)", fallback)
         return False
     if proc.returncode != 0:
         tmp_lib.unlink(missing_ok=True)
         tail = "\n".join((stderr or stdout).strip().splitlines()[-15:])
-        _fail(f"{Path(cc).name} failed on {c_path} (exit {proc.returncode}):\n{tail}")
+        _fail(f"{Path(cc).name} failed on {c_path} (exit {proc.returncode}):\n{tail}", fallback)
         return False
     os.replace(tmp_lib, folder / f"{name}{suffix}")
     return True

@@ -55,6 +55,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from . import band_ldl
 from .buffered import BufferedCall
 
 #: Ipopt's defaults where this method has the same option
@@ -78,6 +79,14 @@ SOFT_RESTO_FACTOR, SOFT_RESTO_MAX = 0.9999, 10
 #: 1e-8 slows the end game (the active rows' feasibility converges by 1 / (delta_d Sigma) per
 #: iteration), a fixed 1e-10 breaks Cholesky down at N = 1000
 DELTA_DUAL, DELTA_DUAL_GROW, DELTA_DUAL_MAX, DELTA_DUAL_DECAY = 1e-10, 100.0, 1e-6, 10.0
+#: the stiff rows: a row whose barrier weight Sigma_s exceeds STIFF_WEIGHT (scaled rows: their
+#: gradients are at most 100, so a condensed row adds at most 1e8 to K) is kept out of the
+#: condensed matrix, in the augmented band [K, J_A'; J_A, -1/Sigma_A] (:mod:`.band_ldl`); the
+#: rows' block is then not regularized (delta_d = 0). Measured at N = 1000 (session 17, A, B and
+#: twelve generated tasks from the coarse start): every solve ends Solve_Succeeded (with every
+#: row condensed none did within 100 iterations); 4,100-5,800 of the 18,007 rows are stiff at
+#: the end, the band's half-width is 75-79
+STIFF_WEIGHT = 1e4
 #: the smallest slack relative to max(1, |bound|) (Ipopt's slack_move)
 SLACK_MOVE = np.finfo(float).eps ** 0.75
 #: Ipopt's nlp_scaling_max_gradient
@@ -126,6 +135,12 @@ class CondensedInteriorPoint:
         tol, constr_viol_tol, max_iter, max_wall_time, print_level: as Ipopt's
             (``constr_viol_tol``: on the original bounds).
         relax_tol: the bound relaxation's cap (Ipopt uses its constr_viol_tol).
+        stiff_rows: keep the rows whose barrier weight exceeds STIFF_WEIGHT out of the
+            condensed matrix, in an augmented band factored by LDL' (:mod:`.band_ldl`; needs a C
+            compiler, else every row stays condensed), with no regularization of the rows'
+            block. Off by default: measured in the README ("what session 17 measured").
+        mu_max: the largest barrier parameter (Ipopt's option; a solve may lower it).
+        cache_dir: where the band LDL' is compiled (default: the code cache).
     """
 
     def __init__(
@@ -139,6 +154,9 @@ class CondensedInteriorPoint:
         max_iter: int = 500,
         max_wall_time: float = 120.0,
         print_level: int = 0,
+        stiff_rows: bool = False,
+        mu_max: float = math.inf,
+        cache_dir: Any = None,
     ) -> None:
         self.newton_data, self.fg = newton_data, fg
         n = self.n = newton_data.size1_in(0)
@@ -147,15 +165,20 @@ class CondensedInteriorPoint:
         self.relax_tol = float(relax_tol)
         self.max_iter, self.max_wall_time = int(max_iter), float(max_wall_time)
         self.print_level = int(print_level)
+        self.mu_max = float(mu_max)
+        # the stiff rows' band (None: every row condensed, as without a C compiler)
+        self.band = band_ldl.load(cache_dir) if stiff_rows else None
         sp_J, sp_K = jac_sparsity, newton_data.sparsity_out(4)
         self.jac_sparsity = sp_J
         self.J_rows, self.J_cols = (np.array(a) for a in sp_J.get_triplet())
+        self.row_last_slot = np.zeros(m, dtype=np.int64)  # each row's last variable
+        np.maximum.at(self.row_last_slot, self.J_rows, self.J_cols)
         K_s, B_s = ca.MX.sym("K", sp_K), ca.MX.sym("B", n, 2)
         self.cholesky = ca.Function(
             "ip_cholesky", [K_s, B_s], [ca.solve(K_s, B_s, "csparsecholesky")]
         )
-        K_rows, K_cols = sp_K.get_triplet()
-        self.K_diagonal = np.flatnonzero(np.array(K_rows) == np.array(K_cols))
+        self.K_rows, self.K_cols = (np.array(a) for a in sp_K.get_triplet())
+        self.K_diagonal = np.flatnonzero(self.K_rows == self.K_cols)
         if len(self.K_diagonal) != n:
             raise ValueError("newton_data: K must hold its whole diagonal (diag(sigma_x))")
         # evaluated in place on numpy arrays (no conversions: a step is ~1 ms of numpy)
@@ -256,9 +279,12 @@ class CondensedInteriorPoint:
         ubx: np.ndarray,
         lbg: np.ndarray,
         ubg: np.ndarray,
+        mu_max: float | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Solve from x0; returns x and Ipopt-like statistics (``iter_count``,
-        ``return_status``, ``success``) with the iteration log and timings."""
+        ``return_status``, ``success``) with the iteration log and timings. ``mu_max``: the
+        largest barrier parameter of this solve (Ipopt's option; default the solver's)."""
+        mu_cap = self.mu_max if mu_max is None else float(mu_max)
         tic = time.perf_counter()
         n, m = self.n, self.m
         lbx, ubx = np.asarray(lbx, float), np.asarray(ubx, float)
@@ -297,14 +323,22 @@ class CondensedInteriorPoint:
         log = IterationLog()
         status, k = "Maximum_Iterations_Exceeded", 0
         t_eval = t_lin = 0.0
+        stiff_max = 0  # the most rows kept in the augmented band at one iteration
         dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)  # the slacks
         while True:
             x, s = w[:n], w[n:]
             sig = zl / dl + zu / du
-            # primal-dual regularization of the rows (Altman & Gondzio): Sigma_s^-1 + delta_d
-            s_eff = sig[n:] / (1.0 + delta_dual * sig[n:])
+            if self.band is not None:  # the stiff rows stay out of K, unregularized
+                s_eff = sig[n:]
+                stiff = s_eff > STIFF_WEIGHT
+                stiff_max = max(stiff_max, int(stiff.sum()))
+                S_K = np.where(stiff, 0.0, s_eff)
+            else:
+                # primal-dual regularization of the rows (Altman & Gondzio): Sigma_s^-1 + delta_d
+                s_eff = S_K = sig[n:] / (1.0 + delta_dual * sig[n:])
+                stiff = None
             te = time.perf_counter()
-            f, grad, g, J_nz, K = self._newton_data(x, y, sig[:n], s_eff)
+            f, grad, g, J_nz, K = self._newton_data(x, y, sig[:n], S_K)
             t_eval += time.perf_counter() - te
             Jty = self._Jt(J_nz, y)
             # Ipopt's termination test: the scaled optimality error, the original bounds
@@ -337,9 +371,9 @@ class CondensedInteriorPoint:
             a = np.column_stack([-(grad + Jty), bar[:n]])
             b = np.column_stack([-(c - y / sig_s), bar[n:] / sig_s])
             tl = time.perf_counter()
-            delta, dX = 0.0, self._step(K, J_nz, s_eff, a, b, 0.0)
-            d_dual = delta_dual
-            while dX is None and d_dual < DELTA_DUAL_MAX:
+            delta, dX = 0.0, self._step(K, J_nz, s_eff, a, b, 0.0, stiff)
+            d_dual = 0.0 if stiff is not None else delta_dual
+            while dX is None and stiff is None and d_dual < DELTA_DUAL_MAX:
                 # first a breakdown of precision (huge barrier weights): more regularization
                 d_dual = d_dual * DELTA_DUAL_GROW
                 s_eff = sig[n:] / (1.0 + d_dual * sig[n:])
@@ -351,7 +385,7 @@ class CondensedInteriorPoint:
                 delta = DELTA_FIRST if delta_last == 0 else max(1e-20, delta_last / DELTA_SHRINK)
                 grow = DELTA_GROW_FIRST if delta_last == 0 else DELTA_GROW
                 while delta <= DELTA_MAX:
-                    dX = self._step(K, J_nz, s_eff, a, b, delta)
+                    dX = self._step(K, J_nz, s_eff, a, b, delta, stiff)
                     if dX is not None:
                         break
                     delta *= grow
@@ -363,6 +397,11 @@ class CondensedInteriorPoint:
             dx, dy, Jdx = dX
             # the rows' slack step of the regularized system: J dx - ds - delta_d dy = -c
             dS = Jdx + np.column_stack([c, np.zeros(m)]) - d_dual * dy
+            if stiff is not None:
+                # a stiff row's slack step from its multiplier's, dS = (dy + y | bar) / Sigma:
+                # the same in exact arithmetic, but J dx - b carries J's rounding times Sigma
+                dS[stiff, 0] = (dy[stiff, 0] + y[stiff]) / sig_s[stiff]
+                dS[stiff, 1] = (dy[stiff, 1] + bar[n:][stiff]) / sig_s[stiff]
             dW = np.vstack([dx, dS])
 
             def direction(mu_: float, dW=dW, dy=dy, dl=dl, du=du, zl=zl, zu=zu):
@@ -380,7 +419,7 @@ class CondensedInteriorPoint:
             mu_aff = (
                 np.dot(dl_a[hl], (zl + ad * dzl)[hl]) + np.dot(du_a[hu], (zu + ad * dzu)[hu])
             ) / n_compl
-            mu = max(MU_MIN, min(1.0, (mu_aff / mu_avg) ** 3) * mu_avg)
+            mu = min(mu_cap, max(MU_MIN, min(1.0, (mu_aff / mu_avg) ** 3) * mu_avg))
             dw, dy_mu, dzl, dzu = direction(mu)
             tau = max(0.99, 1.0 - mu)
             a_max = _to_boundary(dl, du, dw, hl, hu, tau)
@@ -455,14 +494,19 @@ class CondensedInteriorPoint:
                 print(log.line(log.rows[-1]))
             k += 1
         stats = _statistics(status, k, tic, t_eval, t_lin, log)
-        stats.update(lam_g=self.row_scale * y, soft_restoration_steps=soft_total)
+        stats.update(
+            lam_g=self.row_scale * y, soft_restoration_steps=soft_total, stiff_rows_max=stiff_max
+        )
         return w[:n].copy(), stats
 
     # ------------------------------------------------------------------ the linear algebra
-    def _step(self, K, J_nz, s_eff, a, b, delta):
-        """(dx, dy) of the regularized Newton system with K + delta I (K = H + Sigma_x +
+    def _step(self, K, J_nz, s_eff, a, b, delta, stiff=None):
+        """(dx, dy, J dx) of the regularized Newton system with K + delta I (K = H + Sigma_x +
         J' S J, S = s_eff), or None when K + delta I is not positive definite (the Cholesky
-        factorization breaks down)."""
+        factorization breaks down). With ``stiff`` (a mask of rows), K holds only the other
+        rows and the stiff ones are solved augmented (:meth:`_augmented_step`)."""
+        if stiff is not None:
+            return self._augmented_step(K, J_nz, s_eff, a, b, delta, stiff)
         rhs = a + np.column_stack([self._Jt(J_nz, s_eff * b[:, j]) for j in range(2)])
         if delta:
             K = K.copy()
@@ -472,6 +516,51 @@ class CondensedInteriorPoint:
             return None
         Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(2)])
         return dx, s_eff[:, None] * (Jdx - b), Jdx
+
+    def _augmented_step(self, K, J_nz, s_eff, a, b, delta, stiff):
+        """The Newton step with the stiff rows A augmented:
+
+            [ K_I + delta I   J_A'       ] [dx  ]   [a + J_I' S_I b_I]
+            [ J_A             -1/S_A     ] [dy_A] = [b_A             ]
+
+        (K_I: K without the stiff rows, as passed), ordered stage by stage (each stiff row right
+        after its last variable), so that the matrix is a band; LDL' without pivoting
+        (:mod:`.band_ldl`) factors it when K_I + delta I is positive definite, which the inertia
+        (exactly |A| negative pivots) confirms. None otherwise."""
+        n = self.n
+        rows = np.flatnonzero(stiff)
+        n_a = len(rows)
+        s_in = np.where(stiff, 0.0, s_eff)
+        rhs = a + np.column_stack([self._Jt(J_nz, s_in * b[:, j]) for j in range(2)])
+        # positions in the band: variable j at key 2 j, stiff row i at 2 last(i) + 1
+        order = np.argsort(np.r_[2 * np.arange(n), 2 * self.row_last_slot[rows] + 1], kind="stable")
+        pos = np.empty(n + n_a, dtype=np.int64)
+        pos[order] = np.arange(n + n_a)
+        row_pos = np.full(self.m, -1)
+        row_pos[rows] = pos[n:]
+        in_a = stiff[self.J_rows]
+        pr, pc = pos[self.K_rows], pos[self.K_cols]
+        hi = np.r_[np.maximum(pr, pc), row_pos[self.J_rows[in_a]], pos[n:]]
+        lo = np.r_[np.minimum(pr, pc), pos[self.J_cols[in_a]], pos[n:]]
+        values = np.r_[K, J_nz[in_a], -1.0 / s_eff[rows]]
+        values[self.K_diagonal] += delta
+        kd = int((hi - lo).max())
+        size = n + n_a
+        ab = np.zeros(size * (kd + 1))
+        ab[(hi - lo) + lo * (kd + 1)] = values  # the entries are distinct
+        if self.band.factor(ab, size, kd) != n_a:
+            return None
+        v = np.zeros((size, 2))
+        v[pos[:n]] = rhs
+        v[pos[n:]] = b[rows]
+        v = self.band.solve(ab, size, kd, v)
+        dx = v[pos[:n]]
+        if not np.all(np.isfinite(dx)):
+            return None
+        Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(2)])
+        dy = s_eff[:, None] * (Jdx - b)
+        dy[rows] = v[pos[n:]]
+        return dx, dy, Jdx
 
     def _least_squares_multipliers(self, x, zl, zu):
         """Ipopt's start for the row multipliers: y minimizing the dual infeasibility

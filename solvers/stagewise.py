@@ -129,6 +129,10 @@ def default_start(N: int) -> str:
     return "coarse" if N > DEFAULT_COARSE_N else "online"
 
 
+#: the condensed solver keeps its stiff rows in an augmented band (``stiff_rows`` of
+#: :class:`~.interior_point.CondensedInteriorPoint`): off, measured in the README ("what session
+#: 17 measured"); ``benchmarks/stiff_rows.py`` sets it to compare
+CONDENSED_STIFF_ROWS = False
 #: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
 #: (its successful solves on A and B take 17-57)
 AUTO_CONDENSED_MAX_ITER = 100
@@ -626,6 +630,8 @@ class StagewiseNLP:
             max_iter=min(max_iter, AUTO_CONDENSED_MAX_ITER) if self.fallback else max_iter,
             max_wall_time=self.limits["max_wall_time"],
             print_level=self.print_level,
+            stiff_rows=CONDENSED_STIFF_ROWS,
+            cache_dir=self.cache_dir,
         )
 
     def _ipopt_solve(
@@ -745,8 +751,10 @@ class StagewiseNLP:
         tic = time.perf_counter()
         fallback, solver = None, self.solver
         if self.solver == "condensed":
+            # from a coarse plan the barrier stays small, as Ipopt's does (NEAR_START_IPOPT)
+            mu_max = NEAR_START_IPOPT["mu_max"] if label == "coarse" else None
             x_opt, stats = self._ip.solve(
-                q_init[1:].ravel(), self._lbx, self._ubx, self._lbg, self._ubg
+                q_init[1:].ravel(), self._lbx, self._ubx, self._lbg, self._ubg, mu_max=mu_max
             )
             if not stats["success"] and self.fallback:  # recorded in info["fallback"]
                 fallback = {

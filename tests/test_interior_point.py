@@ -96,3 +96,38 @@ def test_a_start_with_an_undefined_gradient_fails_with_ipopts_status() -> None:
     assert ipopt.stats()["return_status"] == "Invalid_Number_Detected"
     assert stats["return_status"] == "Invalid_Number_Detected" and not stats["success"]
     assert stats["iter_count"] == 0 and np.all(np.isfinite(sol))
+
+
+@pytest.mark.parametrize("stiff_rows", [False, True])
+def test_the_stiff_rows_band_reaches_the_same_points(stiff_rows: bool) -> None:
+    """With the stiff rows in the augmented band (solvers.band_ldl) the solver reaches the
+    closed-form optimum of the nonconvex problem and Ipopt's point of a convex QP, as the
+    condensed form does; the band is used (rows with barrier weights above STIFF_WEIGHT)."""
+    x = ca.MX.sym("x", 2)
+    ip = _solver(x, -x[0] * x[1], ca.sumsqr(x), stiff_rows=stiff_rows)
+    sol, stats = ip.solve(np.array([0.3, 0.1]), np.zeros(2), np.full(2, 2.0), [-np.inf], [1.0])
+    assert stats["success"], stats["return_status"]
+    assert np.allclose(sol, np.sqrt(0.5), atol=1e-7)
+    assert (stats["stiff_rows_max"] > 0) == stiff_rows
+    rng = np.random.default_rng(5)
+    n, m = 40, 30
+    Q = rng.normal(size=(n, n))
+    Q = Q @ Q.T / n + 0.1 * np.eye(n)
+    band = np.abs(np.subtract.outer(np.arange(m), np.arange(n) * m / n)) < 4  # stage-like rows
+    A = rng.normal(size=(m, n)) * band
+    lo, hi = -rng.random(m) * 0.2, rng.random(m) * 0.2
+    xq = ca.MX.sym("x", n)
+    f = 0.5 * ca.bilin(ca.DM(Q), xq, xq) + ca.dot(ca.DM(rng.normal(size=n)), xq)
+    g = ca.mtimes(ca.DM(A), xq)
+    ip = _solver(xq, f, g, stiff_rows=stiff_rows)
+    sol, stats = ip.solve(np.zeros(n), -np.ones(n), np.ones(n), lo, hi)
+    ipopt = ca.nlpsol(
+        "ipopt",
+        "ipopt",
+        {"x": xq, "f": f, "g": g},
+        {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-10}},
+    )
+    ref = np.array(ipopt(x0=np.zeros(n), lbx=-np.ones(n), ubx=np.ones(n), lbg=lo, ubg=hi)["x"])
+    assert stats["success"], stats["return_status"]
+    assert np.allclose(sol, ref.ravel(), atol=1e-7)
+    assert (stats["stiff_rows_max"] > 0) == stiff_rows

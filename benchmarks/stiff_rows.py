@@ -1,0 +1,115 @@
+"""The condensed interior point with its stiff rows in an augmented band, against the condensed
+form and Ipopt (issue 13).
+
+Every case (A zeta 0.3, B zeta 0.1 and the generated tasks gen0..gen11 at zeta 0.3, each over
+its own duration on N steps) is planned by ``StagewiseNLP`` three ways from the same start (the
+default start: the online rollout up to 300 steps, the coarse plan beyond):
+
+* ``condensed``: ``solver="condensed"``, every row condensed (the solver as before session 17);
+* ``stiff``: the same with ``stagewise.CONDENSED_STIFF_ROWS = True`` (rows whose barrier weight
+  exceeds ``interior_point.STIFF_WEIGHT`` kept in the band of :mod:`solvers.band_ldl`);
+* ``ipopt``: ``solver="ipopt"``.
+
+Each planner solves once to warm up (build, compile, coarse planner) and once timed; reported:
+the timed solve's wall time [s], iterations, the solver's status and the objective's relative
+difference to Ipopt's. No fallback: ``auto`` would redo a failed condensed solve with Ipopt.
+
+    python benchmarks/stiff_rows.py --N 200
+    python benchmarks/stiff_rows.py --N 1000 --tasks A,B,gen4
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from common import RESULTS, header, machine_info, task_problem, write_results  # noqa: E402
+
+from ocp_slosh.solvers import stagewise  # noqa: E402
+from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
+
+TASKS = ["A", "B", *(f"gen{i}" for i in range(12))]
+WAYS = ("condensed", "stiff", "ipopt")
+
+
+def solve(name: str, N: int, way: str) -> dict[str, Any]:
+    """One timed solve of task ``name`` on N steps, ``way`` one of WAYS."""
+    problem = task_problem(name).with_steps(N)
+    zeta = 0.1 if name == "B" else 0.3
+    stagewise.CONDENSED_STIFF_ROWS = way == "stiff"
+    try:
+        planner = StagewiseNLP(problem, zeta, solver="ipopt" if way == "ipopt" else "condensed")
+    finally:
+        stagewise.CONDENSED_STIFF_ROWS = False
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        planner.solve(warn=False)
+        tic = time.perf_counter()
+        plan = planner.solve(warn=False)
+        wall = time.perf_counter() - tic
+    info = plan.info
+    return {
+        "wall_time": wall,
+        "iterations": info["iterations"],
+        "solver_status": info["solver_status"],
+        "objective": info["objective"],
+        "status": info["status"],
+    }
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--N", type=int, default=1000)
+    parser.add_argument("--tasks", default=",".join(TASKS))
+    parser.add_argument("--out", default=None, help="'' for none")
+    args = parser.parse_args(argv)
+    tasks = [t for t in args.tasks.split(",") if t]
+    rows = []
+    for name in tasks:
+        row: dict[str, Any] = {"case": name, "N": args.N}
+        for way in WAYS:
+            row[way] = solve(name, args.N, way)
+        rows.append(row)
+        print(name, {w: (round(row[w]["wall_time"], 2), row[w]["iterations"]) for w in WAYS})
+    res = {
+        "machine": machine_info(),
+        "config": {"argv": sys.argv[1:] if argv is None else argv, "N": args.N},
+        "rows": rows,
+    }
+    text = header("Stiff rows in a band, condensed solver", "stiff_rows.py", res)
+    text += [
+        "",
+        "Wall time of the timed solve, iterations, the solver's status; dJ: the objective "
+        "relative to Ipopt's.",
+        "",
+        "| case | " + " | ".join(WAYS) + " |",
+        "|---|" + "---|" * len(WAYS),
+    ]
+    for row in rows:
+        ref = row["ipopt"]["objective"]
+        cells = []
+        for r in (row[w] for w in WAYS):
+            dJ = (r["objective"] - ref) / ref
+            cells.append(
+                f"{r['wall_time']:.2f} s, {r['iterations']} it, dJ {dJ:+.1e}, {r['solver_status']}"
+            )
+        text.append(f"| {row['case']} | " + " | ".join(cells) + " |")
+    out = (
+        RESULTS / f"stiff_rows_n{args.N}"
+        if args.out is None
+        else Path(args.out)
+        if args.out
+        else None
+    )
+    write_results(res, "\n".join(text), out)
+
+
+if __name__ == "__main__":
+    main()
