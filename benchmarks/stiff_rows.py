@@ -8,9 +8,14 @@ default start: the online rollout up to 300 steps, the coarse plan beyond):
 * ``condensed``: ``solver="condensed"``, every row condensed (the solver as before session 17);
 * ``stiff``: the same with ``stagewise.CONDENSED_STIFF_ROWS = True`` (rows whose barrier weight
   exceeds ``interior_point.STIFF_WEIGHT`` kept in the band of :mod:`solvers.band_ldl`);
-* ``ipopt``: ``solver="ipopt"``.
+* ``stiff-corrector``: the same with Mehrotra's corrector step
+  (``stagewise.CONDENSED_CORRECTOR = True``, Ipopt's ``corrector_type=affine``);
+* ``ipopt``: ``solver="ipopt"`` (from a coarse plan with its corrector up to 1000 steps).
 
-Each planner solves once to warm up (build, compile, coarse planner) and once timed; reported:
+Each (case, way) runs in its own process (the condensed solver's numpy calls wake numpy's
+OpenBLAS threads, which then compete with MUMPS's on two cores: measured, Ipopt's solves after
+condensed ones in the same process took 1.5-2.5x their time). Each planner solves once to warm
+up (build, compile, coarse planner) and once timed; reported:
 the timed solve's wall time [s], iterations, the solver's status and the objective's relative
 difference to Ipopt's. No fallback: ``auto`` would redo a failed condensed solve with Ipopt.
 
@@ -21,6 +26,8 @@ difference to Ipopt's. No fallback: ``auto`` would redo a failed condensed solve
 from __future__ import annotations
 
 import argparse
+import json
+import subprocess
 import sys
 import time
 import warnings
@@ -36,18 +43,19 @@ from ocp_slosh.solvers import stagewise  # noqa: E402
 from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
 
 TASKS = ["A", "B", *(f"gen{i}" for i in range(12))]
-WAYS = ("condensed", "stiff", "ipopt")
+WAYS = ("condensed", "stiff", "stiff-corrector", "ipopt")
 
 
 def solve(name: str, N: int, way: str) -> dict[str, Any]:
     """One timed solve of task ``name`` on N steps, ``way`` one of WAYS."""
     problem = task_problem(name).with_steps(N)
     zeta = 0.1 if name == "B" else 0.3
-    stagewise.CONDENSED_STIFF_ROWS = way == "stiff"
+    stagewise.CONDENSED_STIFF_ROWS = way.startswith("stiff")
+    stagewise.CONDENSED_CORRECTOR = way == "stiff-corrector"
     try:
         planner = StagewiseNLP(problem, zeta, solver="ipopt" if way == "ipopt" else "condensed")
     finally:
-        stagewise.CONDENSED_STIFF_ROWS = False
+        stagewise.CONDENSED_STIFF_ROWS = stagewise.CONDENSED_CORRECTOR = False
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         planner.solve(warn=False)
@@ -57,6 +65,8 @@ def solve(name: str, N: int, way: str) -> dict[str, Any]:
     info = plan.info
     return {
         "wall_time": wall,
+        "solve_time": info["solve_time"],
+        "start_time": info["start_time"],
         "iterations": info["iterations"],
         "solver_status": info["solver_status"],
         "objective": info["objective"],
@@ -68,16 +78,28 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--N", type=int, default=1000)
     parser.add_argument("--tasks", default=",".join(TASKS))
+    parser.add_argument(
+        "--ways", default=",".join(WAYS), help="comma-separated, of " + ",".join(WAYS)
+    )
     parser.add_argument("--out", default=None, help="'' for none")
+    parser.add_argument("--one", nargs=2, metavar=("CASE", "WAY"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    if args.one:  # the child process: one solve, its record as JSON on the last line
+        print(json.dumps(solve(args.one[0], args.N, args.one[1])))
+        return
     tasks = [t for t in args.tasks.split(",") if t]
+    ways = [w for w in args.ways.split(",") if w]
+    if "ipopt" not in ways or not set(ways) <= set(WAYS):
+        parser.error(f"--ways must name ipopt (the reference) and only {', '.join(WAYS)}")
     rows = []
     for name in tasks:
         row: dict[str, Any] = {"case": name, "N": args.N}
-        for way in WAYS:
-            row[way] = solve(name, args.N, way)
+        for way in ways:
+            cmd = [sys.executable, __file__, "--N", str(args.N), "--one", name, way]
+            done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+            row[way] = json.loads(done.stdout.strip().splitlines()[-1])
         rows.append(row)
-        print(name, {w: (round(row[w]["wall_time"], 2), row[w]["iterations"]) for w in WAYS})
+        print(name, {w: (round(row[w]["wall_time"], 2), row[w]["iterations"]) for w in ways})
     res = {
         "machine": machine_info(),
         "config": {"argv": sys.argv[1:] if argv is None else argv, "N": args.N},
@@ -89,13 +111,13 @@ def main(argv: list[str] | None = None) -> None:
         "Wall time of the timed solve, iterations, the solver's status; dJ: the objective "
         "relative to Ipopt's.",
         "",
-        "| case | " + " | ".join(WAYS) + " |",
-        "|---|" + "---|" * len(WAYS),
+        "| case | " + " | ".join(ways) + " |",
+        "|---|" + "---|" * len(ways),
     ]
     for row in rows:
         ref = row["ipopt"]["objective"]
         cells = []
-        for r in (row[w] for w in WAYS):
+        for r in (row[w] for w in ways):
             dJ = (r["objective"] - ref) / ref
             cells.append(
                 f"{r['wall_time']:.2f} s, {r['iterations']} it, dJ {dJ:+.1e}, {r['solver_status']}"

@@ -26,6 +26,19 @@ until the line search finds no step (measured: benchmarks/results/backends.md).
 CasADi's LDL' on the augmented system was tried for those steps: without pivoting it reported
 zeros in D and wrong inertia.
 
+With ``stiff_rows=True`` (session 17) the stiff rows (barrier weight above STIFF_WEIGHT) stay
+out of the condensed matrix, in the augmented system [K_I, J_A'; J_A, -1/Sigma_A] ordered stage
+by stage so that it is a band (half-width 67-79 on the horizon NLP at N = 1000, against 33 for
+K), factored by a compiled LDL' without pivoting (:mod:`.band_ldl`) whose inertia is checked
+(Ipopt's condition); the rows' block is then not regularized (delta_d = 0; Ipopt's delta_c
+when the band is numerically singular), and a stiff row's slack step is computed from its
+multiplier's step, dS = (dy + y) / Sigma, instead of J dx + c, whose rounding Sigma would
+multiply. ``corrector=True`` adds Mehrotra's corrector (Ipopt's ``corrector_type=affine``) on
+the same factorization. Measured (A, N = 1000, from the coarse start, with the corrector):
+15 iterations, each 20 ms of linear algebra (assembly in numpy, factorization, solves) and
+16 ms of Newton data; at N = 2000 57 and 36 ms. Off by default: at N = 2000 its end game
+still fails on some tasks (README, "what session 17 measured").
+
 The algorithm is Ipopt's (Waechter & Biegler 2006) where it sets the iterates: the start
 (bounds relaxed by min(1e-8 max(1, |bound|), relax_tol) in the original units, the start
 pushed 1e-2 inside, gradient-based row scaling to 100,
@@ -83,10 +96,15 @@ DELTA_DUAL, DELTA_DUAL_GROW, DELTA_DUAL_MAX, DELTA_DUAL_DECAY = 1e-10, 100.0, 1e
 #: gradients are at most 100, so a condensed row adds at most 1e8 to K) is kept out of the
 #: condensed matrix, in the augmented band [K, J_A'; J_A, -1/Sigma_A] (:mod:`.band_ldl`); the
 #: rows' block is then not regularized (delta_d = 0). Measured at N = 1000 (session 17, A, B and
-#: twelve generated tasks from the coarse start): every solve ends Solve_Succeeded (with every
-#: row condensed none did within 100 iterations); 4,100-5,800 of the 18,007 rows are stiff at
-#: the end, the band's half-width is 75-79
+#: twelve generated tasks from the coarse start, benchmarks/results/stiff_rows_session17_*.md):
+#: all fourteen end Solve_Succeeded, within 1e-6 of Ipopt's objective (with every row condensed
+#: seven end Restoration_Failed); 4,100-5,800 of the 18,007 rows are stiff at the end and up to
+#: 10,000 on the way, the band's half-width is 67-79
 STIFF_WEIGHT = 1e4
+#: Ipopt's corrector_compl_avrg_red_fact (the corrector step's acceptance)
+CORRECTOR_FACTOR = 1.0
+#: Ipopt's jacobian_regularization_value (its exponent: 1/4)
+JAC_REGULARIZATION = 1e-8
 #: the smallest slack relative to max(1, |bound|) (Ipopt's slack_move)
 SLACK_MOVE = np.finfo(float).eps ** 0.75
 #: Ipopt's nlp_scaling_max_gradient
@@ -139,6 +157,7 @@ class CondensedInteriorPoint:
             condensed matrix, in an augmented band factored by LDL' (:mod:`.band_ldl`; needs a C
             compiler, else every row stays condensed), with no regularization of the rows'
             block. Off by default: measured in the README ("what session 17 measured").
+        corrector: Mehrotra's corrector step (Ipopt's ``corrector_type=affine``).
         mu_max: the largest barrier parameter (Ipopt's option; a solve may lower it).
         cache_dir: where the band LDL' is compiled (default: the code cache).
     """
@@ -155,6 +174,7 @@ class CondensedInteriorPoint:
         max_wall_time: float = 120.0,
         print_level: int = 0,
         stiff_rows: bool = False,
+        corrector: bool = False,
         mu_max: float = math.inf,
         cache_dir: Any = None,
     ) -> None:
@@ -166,6 +186,7 @@ class CondensedInteriorPoint:
         self.max_iter, self.max_wall_time = int(max_iter), float(max_wall_time)
         self.print_level = int(print_level)
         self.mu_max = float(mu_max)
+        self.corrector = bool(corrector)
         # the stiff rows' band (None: every row condensed, as without a C compiler)
         self.band = band_ldl.load(cache_dir) if stiff_rows else None
         sp_J, sp_K = jac_sparsity, newton_data.sparsity_out(4)
@@ -324,6 +345,8 @@ class CondensedInteriorPoint:
         status, k = "Maximum_Iterations_Exceeded", 0
         t_eval = t_lin = 0.0
         stiff_max = 0  # the most rows kept in the augmented band at one iteration
+        self.jacobian_regularized = 0  # steps whose stiff rows' block needed delta_c
+        n_corrected = 0  # steps that took the corrector
         dl, du = np.where(hl, w - wl0, 1.0), np.where(hu, wu0 - w, 1.0)  # the slacks
         while True:
             x, s = w[:n], w[n:]
@@ -371,7 +394,7 @@ class CondensedInteriorPoint:
             a = np.column_stack([-(grad + Jty), bar[:n]])
             b = np.column_stack([-(c - y / sig_s), bar[n:] / sig_s])
             tl = time.perf_counter()
-            delta, dX = 0.0, self._step(K, J_nz, s_eff, a, b, 0.0, stiff)
+            delta, dX = 0.0, self._step(K, J_nz, s_eff, a, b, 0.0, stiff, mu)
             d_dual = 0.0 if stiff is not None else delta_dual
             while dX is None and stiff is None and d_dual < DELTA_DUAL_MAX:
                 # first a breakdown of precision (huge barrier weights): more regularization
@@ -385,7 +408,7 @@ class CondensedInteriorPoint:
                 delta = DELTA_FIRST if delta_last == 0 else max(1e-20, delta_last / DELTA_SHRINK)
                 grow = DELTA_GROW_FIRST if delta_last == 0 else DELTA_GROW
                 while delta <= DELTA_MAX:
-                    dX = self._step(K, J_nz, s_eff, a, b, delta, stiff)
+                    dX = self._step(K, J_nz, s_eff, a, b, delta, stiff, mu)
                     if dX is not None:
                         break
                     delta *= grow
@@ -420,8 +443,35 @@ class CondensedInteriorPoint:
                 np.dot(dl_a[hl], (zl + ad * dzl)[hl]) + np.dot(du_a[hu], (zu + ad * dzu)[hu])
             ) / n_compl
             mu = min(mu_cap, max(MU_MIN, min(1.0, (mu_aff / mu_avg) ** 3) * mu_avg))
+            affine = (dw, dzl, dzu)
             dw, dy_mu, dzl, dzu = direction(mu)
             tau = max(0.99, 1.0 - mu)
+            if self.corrector:
+                resolve = (K, J_nz, s_eff, delta, stiff)
+                corrected = self._corrected(
+                    resolve,
+                    affine,
+                    mu,
+                    mu_avg,
+                    n_compl,
+                    tau,
+                    dW,
+                    dy,
+                    w,
+                    y,
+                    zl,
+                    zu,
+                    dl,
+                    du,
+                    hl,
+                    hu,
+                    sig[n:],
+                    stiff,
+                    d_dual,
+                )
+                if corrected is not None:
+                    dw, dy_mu, dzl, dzu = corrected
+                    n_corrected += 1
             a_max = _to_boundary(dl, du, dw, hl, hu, tau)
             a_dual = _to_boundary_dual(zl, zu, dzl, dzu, tau)
             # Ipopt's filter line search on (theta, phi) = (|g - s|_1, barrier objective)
@@ -495,18 +545,22 @@ class CondensedInteriorPoint:
             k += 1
         stats = _statistics(status, k, tic, t_eval, t_lin, log)
         stats.update(
-            lam_g=self.row_scale * y, soft_restoration_steps=soft_total, stiff_rows_max=stiff_max
+            lam_g=self.row_scale * y,
+            soft_restoration_steps=soft_total,
+            stiff_rows_max=stiff_max,
+            jacobian_regularized=self.jacobian_regularized,
+            corrector_steps=n_corrected,
         )
         return w[:n].copy(), stats
 
     # ------------------------------------------------------------------ the linear algebra
-    def _step(self, K, J_nz, s_eff, a, b, delta, stiff=None):
+    def _step(self, K, J_nz, s_eff, a, b, delta, stiff=None, mu=0.0):
         """(dx, dy, J dx) of the regularized Newton system with K + delta I (K = H + Sigma_x +
         J' S J, S = s_eff), or None when K + delta I is not positive definite (the Cholesky
         factorization breaks down). With ``stiff`` (a mask of rows), K holds only the other
         rows and the stiff ones are solved augmented (:meth:`_augmented_step`)."""
         if stiff is not None:
-            return self._augmented_step(K, J_nz, s_eff, a, b, delta, stiff)
+            return self._augmented_step(K, J_nz, s_eff, a, b, delta, stiff, mu)
         rhs = a + np.column_stack([self._Jt(J_nz, s_eff * b[:, j]) for j in range(2)])
         if delta:
             K = K.copy()
@@ -517,21 +571,24 @@ class CondensedInteriorPoint:
         Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(2)])
         return dx, s_eff[:, None] * (Jdx - b), Jdx
 
-    def _augmented_step(self, K, J_nz, s_eff, a, b, delta, stiff):
+    def _augmented_step(self, K, J_nz, s_eff, a, b, delta, stiff, mu):
         """The Newton step with the stiff rows A augmented:
 
-            [ K_I + delta I   J_A'       ] [dx  ]   [a + J_I' S_I b_I]
-            [ J_A             -1/S_A     ] [dy_A] = [b_A             ]
+            [ K_I + delta I   J_A'              ] [dx  ]   [a + J_I' S_I b_I]
+            [ J_A             -1/S_A - delta_c  ] [dy_A] = [b_A             ]
 
         (K_I: K without the stiff rows, as passed), ordered stage by stage (each stiff row right
-        after its last variable), so that the matrix is a band; LDL' without pivoting
-        (:mod:`.band_ldl`) factors it when K_I + delta I is positive definite, which the inertia
-        (exactly |A| negative pivots) confirms. None otherwise."""
+        after its last variable), so that the matrix is a band, and factored by LDL' without
+        pivoting (:mod:`.band_ldl`). Its inertia is right (exactly |A| negative pivots) when
+        K_I + J_A' S_A J_A + delta I is positive definite, as Ipopt requires; None when there are
+        more (the caller corrects delta). Fewer, or a zero pivot, is a numerically singular
+        matrix (stiff rows with nearly dependent gradients: a pivot of about -1/S_A then takes
+        the sign of its rounding), and as Ipopt does the rows' block is perturbed by
+        delta_c = JAC_REGULARIZATION mu^(1/4) (``jacobian_regularization_value``, exponent
+        1/4); the stiff rows' slack step from dy stays consistent with it (see solve)."""
         n = self.n
         rows = np.flatnonzero(stiff)
         n_a = len(rows)
-        s_in = np.where(stiff, 0.0, s_eff)
-        rhs = a + np.column_stack([self._Jt(J_nz, s_in * b[:, j]) for j in range(2)])
         # positions in the band: variable j at key 2 j, stiff row i at 2 last(i) + 1
         order = np.argsort(np.r_[2 * np.arange(n), 2 * self.row_last_slot[rows] + 1], kind="stable")
         pos = np.empty(n + n_a, dtype=np.int64)
@@ -546,21 +603,98 @@ class CondensedInteriorPoint:
         values[self.K_diagonal] += delta
         kd = int((hi - lo).max())
         size = n + n_a
-        ab = np.zeros(size * (kd + 1))
-        ab[(hi - lo) + lo * (kd + 1)] = values  # the entries are distinct
-        if self.band.factor(ab, size, kd) != n_a:
+        where = (hi - lo) + lo * (kd + 1)  # the entries are distinct
+        for delta_c in (0.0, JAC_REGULARIZATION * max(mu, MU_MIN) ** 0.25):
+            ab = np.zeros(size * (kd + 1))
+            ab[where] = values
+            ab[pos[n:] * (kd + 1)] -= delta_c
+            negative = self.band.factor(ab, size, kd)
+            if negative > n_a:
+                return None
+            if negative == n_a:
+                break
+        else:
             return None
-        v = np.zeros((size, 2))
+        self.jacobian_regularized += delta_c > 0
+        self._band_factor = (ab, kd, pos, rows)
+        return self._augmented_solve(J_nz, s_eff, a, b, stiff)
+
+    def _augmented_solve(self, J_nz, s_eff, a, b, stiff):
+        """(dx, dy, J dx) of the augmented system last factored by :meth:`_augmented_step`
+        for right-hand sides a (n x k) and b (m x k); None when dx is not finite."""
+        ab, kd, pos, rows = self._band_factor
+        n, k = self.n, a.shape[1]
+        s_in = np.where(stiff, 0.0, s_eff)
+        rhs = a + np.column_stack([self._Jt(J_nz, s_in * b[:, j]) for j in range(k)])
+        v = np.zeros((len(pos), k))
         v[pos[:n]] = rhs
         v[pos[n:]] = b[rows]
-        v = self.band.solve(ab, size, kd, v)
+        v = self.band.solve(ab, len(pos), kd, v)
         dx = v[pos[:n]]
         if not np.all(np.isfinite(dx)):
             return None
-        Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(2)])
+        Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(k)])
         dy = s_eff[:, None] * (Jdx - b)
         dy[rows] = v[pos[n:]]
         return dx, dy, Jdx
+
+    def _corrected(
+        self,
+        resolve,
+        affine,
+        mu,
+        mu_avg,
+        n_compl,
+        tau,
+        dW,
+        dy,
+        w,
+        y,
+        zl,
+        zu,
+        dl,
+        du,
+        hl,
+        hu,
+        sig_s,
+        stiff,
+        d_dual,
+    ):
+        """Mehrotra's corrector of the step at ``mu`` (Ipopt's ``corrector_type=affine``): the
+        complementarity rows get the affine step's second-order term -dS_aff dZ_aff, solved with
+        the same matrix (``resolve``: the step's K, J_nz, S, delta and stiff rows); kept when
+        the average complementarity after the step to the boundary is at most CORRECTOR_FACTOR
+        times the current one (Ipopt's ``corrector_compl_avrg_red_fact``). Returns (dw, dy,
+        dzl, dzu) or None."""
+        n = self.n
+        K, J_nz, s_eff, delta, stiff_ = resolve
+        dw_a, dzl_a, dzu_a = affine
+        cl = np.where(hl, -dw_a * dzl_a, 0.0)  # lower: d(slack) = dw
+        cu = np.where(hu, dw_a * dzu_a, 0.0)  # upper: d(slack) = -dw
+        corr = np.where(hl, cl / dl, 0.0) - np.where(hu, cu / du, 0.0)
+        a_c, b_c = corr[:n, None], (corr[n:] / sig_s)[:, None]
+        if stiff_ is not None:  # the band factored for this step
+            dX = self._augmented_solve(J_nz, s_eff, a_c, b_c, stiff_)
+        else:
+            dX = self._step(K, J_nz, s_eff, a_c, b_c, delta)
+        if dX is None:
+            return None
+        dx_c, dy_c, Jdx_c = dX
+        dS_c = Jdx_c[:, 0] - d_dual * dy_c[:, 0]
+        if stiff is not None:
+            dS_c[stiff] = (dy_c[stiff, 0] + corr[n:][stiff]) / sig_s[stiff]
+        dw = dW[:, 0] + mu * dW[:, 1] + np.r_[dx_c[:, 0], dS_c]
+        dzl = np.where(hl, (mu + cl) / dl - zl - zl / dl * dw, 0.0)
+        dzu = np.where(hu, (mu + cu) / du - zu + zu / du * dw, 0.0)
+        ap = _to_boundary(dl, du, dw, hl, hu, tau)
+        ad = _to_boundary_dual(zl, zu, dzl, dzu, tau)
+        dl_t, du_t = dl + ap * dw, du - ap * dw
+        compl = (
+            np.dot(dl_t[hl], (zl + ad * dzl)[hl]) + np.dot(du_t[hu], (zu + ad * dzu)[hu])
+        ) / n_compl
+        if not np.isfinite(compl) or compl > CORRECTOR_FACTOR * mu_avg:
+            return None
+        return dw, dy[:, 0] + mu * dy[:, 1] + dy_c[:, 0], dzl, dzu
 
     def _least_squares_multipliers(self, x, zl, zu):
         """Ipopt's start for the row multipliers: y minimizing the dual infeasibility

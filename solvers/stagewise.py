@@ -133,6 +133,8 @@ def default_start(N: int) -> str:
 #: :class:`~.interior_point.CondensedInteriorPoint`): off, measured in the README ("what session
 #: 17 measured"); ``benchmarks/stiff_rows.py`` sets it to compare
 CONDENSED_STIFF_ROWS = False
+#: ... and Mehrotra's corrector step (``corrector``; Ipopt's ``corrector_type=affine``): off
+CONDENSED_CORRECTOR = False
 #: within "auto", a condensed solve gets at most this many iterations before Ipopt redoes it
 #: (its successful solves on A and B take 17-57)
 AUTO_CONDENSED_MAX_ITER = 100
@@ -631,6 +633,7 @@ class StagewiseNLP:
             max_wall_time=self.limits["max_wall_time"],
             print_level=self.print_level,
             stiff_rows=CONDENSED_STIFF_ROWS,
+            corrector=CONDENSED_CORRECTOR,
             cache_dir=self.cache_dir,
         )
 

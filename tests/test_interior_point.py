@@ -98,13 +98,15 @@ def test_a_start_with_an_undefined_gradient_fails_with_ipopts_status() -> None:
     assert stats["iter_count"] == 0 and np.all(np.isfinite(sol))
 
 
-@pytest.mark.parametrize("stiff_rows", [False, True])
-def test_the_stiff_rows_band_reaches_the_same_points(stiff_rows: bool) -> None:
-    """With the stiff rows in the augmented band (solvers.band_ldl) the solver reaches the
-    closed-form optimum of the nonconvex problem and Ipopt's point of a convex QP, as the
-    condensed form does; the band is used (rows with barrier weights above STIFF_WEIGHT)."""
+@pytest.mark.parametrize("stiff_rows, corrector", [(False, False), (True, False), (True, True)])
+def test_the_stiff_rows_band_reaches_the_same_points(stiff_rows: bool, corrector: bool) -> None:
+    """With the stiff rows in the augmented band (solvers.band_ldl), and with Mehrotra's
+    corrector, the solver reaches the closed-form optimum of the nonconvex problem and Ipopt's
+    point of a convex QP, as the condensed form does; the band is used (rows with barrier
+    weights above STIFF_WEIGHT), and so is the corrector."""
+    options = {"stiff_rows": stiff_rows, "corrector": corrector}
     x = ca.MX.sym("x", 2)
-    ip = _solver(x, -x[0] * x[1], ca.sumsqr(x), stiff_rows=stiff_rows)
+    ip = _solver(x, -x[0] * x[1], ca.sumsqr(x), **options)
     sol, stats = ip.solve(np.array([0.3, 0.1]), np.zeros(2), np.full(2, 2.0), [-np.inf], [1.0])
     assert stats["success"], stats["return_status"]
     assert np.allclose(sol, np.sqrt(0.5), atol=1e-7)
@@ -119,7 +121,7 @@ def test_the_stiff_rows_band_reaches_the_same_points(stiff_rows: bool) -> None:
     xq = ca.MX.sym("x", n)
     f = 0.5 * ca.bilin(ca.DM(Q), xq, xq) + ca.dot(ca.DM(rng.normal(size=n)), xq)
     g = ca.mtimes(ca.DM(A), xq)
-    ip = _solver(xq, f, g, stiff_rows=stiff_rows)
+    ip = _solver(xq, f, g, **options)
     sol, stats = ip.solve(np.zeros(n), -np.ones(n), np.ones(n), lo, hi)
     ipopt = ca.nlpsol(
         "ipopt",
@@ -131,3 +133,4 @@ def test_the_stiff_rows_band_reaches_the_same_points(stiff_rows: bool) -> None:
     assert stats["success"], stats["return_status"]
     assert np.allclose(sol, ref.ravel(), atol=1e-7)
     assert (stats["stiff_rows_max"] > 0) == stiff_rows
+    assert (stats["corrector_steps"] > 0) == corrector

@@ -49,6 +49,30 @@ def test_stagewise_backend_reaches_the_reference_plan(
     assert (judged.status == "success") == (name == "A" or joint_acceleration_limit is not None)
 
 
+@pytest.mark.parametrize(("name", "zeta"), [("A", 0.3), ("B", 0.1)])
+def test_condensed_solver_with_stiff_rows_reaches_the_reference_plan(
+    name, zeta, rollouts, monkeypatch
+) -> None:
+    """The condensed interior point with its stiff rows in the augmented band and Mehrotra's
+    corrector (stagewise.CONDENSED_STIFF_ROWS / CONDENSED_CORRECTOR, off by default) reaches
+    HorizonNLP's plan on A and B, and uses both."""
+    from ocp_slosh.solvers import stagewise  # noqa: PLC0415 - the module's switches
+
+    problem = osl.problems.load(name)
+    online = rollouts.get(problem, zeta)
+    monkeypatch.setattr(stagewise, "CONDENSED_STIFF_ROWS", True)
+    monkeypatch.setattr(stagewise, "CONDENSED_CORRECTOR", True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reference = osl.plan_offline(problem, zeta, warm_start=online, backend="horizon")
+        planner = StagewiseNLP(problem, zeta, solver="condensed", compiled=False)
+        fast = planner.solve(online)
+    assert planner._ip.band is not None and planner._ip.corrector
+    assert fast.info["solver_success"] and fast.info["status"] == reference.info["status"]
+    assert fast.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
+    assert np.max(np.abs(fast.q - reference.q)) < 1e-5
+
+
 def test_stagewise_rejects_bad_options(problem_a) -> None:
     with pytest.raises(ValueError, match="solver must be one of"):
         StagewiseNLP(problem_a, 0.3, solver="snopt")
