@@ -448,26 +448,9 @@ class CondensedInteriorPoint:
             tau = max(0.99, 1.0 - mu)
             if self.corrector:
                 resolve = (K, J_nz, s_eff, delta, stiff)
+                point = (zl, zu, dl, du, hl, hu, sig[n:])
                 corrected = self._corrected(
-                    resolve,
-                    affine,
-                    mu,
-                    mu_avg,
-                    n_compl,
-                    tau,
-                    dW,
-                    dy,
-                    w,
-                    y,
-                    zl,
-                    zu,
-                    dl,
-                    du,
-                    hl,
-                    hu,
-                    sig[n:],
-                    stiff,
-                    d_dual,
+                    resolve, affine, (dW, dy), point, mu, mu_avg, n_compl, tau, d_dual
                 )
                 if corrected is not None:
                     dw, dy_mu, dzl, dzu = corrected
@@ -638,43 +621,25 @@ class CondensedInteriorPoint:
         dy[rows] = v[pos[n:]]
         return dx, dy, Jdx
 
-    def _corrected(
-        self,
-        resolve,
-        affine,
-        mu,
-        mu_avg,
-        n_compl,
-        tau,
-        dW,
-        dy,
-        w,
-        y,
-        zl,
-        zu,
-        dl,
-        du,
-        hl,
-        hu,
-        sig_s,
-        stiff,
-        d_dual,
-    ):
+    def _corrected(self, resolve, affine, step, point, mu, mu_avg, n_compl, tau, d_dual):
         """Mehrotra's corrector of the step at ``mu`` (Ipopt's ``corrector_type=affine``): the
         complementarity rows get the affine step's second-order term -dS_aff dZ_aff, solved with
-        the same matrix (``resolve``: the step's K, J_nz, S, delta and stiff rows); kept when
+        the same matrix (``resolve``: the step's K, J_nz, S, delta and stiff rows; ``step``: its
+        two columns (dW, dy); ``point``: the bound multipliers, slacks and Sigma_s); kept when
         the average complementarity after the step to the boundary is at most CORRECTOR_FACTOR
         times the current one (Ipopt's ``corrector_compl_avrg_red_fact``). Returns (dw, dy,
         dzl, dzu) or None."""
         n = self.n
-        K, J_nz, s_eff, delta, stiff_ = resolve
+        K, J_nz, s_eff, delta, stiff = resolve
+        dW, dy = step
+        zl, zu, dl, du, hl, hu, sig_s = point
         dw_a, dzl_a, dzu_a = affine
         cl = np.where(hl, -dw_a * dzl_a, 0.0)  # lower: d(slack) = dw
         cu = np.where(hu, dw_a * dzu_a, 0.0)  # upper: d(slack) = -dw
         corr = np.where(hl, cl / dl, 0.0) - np.where(hu, cu / du, 0.0)
         a_c, b_c = corr[:n, None], (corr[n:] / sig_s)[:, None]
-        if stiff_ is not None:  # the band factored for this step
-            dX = self._augmented_solve(J_nz, s_eff, a_c, b_c, stiff_)
+        if stiff is not None:  # the band factored for this step
+            dX = self._augmented_solve(J_nz, s_eff, a_c, b_c, stiff)
         else:
             dX = self._step(K, J_nz, s_eff, a_c, b_c, delta)
         if dX is None:
