@@ -186,6 +186,7 @@ class CondensedInteriorPoint:
         self.max_iter, self.max_wall_time = int(max_iter), float(max_wall_time)
         self.print_level = int(print_level)
         self.mu_max = float(mu_max)
+        self._obj_scale = 1.0  # the objective's factor in the current solve
         self.corrector = bool(corrector)
         # the stiff rows' band (None: every row condensed, as without a C compiler)
         self.band = band_ldl.load(cache_dir) if stiff_rows else None
@@ -253,18 +254,22 @@ class CondensedInteriorPoint:
         call = self._fg_call
         call.args[0][:] = x
         call.raw_evaluate()
-        return float(call.out[0][0]), self.row_scale * call.out[1]
+        return self._obj_scale * float(call.out[0][0]), self.row_scale * call.out[1]
 
     def _newton_data(self, x, y, sig_x, S):
-        """(f, grad f, d g, d J (nonzeros), K) at x for the scaled rows d g (y and S: their
-        multipliers and barrier weights); K is a view of the call's buffer, valid until the
-        next call."""
+        """(f, grad f, d g, d J (nonzeros), K) at x for the scaled rows d g and the objective
+        scaled by a = obj_scale (y and S: their multipliers and barrier weights); K is a view of
+        the call's buffer (a = 1), valid until the next call. With a != 1, K = a K(x, y / a,
+        sigma_x / a, S / a): the Hessian of a f + y' g plus the barrier terms, from the same
+        Function."""
         call = self._newton
-        d = self.row_scale
-        for a, v in zip(call.args, (x, y * d, sig_x, S * d * d), strict=True):
-            a[:] = v
+        d, a_f = self.row_scale, self._obj_scale
+        for arg, v in zip(call.args, (x, y * d / a_f, sig_x / a_f, S * d * d / a_f), strict=True):
+            arg[:] = v
         call.raw_evaluate()
         f, grad, g, J_nz, K = call.out
+        if a_f != 1.0:
+            return a_f * float(f[0]), a_f * grad, d * g, self.row_scale_nz * J_nz, a_f * K
         return float(f[0]), grad.copy(), d * g, self.row_scale_nz * J_nz, K
 
     def _scale_rows(self, x: np.ndarray) -> None:
@@ -301,11 +306,17 @@ class CondensedInteriorPoint:
         lbg: np.ndarray,
         ubg: np.ndarray,
         mu_max: float | None = None,
+        obj_scale: float = 1.0,
     ) -> tuple[np.ndarray, dict[str, Any]]:
         """Solve from x0; returns x and Ipopt-like statistics (``iter_count``,
         ``return_status``, ``success``) with the iteration log and timings. ``mu_max``: the
-        largest barrier parameter of this solve (Ipopt's option; default the solver's)."""
+        largest barrier parameter of this solve (Ipopt's option; default the solver's).
+        ``obj_scale``: the objective's factor (Ipopt's ``obj_scaling_factor``): the solve and
+        its termination test are on obj_scale * f; the returned multipliers are f's."""
         mu_cap = self.mu_max if mu_max is None else float(mu_max)
+        if not (np.isfinite(obj_scale) and obj_scale > 0):
+            raise ValueError(f"obj_scale must be a positive number, got {obj_scale!r}")
+        self._obj_scale = float(obj_scale)
         tic = time.perf_counter()
         n, m = self.n, self.m
         lbx, ubx = np.asarray(lbx, float), np.asarray(ubx, float)
@@ -528,7 +539,7 @@ class CondensedInteriorPoint:
             k += 1
         stats = _statistics(status, k, tic, t_eval, t_lin, log)
         stats.update(
-            lam_g=self.row_scale * y,
+            lam_g=self.row_scale * y / self._obj_scale,
             soft_restoration_steps=soft_total,
             stiff_rows_max=stiff_max,
             jacobian_regularized=self.jacobian_regularized,

@@ -755,6 +755,9 @@ class StagewiseNLP:
         fallback, solver = None, self.solver
         if self.solver == "condensed":
             # from a coarse plan the barrier stays small, as Ipopt's does (NEAR_START_IPOPT)
+            # (not the objective scaling Ipopt gets beyond OBJECTIVE_SCALE_N steps: with the stiff
+            # rows and the corrector at N = 2000 it took A from 38 to 187 iterations and ended
+            # three of four tasks in Restoration_Failed; session 17)
             mu_max = NEAR_START_IPOPT["mu_max"] if label == "coarse" else None
             x_opt, stats = self._ip.solve(
                 q_init[1:].ravel(), self._lbx, self._ubx, self._lbg, self._ubg, mu_max=mu_max

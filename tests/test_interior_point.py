@@ -134,3 +134,18 @@ def test_the_stiff_rows_band_reaches_the_same_points(stiff_rows: bool, corrector
     assert np.allclose(sol, ref.ravel(), atol=1e-7)
     assert (stats["stiff_rows_max"] > 0) == stiff_rows
     assert (stats["corrector_steps"] > 0) == corrector
+
+
+def test_a_scaled_objective_reaches_the_same_point_and_multipliers() -> None:
+    """obj_scale (Ipopt's obj_scaling_factor) changes the path, not the KKT point: the same x
+    and, in f's units, the same row multipliers as without it, for both factorizations."""
+    x = ca.MX.sym("x", 2)
+    for stiff_rows in (False, True):
+        ip = _solver(x, -x[0] * x[1], ca.sumsqr(x), stiff_rows=stiff_rows)
+        start = (np.array([0.3, 0.1]), np.zeros(2), np.full(2, 2.0), [-np.inf], [1.0])
+        sol, stats = ip.solve(*start, obj_scale=3.0)
+        assert stats["success"], stats["return_status"]
+        assert np.allclose(sol, np.sqrt(0.5), atol=1e-7)
+        assert stats["lam_g"][0] == pytest.approx(0.5, rel=1e-6)
+    with pytest.raises(ValueError, match="obj_scale must be a positive number, got -1"):
+        ip.solve(*start, obj_scale=-1.0)
