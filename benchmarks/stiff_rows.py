@@ -12,12 +12,13 @@ default start: the online rollout up to 300 steps, the coarse plan beyond):
   (``stagewise.CONDENSED_CORRECTOR = True``, Ipopt's ``corrector_type=affine``);
 * ``ipopt``: ``solver="ipopt"`` (from a coarse plan with its corrector up to 1000 steps).
 
-Each (case, way) runs in its own process (the condensed solver's numpy calls wake numpy's
-OpenBLAS threads, which then compete with MUMPS's on two cores: measured, Ipopt's solves after
-condensed ones in the same process took 1.5-2.5x their time). Each planner solves once to warm
-up (build, compile, coarse planner) and once timed; reported:
-the timed solve's wall time [s], iterations, the solver's status and the objective's relative
-difference to Ipopt's. No fallback: ``auto`` would redo a failed condensed solve with Ipopt.
+Each (case, way) runs in its own process, so that one solver's threads and heap cannot slow
+the next (a first, single-process run had Ipopt's solves after the condensed ones at 1.5-2.5x
+the times ipopt_options.py gave minutes earlier; the machine was slowing down then too, so the
+cause was not established). Each planner solves once to warm up (build, compile, coarse
+planner) and once timed; reported: the timed solve's wall time [s] (its start and verdict
+included), iterations, the solver's status and the objective's relative difference to
+Ipopt's. No fallback: ``auto`` would redo a failed condensed solve with Ipopt.
 
     python benchmarks/stiff_rows.py --N 200
     python benchmarks/stiff_rows.py --N 1000 --tasks A,B,gen4
