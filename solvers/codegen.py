@@ -265,24 +265,12 @@ def compile_function(
         )
         return None
 
-    cc = compiler or find_compiler()
-    if cc is None or shutil.which(cc) is None:
-        _fail(
-            f"no C compiler found (looked for $CC, cc, gcc, clang on PATH); {name!r} is "
-            "not compiled"
-        )
-        return None
-    cc = shutil.which(cc) or cc
-    flags = list(flags)
     includes, link = _include_and_link_flags(source)
-    stem = f"{name}_{_cache_key(source, cc, flags, link)}"
-    folder = _writable_folder(cache_directory(cache_dir))
-    suffix = ".dylib" if sys.platform == "darwin" else ".so"
-    lib_path = folder / f"{stem}{suffix}"
-    if not lib_path.is_file():
-        compile_flags = [*flags, "-fPIC", "-shared", *includes]
-        if not _compile(cc, compile_flags, link, source, folder / stem, suffix, timeout):
-            return None
+    lib_path = _cached_library(
+        name, source, cache_dir, flags, compiler, timeout, includes, link, VM_FALLBACK
+    )
+    if lib_path is None:
+        return None
     try:
         return ca.external(name, str(lib_path))
     except RuntimeError as err:
@@ -304,18 +292,38 @@ def compile_library(
     fails, with a logged warning that ends with ``fallback`` (what the caller does then)."""
     if not re.fullmatch(r"[A-Za-z_]\w*", name):
         raise ValueError(f"name must be a C identifier, got {name!r}")
+    return _cached_library(name, source, cache_dir, flags, compiler, timeout, [], ["-lm"], fallback)
+
+
+def _cached_library(
+    name: str,
+    source: str,
+    cache_dir: Path | str | None,
+    flags: tuple[str, ...] | list[str],
+    compiler: str | None,
+    timeout: float,
+    includes: list[str],
+    link: list[str],
+    fallback: str,
+) -> Path | None:
+    """The shared library of ``source`` in the cache, compiled when it is not there yet; None
+    (with a warning ending in ``fallback``) without a compiler or when compiling fails."""
     cc = compiler or find_compiler()
     if cc is None or shutil.which(cc) is None:
-        _fail(f"no C compiler found (looked for $CC, cc, gcc, clang); {name!r}", fallback)
+        _fail(
+            f"no C compiler found (looked for $CC, cc, gcc, clang on PATH); {name!r} is "
+            "not compiled",
+            fallback,
+        )
         return None
     cc = shutil.which(cc) or cc
-    flags, link = list(flags), ["-lm"]
+    flags = list(flags)
     stem = f"{name}_{_cache_key(source, cc, flags, link)}"
     folder = _writable_folder(cache_directory(cache_dir))
     suffix = ".dylib" if sys.platform == "darwin" else ".so"
     lib_path = folder / f"{stem}{suffix}"
     if not lib_path.is_file():
-        compile_flags = [*flags, "-fPIC", "-shared"]
+        compile_flags = [*flags, "-fPIC", "-shared", *includes]
         if not _compile(cc, compile_flags, link, source, folder / stem, suffix, timeout, fallback):
             return None
     return lib_path

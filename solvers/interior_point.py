@@ -249,6 +249,25 @@ class CondensedInteriorPoint:
     def _J(self, J_nz: np.ndarray, v: np.ndarray) -> np.ndarray:
         return np.bincount(self.J_rows, weights=J_nz * v[self.J_cols], minlength=self.m)
 
+    def _Jt_cols(self, J_nz: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """J' V column by column (V: m x k)."""
+        return np.column_stack([self._Jt(J_nz, V[:, j]) for j in range(V.shape[1])])
+
+    def _J_cols(self, J_nz: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """J V column by column (V: n x k)."""
+        return np.column_stack([self._J(J_nz, V[:, j]) for j in range(V.shape[1])])
+
+    @staticmethod
+    def _slack_steps(Jdx, dy, shift, mult, sig_s, stiff, d_dual):
+        """The rows' slack steps (m x k) of the regularized system, J dx - ds - delta_d dy =
+        -shift; a stiff row's from its multiplier's step, ds = (dy + mult) / Sigma (``mult``:
+        the right-hand side's y / bar terms times Sigma): the same in exact arithmetic, but
+        J dx carries J's rounding, which Sigma would multiply."""
+        dS = Jdx + shift - d_dual * dy
+        if stiff is not None:
+            dS[stiff] = (dy[stiff] + mult[stiff]) / sig_s[stiff, None]
+        return dS
+
     def _fg(self, x: np.ndarray) -> tuple[float, np.ndarray]:
         """f and the scaled rows d * g at x."""
         call = self._fg_call
@@ -264,7 +283,10 @@ class CondensedInteriorPoint:
         Function."""
         call = self._newton
         d, a_f = self.row_scale, self._obj_scale
-        for arg, v in zip(call.args, (x, y * d / a_f, sig_x / a_f, S * d * d / a_f), strict=True):
+        inputs = (x, y * d, sig_x, S * d * d)
+        if a_f != 1.0:
+            inputs = (x, *(v / a_f for v in inputs[1:]))
+        for arg, v in zip(call.args, inputs, strict=True):
             arg[:] = v
         call.raw_evaluate()
         f, grad, g, J_nz, K = call.out
@@ -285,16 +307,17 @@ class CondensedInteriorPoint:
         self.row_scale_nz = self.row_scale[self.J_rows]
 
     def _cholesky(self, K_nz: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
-        """(K)^-1 rhs (rhs: n x 2) by the sparse Cholesky factorization of K (its upper
+        """(K)^-1 rhs (rhs: n x 1 or n x 2) by the sparse Cholesky factorization of K (its upper
         triangle's nonzeros); None when K is not positive definite (CSparse breaks down)."""
         call = self._chol
+        k = rhs.shape[1]  # 1 or 2: the Function takes two columns
         call.args[0][:] = K_nz
-        call.args[1][:] = rhs.ravel(order="F")
+        call.args[1][:] = np.pad(rhs, ((0, 0), (0, 2 - k))).ravel(order="F")
         try:
             call.raw_evaluate()
         except RuntimeError:
             return None
-        dx = call.out[0].reshape(self.n, 2, order="F").copy()
+        dx = call.out[0].reshape(self.n, 2, order="F")[:, :k].copy()
         return dx if np.all(np.isfinite(dx)) else None
 
     # ------------------------------------------------------------------ the solve
@@ -429,13 +452,8 @@ class CondensedInteriorPoint:
                 delta_last = delta
             t_lin += time.perf_counter() - tl
             dx, dy, Jdx = dX
-            # the rows' slack step of the regularized system: J dx - ds - delta_d dy = -c
-            dS = Jdx + np.column_stack([c, np.zeros(m)]) - d_dual * dy
-            if stiff is not None:
-                # a stiff row's slack step from its multiplier's, dS = (dy + y | bar) / Sigma:
-                # the same in exact arithmetic, but J dx - b carries J's rounding times Sigma
-                dS[stiff, 0] = (dy[stiff, 0] + y[stiff]) / sig_s[stiff]
-                dS[stiff, 1] = (dy[stiff, 1] + bar[n:][stiff]) / sig_s[stiff]
+            shift, mult = np.column_stack([c, np.zeros(m)]), np.column_stack([y, bar[n:]])
+            dS = self._slack_steps(Jdx, dy, shift, mult, sig_s, stiff, d_dual)
             dW = np.vstack([dx, dS])
 
             def direction(mu_: float, dW=dW, dy=dy, dl=dl, du=du, zl=zl, zu=zu):
@@ -555,14 +573,14 @@ class CondensedInteriorPoint:
         rows and the stiff ones are solved augmented (:meth:`_augmented_step`)."""
         if stiff is not None:
             return self._augmented_step(K, J_nz, s_eff, a, b, delta, stiff, mu)
-        rhs = a + np.column_stack([self._Jt(J_nz, s_eff * b[:, j]) for j in range(2)])
+        rhs = a + self._Jt_cols(J_nz, s_eff[:, None] * b)
         if delta:
             K = K.copy()
             K[self.K_diagonal] += delta
         dx = self._cholesky(K, rhs)
         if dx is None:
             return None
-        Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(2)])
+        Jdx = self._J_cols(J_nz, dx)
         return dx, s_eff[:, None] * (Jdx - b), Jdx
 
     def _augmented_step(self, K, J_nz, s_eff, a, b, delta, stiff, mu):
@@ -618,8 +636,7 @@ class CondensedInteriorPoint:
         for right-hand sides a (n x k) and b (m x k); None when dx is not finite."""
         ab, kd, pos, rows = self._band_factor
         n, k = self.n, a.shape[1]
-        s_in = np.where(stiff, 0.0, s_eff)
-        rhs = a + np.column_stack([self._Jt(J_nz, s_in * b[:, j]) for j in range(k)])
+        rhs = a + self._Jt_cols(J_nz, np.where(stiff, 0.0, s_eff)[:, None] * b)
         v = np.zeros((len(pos), k))
         v[pos[:n]] = rhs
         v[pos[n:]] = b[rows]
@@ -627,7 +644,7 @@ class CondensedInteriorPoint:
         dx = v[pos[:n]]
         if not np.all(np.isfinite(dx)):
             return None
-        Jdx = np.column_stack([self._J(J_nz, dx[:, j]) for j in range(k)])
+        Jdx = self._J_cols(J_nz, dx)
         dy = s_eff[:, None] * (Jdx - b)
         dy[rows] = v[pos[n:]]
         return dx, dy, Jdx
@@ -656,10 +673,8 @@ class CondensedInteriorPoint:
         if dX is None:
             return None
         dx_c, dy_c, Jdx_c = dX
-        dS_c = Jdx_c[:, 0] - d_dual * dy_c[:, 0]
-        if stiff is not None:
-            dS_c[stiff] = (dy_c[stiff, 0] + corr[n:][stiff]) / sig_s[stiff]
-        dw = dW[:, 0] + mu * dW[:, 1] + np.r_[dx_c[:, 0], dS_c]
+        dS_c = self._slack_steps(Jdx_c, dy_c, 0.0, corr[n:, None], sig_s, stiff, d_dual)
+        dw = dW[:, 0] + mu * dW[:, 1] + np.r_[dx_c[:, 0], dS_c[:, 0]]
         dzl = np.where(hl, (mu + cl) / dl - zl - zl / dl * dw, 0.0)
         dzu = np.where(hu, (mu + cu) / du - zu + zu / du * dw, 0.0)
         ap = _to_boundary(dl, du, dw, hl, hu, tau)

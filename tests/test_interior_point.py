@@ -98,7 +98,9 @@ def test_a_start_with_an_undefined_gradient_fails_with_ipopts_status() -> None:
     assert stats["iter_count"] == 0 and np.all(np.isfinite(sol))
 
 
-@pytest.mark.parametrize("stiff_rows, corrector", [(False, False), (True, False), (True, True)])
+@pytest.mark.parametrize(
+    "stiff_rows, corrector", [(False, False), (True, False), (False, True), (True, True)]
+)
 def test_the_stiff_rows_band_reaches_the_same_points(stiff_rows: bool, corrector: bool) -> None:
     """With the stiff rows in the augmented band (solvers.band_ldl), and with Mehrotra's
     corrector, the solver reaches the closed-form optimum of the nonconvex problem and Ipopt's
