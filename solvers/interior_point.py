@@ -190,6 +190,7 @@ class CondensedInteriorPoint:
         self.corrector = bool(corrector)
         # the stiff rows' band (None: every row condensed, as without a C compiler)
         self.band = band_ldl.load(cache_dir) if stiff_rows else None
+        self._layout = None  # (stiff mask, the band's layout for it): see _band_layout
         sp_J, sp_K = jac_sparsity, newton_data.sparsity_out(4)
         self.jac_sparsity = sp_J
         self.J_rows, self.J_cols = (np.array(a) for a in sp_J.get_triplet())
@@ -599,23 +600,11 @@ class CondensedInteriorPoint:
         delta_c = JAC_REGULARIZATION mu^(1/4) (``jacobian_regularization_value``, exponent
         1/4); the stiff rows' slack step from dy stays consistent with it (see solve)."""
         n = self.n
-        rows = np.flatnonzero(stiff)
+        rows, pos, in_a, kd, where = self._band_layout(stiff)
         n_a = len(rows)
-        # positions in the band: variable j at key 2 j, stiff row i at 2 last(i) + 1
-        order = np.argsort(np.r_[2 * np.arange(n), 2 * self.row_last_slot[rows] + 1], kind="stable")
-        pos = np.empty(n + n_a, dtype=np.int64)
-        pos[order] = np.arange(n + n_a)
-        row_pos = np.full(self.m, -1)
-        row_pos[rows] = pos[n:]
-        in_a = stiff[self.J_rows]
-        pr, pc = pos[self.K_rows], pos[self.K_cols]
-        hi = np.r_[np.maximum(pr, pc), row_pos[self.J_rows[in_a]], pos[n:]]
-        lo = np.r_[np.minimum(pr, pc), pos[self.J_cols[in_a]], pos[n:]]
         values = np.r_[K, J_nz[in_a], -1.0 / s_eff[rows]]
         values[self.K_diagonal] += delta
-        kd = int((hi - lo).max())
         size = n + n_a
-        where = (hi - lo) + lo * (kd + 1)  # the entries are distinct
         for delta_c in (0.0, JAC_REGULARIZATION * max(mu, MU_MIN) ** 0.25):
             ab = np.zeros(size * (kd + 1))
             ab[where] = values
@@ -630,6 +619,33 @@ class CondensedInteriorPoint:
         self.jacobian_regularized += delta_c > 0
         self._band_factor = (ab, kd, pos, rows)
         return self._augmented_solve(J_nz, s_eff, a, b, stiff)
+
+    def _band_layout(self, stiff):
+        """Where the augmented band's entries go for this mask of stiff rows: (rows, pos, in_a,
+        kd, where) with the stiff rows, each variable's and row's position in the band, the
+        Jacobian nonzeros in stiff rows, the half-bandwidth and the entries' flat indices in
+        the band (in the order K, J_A, the rows' diagonal). It depends on the mask only, so the
+        last one is kept for the inertia corrections' retries and the next iterations."""
+        if self._layout is not None and np.array_equal(self._layout[0], stiff):
+            return self._layout[1]
+        n = self.n
+        rows = np.flatnonzero(stiff)
+        n_a = len(rows)
+        # positions in the band: variable j at key 2 j, stiff row i at 2 last(i) + 1
+        order = np.argsort(np.r_[2 * np.arange(n), 2 * self.row_last_slot[rows] + 1], kind="stable")
+        pos = np.empty(n + n_a, dtype=np.int64)
+        pos[order] = np.arange(n + n_a)
+        row_pos = np.full(self.m, -1)
+        row_pos[rows] = pos[n:]
+        in_a = stiff[self.J_rows]
+        pr, pc = pos[self.K_rows], pos[self.K_cols]
+        hi = np.r_[np.maximum(pr, pc), row_pos[self.J_rows[in_a]], pos[n:]]
+        lo = np.r_[np.minimum(pr, pc), pos[self.J_cols[in_a]], pos[n:]]
+        kd = int((hi - lo).max())
+        where = (hi - lo) + lo * (kd + 1)  # the entries are distinct
+        layout = (rows, pos, in_a, kd, where)
+        self._layout = (stiff.copy(), layout)
+        return layout
 
     def _augmented_solve(self, J_nz, s_eff, a, b, stiff):
         """(dx, dy, J dx) of the augmented system last factored by :meth:`_augmented_step`
