@@ -86,16 +86,13 @@ def planner(name: str, N: int, corrector: str, **options: Any) -> StagewiseNLP:
     )
 
 
-def timed_solve(name: str, N: int, corrector: str) -> dict[str, Any]:
-    """The second solve of a planner: Ipopt's time, iterations, inertia corrections and the
-    derivatives' share."""
-    with tempfile.TemporaryDirectory() as tmp:
-        journal = Path(tmp) / "ipopt.txt"
-        plan_nlp = planner(name, N, corrector, output_file=str(journal), file_print_level=5)
-        plan_nlp.solve(warn=False)
-        plan = plan_nlp.solve(warn=False)
-        # the journal holds both solves (Ipopt opens it once per solver): the last one's lines
-        lines = journal.read_text().rsplit(SOLVE_STARTS, 1)[-1].splitlines()
+def timed_solve(plan_nlp: StagewiseNLP, journal: Path) -> dict[str, Any]:
+    """The second solve of a planner whose Ipopt writes ``journal`` (its ``output_file``):
+    Ipopt's time, iterations, inertia corrections and the derivatives' share."""
+    plan_nlp.solve(warn=False)
+    plan = plan_nlp.solve(warn=False)
+    # the journal holds both solves (Ipopt opens it once per solver): the last one's lines
+    lines = journal.read_text().rsplit(SOLVE_STARTS, 1)[-1].splitlines()
     corrected = sum(1 for line in lines if (m := ITERATION.match(line)) and m.group(1) != "-")
     if corrected > plan.info["iterations"] + 1:
         raise RuntimeError(
@@ -140,10 +137,9 @@ def mumps_figures(name: str, N: int, corrector: str) -> dict[str, Any]:
     }
 
 
-def corridor_multipliers(name: str, N: int, corrector: str) -> dict[str, Any]:
-    """Per row family: the sum and largest |y| at the solution, and the share of the sum within
-    the first and last 5 % of the steps."""
-    nlp = planner(name, N, corrector)
+def corridor_multipliers(nlp: StagewiseNLP) -> dict[str, Any]:
+    """Per row family: the sum and largest |y| at the planner's solution (solved once more),
+    and the share of the sum within the first and last 5 % of the steps."""
     sol, _ = solve_with_multipliers(nlp, None)
     steps, kinds = np.nonzero(nlp.keep.T)
     share = steps / (nlp.K - 1)
@@ -162,12 +158,17 @@ def corridor_multipliers(name: str, N: int, corrector: str) -> dict[str, Any]:
 
 
 def measure(name: str, N: int, corrector: str) -> dict[str, Any]:
-    with warnings.catch_warnings():
+    """One record: the timed solve, MUMPS's figures and the multipliers (the last from the
+    timed planner, after its journal is read)."""
+    with warnings.catch_warnings(), tempfile.TemporaryDirectory() as tmp:
         warnings.simplefilter("ignore")
+        journal = Path(tmp) / "ipopt.txt"
+        plan_nlp = planner(name, N, corrector, output_file=str(journal), file_print_level=5)
+        timed = timed_solve(plan_nlp, journal)
         return {
-            **timed_solve(name, N, corrector),
+            **timed,
             "mumps": mumps_figures(name, N, corrector),
-            "multipliers": corridor_multipliers(name, N, corrector),
+            "multipliers": corridor_multipliers(plan_nlp),
         }
 
 
