@@ -20,8 +20,8 @@ corrector up to ``stagewise.CORRECTOR_MAX_N`` steps), which the default switches
   last 5 % of the steps.
 
 The child processes run with one OpenBLAS thread, so that its spin-waiting second thread
-does not count as CPU time (the wall time is the same within noise; README, "what session 14
-measured"). The log-log slopes between consecutive N close the report.
+does not count as CPU time (the wall time is the same within noise; docs/performance_history.md,
+"what session 14 measured"). The log-log slopes between consecutive N close the report.
 
     python benchmarks/slope_anatomy.py                     # A and B, N = 1000, 2000, 4000
     python benchmarks/slope_anatomy.py --tasks A --N 1000,2000 --correctors none --out ''

@@ -37,7 +37,7 @@ multiply. ``corrector=True`` adds Mehrotra's corrector (Ipopt's ``corrector_type
 the same factorization. Measured (A, N = 1000, from the coarse start, with the corrector):
 15 iterations, each 20 ms of linear algebra (assembly in numpy, factorization, solves) and
 16 ms of Newton data; at N = 2000 57 and 36 ms. Off by default: at N = 2000 its end game
-still fails on some tasks (README, "what session 17 measured").
+still fails on some tasks (docs/performance_history.md, "what session 17 measured").
 
 The algorithm is Ipopt's (Waechter & Biegler 2006) where it sets the iterates: the start
 (bounds relaxed by min(1e-8 max(1, |bound|), relax_tol) in the original units, the start
@@ -156,7 +156,8 @@ class CondensedInteriorPoint:
         stiff_rows: keep the rows whose barrier weight exceeds STIFF_WEIGHT out of the
             condensed matrix, in an augmented band factored by LDL' (:mod:`.band_ldl`; needs a C
             compiler, else every row stays condensed), with no regularization of the rows'
-            block. Off by default: measured in the README ("what session 17 measured").
+            block. Off by default: measured in docs/performance_history.md
+            ("what session 17 measured").
         corrector: Mehrotra's corrector step (Ipopt's ``corrector_type=affine``).
         mu_max: the largest barrier parameter (Ipopt's option; a solve may lower it).
         cache_dir: where the band LDL' is compiled (default: the code cache).

@@ -130,8 +130,8 @@ def default_start(N: int) -> str:
 
 
 #: the condensed solver keeps its stiff rows in an augmented band (``stiff_rows`` of
-#: :class:`~.interior_point.CondensedInteriorPoint`): off, measured in the README ("what session
-#: 17 measured"); ``benchmarks/stiff_rows.py`` sets it to compare
+#: :class:`~.interior_point.CondensedInteriorPoint`): off, measured in docs/performance_history.md
+#: ("what session 17 measured"); ``benchmarks/stiff_rows.py`` sets it to compare
 CONDENSED_STIFF_ROWS = False
 #: ... and Mehrotra's corrector step (``corrector``; Ipopt's ``corrector_type=affine``): off
 CONDENSED_CORRECTOR = False
@@ -168,7 +168,8 @@ CORRECTOR_MAX_N = 1000
 #: N = 1000 again. Measured at N = 2000 (session 14, A, B and generated tasks 0-9, one solve
 #: each, without the corrector step): 399 fine iterations against 437, the three slowest
 #: tasks 52 / 45 / 50 -> 32 / 34 / 36, the others within +-3; objectives 4e-8-6e-8 (relative)
-#: higher, the barrier's bias on the objective halved (README, "what session 14 measured")
+#: higher, the barrier's bias on the objective halved (docs/performance_history.md,
+#: "what session 14 measured")
 OBJECTIVE_SCALE_N = 1000
 
 
