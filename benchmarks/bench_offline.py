@@ -35,7 +35,7 @@ from offline_profile import bench_profile
 from offline_report import report
 from offline_sections import (
     HESSIANS,
-    HORIZON_DTS,
+    HORIZONS,
     MAX_ITER,
     MAX_WALL_TIME,
     STARTS,
@@ -108,7 +108,7 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     args.zetas = tuple(args.zetas) if args.zetas else ((0.3,) if q else ZETAS)
     args.hessians = args.hessians or (["exact"] if q else list(HESSIANS))
     if args.horizons is None:
-        args.horizons = [] if q else sorted(HORIZON_DTS)
+        args.horizons = [] if q else list(HORIZONS)
     args.argv = list(sys.argv[1:] if argv is None else argv)
     return args
 

@@ -19,28 +19,12 @@ from ocp_slosh.trajectory import Trajectory
 ZETAS = (0.1, 0.3)
 HESSIANS = ("exact", "limited-memory")
 STARTS = ("warm", "cold")
-HORIZON_DTS = {100: 0.02, 200: 0.01, 400: 0.005}
+#: the horizons of the growth-with-N section (each over the scenario's own duration)
+HORIZONS = (100, 200, 400)
 MAX_ITER, MAX_WALL_TIME = 1000, 120.0
 TARGET_SECONDS = 2.0  # N = 200, warm-started
 LINEAR_BAND = 0.2  # "close to linear": |slope - 1| <= this
 FUNCTIONS = ("nlp_hess_l", "nlp_jac_g", "nlp_grad_f", "nlp_g", "nlp_f")
-
-
-def horizon_problem(base: Problem, dt: float) -> Problem:
-    """``base`` with another control interval (same duration, robot, start, goal, container)."""
-    if abs(dt - base.dt) < 1e-12:
-        return base
-    return Problem(
-        base.robot,
-        base.q0,
-        base.displacement,
-        t_f=base.t_f,
-        dt=dt,
-        container=base.container,
-        options=base.options,
-        name=base.name,
-        description=base.description,
-    )
 
 
 def build(
@@ -175,8 +159,7 @@ def bench_horizon(args: argparse.Namespace, extra: dict[str, Any], res: dict[str
     base = problems.load(args.horizon_scenario)
     zeta = args.horizon_zeta
     for N in args.horizons:
-        dt = HORIZON_DTS.get(N, base.t_f / N)
-        problem = horizon_problem(base, dt)
+        problem = base.with_steps(N)
         nlp, t_build = build(problem, zeta, "exact", extra)
         st = starts(problem, zeta, nlp)
         row, _ = repeat(nlp, st["warm"], args.reps, args.repeat_budget)
@@ -186,7 +169,7 @@ def bench_horizon(args: argparse.Namespace, extra: dict[str, Any], res: dict[str
             scenario=args.horizon_scenario,
             zeta=zeta,
             N=problem.N,
-            dt=dt,
+            dt=problem.dt,
             build_s=t_build,
             n_variables=nlp.n_variables,
             n_constraints=nlp.n_constraints,
