@@ -21,9 +21,13 @@ def check_options(target: Any, options: dict[str, Any], caller: str) -> None:
 @contextlib.contextmanager
 def options_named_on_build_error(what: str, name: str, options: Any) -> Iterator[None]:
     """Turn a CasADi RuntimeError raised while building ``what`` (e.g. an option the solver
-    does not know) into a ValueError naming the ``name=options`` the user passed."""
+    does not know) into a ValueError naming the ``name=options`` the user passed. A
+    NotImplementedError (a RuntimeError too: the project's own refusal of a combination, e.g.
+    tilt='dynamic' offline) passes unchanged, since those options did not cause it."""
     try:
         yield
+    except NotImplementedError:
+        raise
     except RuntimeError as err:
         raise ValueError(
             f"cannot build the {what} with {name}={options!r}: {' '.join(str(err).split())[:300]}"

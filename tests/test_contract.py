@@ -304,6 +304,10 @@ def test_unknown_options_are_named(problem_a) -> None:
     ctl = RecedingQP(problem_a, 0.1)
     with pytest.raises(ValueError, match="not on the control grid"):
         ctl.step(problem_a.q0, float("nan"))
+    # an online-only option offline is refused for what it is, not blamed on ipopt_options
+    for backend in ("auto", "horizon"):
+        with pytest.raises(NotImplementedError, match="tilt='dynamic' is an online option"):
+            osl.plan_offline(problem_a, 0.1, tilt="dynamic", backend=backend)
 
 
 def test_joint_acceleration_family_against_a_hand_computation(problem_a) -> None:
