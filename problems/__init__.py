@@ -71,6 +71,8 @@ def load(name_or_path: str | Path) -> Problem:
         return from_toml(res.read_text(), base=None, source=BUILTIN[key.upper()])
     path = Path(key)
     if not path.is_file():
+        if path.suffix.lower() == ".toml" or len(path.parts) > 1:  # meant as a file
+            raise ValueError(f"problem file {key!r} not found (from {Path.cwd()})")
         raise ValueError(
             f"unknown problem {key!r}: expected one of {sorted(BUILTIN)} or a TOML file path"
         )

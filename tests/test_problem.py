@@ -80,3 +80,5 @@ def test_problem_validation_in_code(iiwa: osl.Robot) -> None:
         osl.Problem(iiwa, q0, [0, 0.5, 0], options={"free_yaw": "yes"})
     with pytest.raises(ValueError, match="unknown problem 'C'"):
         osl.problems.load("C")
+    with pytest.raises(ValueError, match="problem file 'no/such.toml' not found"):
+        osl.problems.load("no/such.toml")
