@@ -10,7 +10,7 @@ step of the solver failed; otherwise the status names what went wrong, worst fir
   multiple of its tolerance; ``info["worst_family"]``, ``info["worst_violation"]`` (in the
   family's unit) and ``info["status_message"]`` give the numbers;
 * ``"goal_missed"``: every family holds, but the arrival error exceeds its tolerance;
-* ``"solver_failed"`` (offline: Ipopt did not converge; its own status is kept in
+* ``"solver_failed"`` (offline: the NLP solver did not converge; its own status is kept in
   ``info["solver_status"]``) or ``"fallback"`` (online: some steps used the safe fallback
   command; their count is ``info["fallback_steps"]``): the trajectory meets the contract, but the
   solver did not do what it claims.

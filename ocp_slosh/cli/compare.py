@@ -17,6 +17,7 @@ from ocp_slosh.report import fmt, markdown_table, metrics_table, write_json, wri
 
 from .common import one_line, prepare_out, progress, safe_name, scalar_info
 from .runs import (
+    iterations_text,
     mpc_options,
     offline_failed,
     offline_options,
@@ -134,7 +135,7 @@ class Runs:
         info = traj.info
         detail = f"status {info.get('status', '?')}"
         if "iterations" in info:
-            detail += f", {info['iterations']} iterations"
+            detail += f", {iterations_text(info)}"
         now = time.perf_counter()
         progress(
             f"[{self.count}/{self.total}] {label}: {detail}, mean m/m_max "
@@ -201,8 +202,9 @@ def _figures(runs: Runs, problem: Any, out: Path) -> dict[str, Path]:
 
 COMPUTE_TEXT = (
     "Online: wall time of one receding step (one fused CasADi call: kinematics, corridor, "
-    "tilt target and QP) per ζ, the paper's Table 1. Offline: Ipopt solve of the whole "
-    "horizon, warm-started from the online run."
+    "tilt target and QP) per ζ, the paper's Table 1. Offline: solve of the whole-horizon "
+    "NLP, warm-started from the online run (the default backend's condensed interior point "
+    "up to 300 steps, Ipopt beyond; `compute.solver` in metrics.json names it)."
 )
 GAP_TEXT = (
     "Offline minus online for every metric of `evaluate` (objective and "

@@ -210,10 +210,11 @@ RUN_HELP = {
         "trajectory (.npz, .csv), its metrics (.json) and a summary figure (.png).",
     ),
     "plan": (
-        "plan offline: one Ipopt NLP over the whole horizon",
-        "Plan the whole motion offline (one Ipopt NLP over the horizon, warm-started "
-        "from the online run) and write the trajectory (.npz, .csv), its metrics "
-        "(.json) and a summary figure (.png).",
+        "plan offline: one NLP over the whole horizon",
+        "Plan the whole motion offline (one NLP over the horizon, solved by the default "
+        "backend's condensed interior point up to 300 steps and by Ipopt beyond, started "
+        "as --warm-start says) and write the trajectory (.npz, .csv), its metrics (.json) "
+        "and a summary figure (.png).",
     ),
 }
 

@@ -243,6 +243,15 @@ def run_and_write(
     return traj
 
 
+def iterations_text(info: dict[str, Any]) -> str:
+    """A run's ``info["iterations"]`` in words: a planner's solver iterations, or the MPC's
+    QPs per control step (its ``mode`` says it is an MPC)."""
+    n = int(info["iterations"])
+    if "mode" in info and "horizon" in info:
+        return f"{n} QP{'' if n == 1 else 's'} per step"
+    return f"{n} iteration{'' if n == 1 else 's'}"
+
+
 def print_run_summary(
     kind: str, problem: Any, traj: Any, metrics: Any, elapsed: float, files: dict[str, Any]
 ) -> None:
@@ -260,7 +269,7 @@ def print_run_summary(
     if message:
         status += f" ({one_line(message)})"
     if "iterations" in info:
-        status += f", {info['iterations']} iterations"
+        status += f", {iterations_text(info)}"
     if "solve_time" in info:
         status += f", solve time {float(info['solve_time']):.2f} s"
         # the offline planners' time to make their start (a given trajectory costs nothing)
