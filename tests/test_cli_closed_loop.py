@@ -59,10 +59,10 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
     problem = osl.problems.load(coarse_toml)
     argv = ["mpc", "--problem", str(coarse_toml), "--horizon", "6", "--out", str(tmp_path)]
     assert main([*argv, "--plant", "mujoco"]) == 0
-    traj = Trajectory.load(tmp_path / "mpc_A20_zeta0.3_mujoco.npz")
+    traj = Trajectory.load(tmp_path / "mpc_A20_zeta0.3_horizon6_mujoco.npz")
     assert traj.info["method"] == "mpc" and traj.info["horizon"] == 6
     assert np.all(np.abs(traj.info["command"]) <= problem.robot.velocity_limit + 1e-12)
-    assert _png(tmp_path / "mpc_A20_zeta0.3_mujoco_tracking.png")
+    assert _png(tmp_path / "mpc_A20_zeta0.3_horizon6_mujoco_tracking.png")
     cmp_dir = tmp_path / "cmp"
     argv = ["compare", "--problem", str(coarse_toml), "--zetas", "0.3", "--methods", "mpc,greedy"]
     assert main([*argv, "--horizon", "6", "--out", str(cmp_dir)]) == 0

@@ -55,6 +55,11 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
     return opts
 
 
+#: the MPC's command-line options: given, mpc_options passes them on and they name its files
+MPC_NAMED = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
+MPC_NAMED += ("terminal", "history", "reference")
+
+
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``MPC``: the solver and those of --horizon, --fine, --block, --rho,
     --warmup, --mode, --iterations, --init, --terminal, --history, --reference and ``mpc
@@ -62,9 +67,7 @@ def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     the loop is known to do: 0.5 for MuJoCo's ramped drive plus the --latency steps), and the
     closed loop of :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
-    names = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
-    names += ("terminal", "history")
-    for name in names:
+    for name in MPC_NAMED[:-1]:  # --reference: below
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
     reference = getattr(args, "reference", None)
@@ -140,6 +143,8 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
     """The file stem of one run: kind, problem, zeta and the options that differ from the
     defaults, e.g. ``plan_A_zeta0.1_nomanip``."""
     tags = [kind, safe_name(problem.name), f"zeta{zeta:g}"]
+    if kind == "mpc":  # the MPC options given, so that two configurations do not overwrite
+        tags += mpc_tags(args)
     if getattr(args, "tilt", "quasi-static") != "quasi-static":
         tags.append(f"tilt-{args.tilt}")
     if getattr(args, "no_manipulability", False):
@@ -149,6 +154,22 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
     if getattr(args, "slosh_model", False):
         tags.append("slosh")
     return "_".join(tags + closed_loop_tags(args))
+
+
+def mpc_tags(args: argparse.Namespace) -> list[str]:
+    """File-name tags of the MPC options given on the command line, e.g. ``["horizon10",
+    "initoffline", "terminal"]`` (``mpc --slosh-model``: ``"mpcslosh"``)."""
+    tags = []
+    for name in MPC_NAMED:
+        value = getattr(args, name, None)
+        if value is True:
+            tags.append(name)
+        elif value is not None and value is not False:
+            text = f"{value:g}" if isinstance(value, float) else str(value)
+            tags.append(safe_name(f"{name}{text}"))
+    if getattr(args, "mpc_slosh_model", False):
+        tags.append("mpcslosh")
+    return tags
 
 
 def closed_loop_tags(args: argparse.Namespace) -> list[str]:
