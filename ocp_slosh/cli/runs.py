@@ -266,9 +266,9 @@ def run_and_write(
 
 def iterations_text(info: dict[str, Any]) -> str:
     """A run's ``info["iterations"]`` in words: a planner's solver iterations, or the MPC's
-    QPs per control step (its ``mode`` says it is an MPC)."""
+    QPs per control step."""
     n = int(info["iterations"])
-    if "mode" in info and "horizon" in info:
+    if info.get("method") == "mpc":
         return f"{n} QP{'' if n == 1 else 's'} per step"
     return f"{n} iteration{'' if n == 1 else 's'}"
 
