@@ -204,7 +204,8 @@ COMPUTE_TEXT = (
     "Online: wall time of one receding step (one fused CasADi call: kinematics, corridor, "
     "tilt target and QP) per ζ, the paper's Table 1. Offline: solve of the whole-horizon "
     "NLP, warm-started from the online run (the default backend's condensed interior point "
-    "up to 300 steps, Ipopt beyond; `compute.solver` in metrics.json names it)."
+    "up to 300 steps with inequality rows, Ipopt beyond them and at ζ = 0; `compute.solver` "
+    "in metrics.json names it)."
 )
 GAP_TEXT = (
     "Offline minus online for every metric of `evaluate` (objective and "

@@ -212,7 +212,7 @@ RUN_HELP = {
     "plan": (
         "plan offline: one NLP over the whole horizon",
         "Plan the whole motion offline (one NLP over the horizon, solved by the default "
-        "backend's condensed interior point up to 300 steps and by Ipopt beyond, started "
+        "backend's condensed interior point up to 300 steps (Ipopt beyond, or at ζ = 0), started "
         "as --warm-start says) and write the trajectory (.npz, .csv), its metrics (.json) "
         "and a summary figure (.png).",
     ),
