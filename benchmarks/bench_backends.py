@@ -36,6 +36,7 @@ from common import (  # noqa: E402
     RESULTS,
     header,
     loadavg,
+    loglog_slope,
     machine_info,
     task_problem,
     write_results,
@@ -223,15 +224,13 @@ def slopes(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
         ]
         if len(sel) < 2:
             continue
-        n = np.log([r["N"] for r in sel])
-        t = np.log([r["solve_time"] for r in sel])
         out.append(
             {
                 "task": task,
                 "zeta": zeta,
                 "start": start,
                 "backend": backend,
-                "slope": float(np.polyfit(n, t, 1)[0]),
+                "slope": loglog_slope([r["N"] for r in sel], [r["solve_time"] for r in sel]),
                 "N": [r["N"] for r in sel],
             }
         )

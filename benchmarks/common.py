@@ -59,6 +59,22 @@ def task_problem(name: str) -> Any:
     return osl.problems.load(name)
 
 
+def case_zeta(name: str) -> float:
+    """The corridor width zeta [m] a benchmark case is solved at: 0.1 for B, 0.3 for A and the
+    generated tasks (the README's A zeta = 0.3 and B zeta = 0.1)."""
+    return 0.1 if name == "B" else 0.3
+
+
+def loglog_slope(ns: Sequence[float], ys: Sequence[float]) -> float:
+    """Least-squares slope of log y over log n (1: linear growth); points with y not finite
+    or not positive are left out, nan with fewer than two left."""
+    ok = [(n, y) for n, y in zip(ns, ys, strict=True) if y and y > 0 and np.isfinite(y)]
+    if len(ok) < 2:
+        return float("nan")
+    x, y = np.log([n for n, _ in ok]), np.log([y for _, y in ok])
+    return float(np.polyfit(x, y, 1)[0])
+
+
 # ----------------------------------------------------------------------------- machine, git
 def loadavg() -> list[float] | None:
     """1/5/15-minute load averages, or None where the OS has none."""

@@ -27,7 +27,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import RESULTS, header, loadavg, machine_info, task_problem, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    case_zeta,
+    header,
+    loadavg,
+    machine_info,
+    task_problem,
+    write_results,
+)
 
 from ocp_slosh.solvers.stagewise import StagewiseNLP, default_start  # noqa: E402
 
@@ -52,7 +60,7 @@ def run(sizes: list[int], names: list[str], reps: int, max_wall_time: float) -> 
     rows = []
     for N in sizes:
         for name in names:
-            zeta = 0.1 if name == "B" else 0.3
+            zeta = case_zeta(name)
             planner = StagewiseNLP(
                 task_problem(name).with_steps(N), zeta, max_wall_time=max_wall_time
             )

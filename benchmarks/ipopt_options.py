@@ -39,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from common import (  # noqa: E402
     RESULTS,
+    case_zeta,
     header,
     loadavg,
     machine_info,
@@ -64,7 +65,7 @@ CASES = ("A", "B", "gen0", "gen1", "gen2", "gen3")
 
 def cases(names: Sequence[str] = CASES) -> list[tuple[str, osl.Problem, float]]:
     """(name, problem, zeta) of each name (common.task_problem): zeta 0.1 for B, 0.3 else."""
-    return [(name, task_problem(name), 0.1 if name == "B" else 0.3) for name in names]
+    return [(name, task_problem(name), case_zeta(name)) for name in names]
 
 
 def run(

@@ -9,7 +9,7 @@ import time
 from typing import Any
 
 import numpy as np
-from common import loadavg
+from common import loadavg, loglog_slope
 
 from ocp_slosh import problems, run_receding
 from ocp_slosh.problem import Problem
@@ -105,14 +105,6 @@ def repeat(
         load=runs[-1]["load"],
     )
     return out, first["x"]
-
-
-def loglog_slope(ns: list[int], ys: list[float]) -> float:
-    ok = [(n, y) for n, y in zip(ns, ys, strict=True) if y and y > 0 and np.isfinite(y)]
-    if len(ok) < 2:
-        return float("nan")
-    x, y = np.log([n for n, _ in ok]), np.log([y for _, y in ok])
-    return float(np.polyfit(x, y, 1)[0])
 
 
 def bench_grid(args: argparse.Namespace, extra: dict[str, Any], res: dict[str, Any]) -> None:

@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import re
 import statistics
@@ -51,7 +50,9 @@ from active_rows import STAGE_ROWS, solve_with_multipliers  # noqa: E402
 from common import (  # noqa: E402
     RESULTS,
     capture_c_stdout,
+    case_zeta,
     header,
+    loglog_slope,
     machine_info,
     task_problem,
     write_results,
@@ -80,9 +81,8 @@ def planner(name: str, N: int, corrector: str, **options: Any) -> StagewiseNLP:
     (unless ``default``) and further Ipopt options."""
     if corrector != "default":
         options["corrector_type"] = corrector
-    zeta = 0.1 if name == "B" else 0.3
     return StagewiseNLP(
-        task_problem(name).with_steps(N), zeta, solver="ipopt", solver_options=options
+        task_problem(name).with_steps(N), case_zeta(name), solver="ipopt", solver_options=options
     )
 
 
@@ -172,10 +172,6 @@ def measure(name: str, N: int, corrector: str) -> dict[str, Any]:
         }
 
 
-def slope(a: float, b: float, n_a: int, n_b: int) -> float:
-    return math.log(b / a) / math.log(n_b / n_a)
-
-
 def report(res: dict[str, Any]) -> str:
     text = header("Anatomy of the solve time's growth in N", "slope_anatomy.py", res)
     text += [
@@ -220,10 +216,11 @@ def report(res: dict[str, Any]) -> str:
             continue
         n_a, n_b = a["N"], b["N"]
         cells = [
-            slope(a[k], b[k], n_a, n_b) for k in ("solve_time", "iterations", "ms_per_iteration")
+            loglog_slope([n_a, n_b], [a[k], b[k]])
+            for k in ("solve_time", "iterations", "ms_per_iteration")
         ]
         cells += [
-            slope(a["mumps"][k], b["mumps"][k], n_a, n_b)
+            loglog_slope([n_a, n_b], [a["mumps"][k], b["mumps"][k]])
             for k in ("operations", "factorization_ms", "solve_ms")
         ]
         text.append(

@@ -38,7 +38,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import RESULTS, header, machine_info, task_problem, write_results  # noqa: E402
+from common import RESULTS, case_zeta, header, machine_info, task_problem, write_results  # noqa: E402
 
 from ocp_slosh.solvers import stagewise  # noqa: E402
 from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
@@ -50,7 +50,7 @@ WAYS = ("condensed", "stiff", "stiff-corrector", "ipopt")
 def solve(name: str, N: int, way: str) -> dict[str, Any]:
     """One timed solve of task ``name`` on N steps, ``way`` one of WAYS."""
     problem = task_problem(name).with_steps(N)
-    zeta = 0.1 if name == "B" else 0.3
+    zeta = case_zeta(name)
     stagewise.CONDENSED_STIFF_ROWS = way.startswith("stiff")
     stagewise.CONDENSED_CORRECTOR = way == "stiff-corrector"
     try:
