@@ -55,9 +55,11 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
     return opts
 
 
-#: the MPC's command-line options: given, mpc_options passes them on and they name its files
-MPC_NAMED = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
-MPC_NAMED += ("terminal", "history", "reference")
+#: the MPC's command-line options that mpc_options passes on as they are, when given
+MPC_KEYWORDS = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
+MPC_KEYWORDS += ("terminal", "history")
+#: ... and those that name its files when given (--reference becomes reference_options)
+MPC_NAMED = (*MPC_KEYWORDS, "reference")
 
 
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -67,7 +69,7 @@ def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     the loop is known to do: 0.5 for MuJoCo's ramped drive plus the --latency steps), and the
     closed loop of :func:`closed_loop_options`."""
     opts = {"solver": args.solver}
-    for name in MPC_NAMED[:-1]:  # --reference: below
+    for name in MPC_KEYWORDS:
         if getattr(args, name, None) is not None:
             opts[name] = getattr(args, name)
     reference = getattr(args, "reference", None)
