@@ -30,6 +30,7 @@ a velocity change of 1e-6 rad/s per 10 ms step (round-off of the command).
 from __future__ import annotations
 
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
@@ -88,11 +89,14 @@ def judge(
     arrival_error_mm: float,
     solver_failures: int = 0,
     failure_kind: str = "solver_failed",
+    details: Mapping[str, str] | None = None,
 ) -> Verdict:
     """Apply the status rule (module docstring) to per-family violations (in their units).
 
     ``solver_failures``: number of failed solves (offline: 0 or 1; online: fallback steps);
-    ``failure_kind``: the status they give (``"solver_failed"`` or ``"fallback"``)."""
+    ``failure_kind``: the status they give (``"solver_failed"`` or ``"fallback"``);
+    ``details``: family -> where it is violated (e.g. "at t = 0 s, joint 1"), added to the
+    message when that family is the worst."""
     unknown = set(violations) - set(FAMILIES)
     if unknown:
         raise ValueError(f"unknown constraint families {sorted(unknown)}; known: {list(FAMILIES)}")
@@ -100,9 +104,10 @@ def judge(
     failures = f"; {solver_failures} failed solve(s)" if solver_failures else ""
     if name is not None and value > TOLERANCES[name]:
         unit = UNITS[name]
+        where = f" {details[name]}" if details and details.get(name) else ""
         message = (
-            f"{name} violated by {value:.3g} {unit} (tolerance {TOLERANCES[name]:g} {unit}); "
-            f"arrival error {arrival_error_mm:.3g} mm{failures}"
+            f"{name} violated by {value:.3g} {unit} (tolerance {TOLERANCES[name]:g} {unit})"
+            f"{where}; arrival error {arrival_error_mm:.3g} mm{failures}"
         )
         return Verdict(f"{name}_violated", message, name, value)
     if not arrival_error_mm <= GOAL_TOLERANCE_MM:  # also catches NaN

@@ -67,12 +67,16 @@ def joint_torques(
 
 @dataclass(frozen=True)
 class TorqueSummary:
-    """Peak |tau| per joint [Nm], its ratio to the limit, the margin and the violation."""
+    """Peak |tau| per joint [Nm], its ratio to the limit, the margin and the violation, and
+    where the largest excess |tau| - tau_max over the limited joints lies (``worst_sample``
+    k: at t_k; ``worst_joint``: 0-based; both None for a robot without effort limits)."""
 
     peak: np.ndarray  # (n,) max_k |tau_k| per joint [Nm]
     ratio: np.ndarray  # (n,) peak / limit (NaN for joints without a limit)
     margin: float  # min over limited joints of 1 - |tau|/tau_max (NaN: no limits)
     violation: float  # max over limited joints of |tau| - tau_max, 0 when within [Nm]
+    worst_sample: int | None = None  # k of the largest |tau_k| - tau_max (t_k = k dt)
+    worst_joint: int | None = None  # its joint (0-based)
 
 
 def torque_summary(
@@ -87,5 +91,13 @@ def torque_summary(
     ratio[limited] = peak[limited] / limit[limited]
     if not limited.any():
         return TorqueSummary(peak, ratio, float("nan"), 0.0)
-    excess = float(np.max(peak[limited] - limit[limited]))
-    return TorqueSummary(peak, ratio, float(1.0 - ratio[limited].max()), max(0.0, excess))
+    excess = np.abs(tau[:, limited]) - limit[limited]  # (N+1, limited joints) [Nm]
+    k, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
+    return TorqueSummary(
+        peak,
+        ratio,
+        float(1.0 - ratio[limited].max()),
+        max(0.0, float(excess[k, j])),
+        worst_sample=int(k),
+        worst_joint=int(np.flatnonzero(limited)[j]),
+    )

@@ -128,6 +128,26 @@ def trajectory_torques(traj: Trajectory, problem: Problem) -> TorqueSummary:
     return torque_summary(problem.robot, traj.q, traj.u, problem.dt, problem.container)
 
 
+def torque_details(traj: Trajectory, problem: Problem, torques: TorqueSummary) -> dict[str, str]:
+    """Where the torque family is violated, for the status message: the time and joint of the
+    largest excess, and, at the first or last sample of a problem without a joint-acceleration
+    limit, why (the arm starts or stops in one step, so that torque grows as 1 / dt). Empty
+    when the torques hold or a saturated plant's excess is the larger."""
+    saturation = float((traj.info or {}).get("plant_torque_excess") or 0.0)
+    if torques.violation <= 0 or saturation > torques.violation or torques.worst_sample is None:
+        return {}
+    k, j = torques.worst_sample, torques.worst_joint
+    where = f"at t = {k * problem.dt:.3g} s, joint {(j or 0) + 1}"
+    last = len(traj.q) - 1
+    if problem.joint_acceleration_limit is None and k in (0, last):
+        motion = "starts from rest" if k == 0 else "comes to rest"
+        where += (
+            f" (the arm {motion} within one step of {problem.dt:.3g} s; "
+            "options.joint_acceleration_limit bounds that)"
+        )
+    return {"torque": where}
+
+
 def failures_of(info: dict[str, Any]) -> tuple[int, str]:
     """(number of failed solves, the status they give) recorded by a solver in ``info``."""
     if info.get("fallback_steps"):
@@ -142,10 +162,11 @@ def verdict(
 ) -> Verdict:
     """The status rule (:mod:`ocp_slosh.contract`) applied to ``traj``: the one judgement
     that every solver records in ``traj.info`` and that :func:`evaluate` reports."""
-    violations = contract_violations(traj, problem, slosh, **options)
+    torques = trajectory_torques(traj, problem)
+    violations = contract_violations(traj, problem, slosh, torques=torques, **options)
     arrival = 1e3 * float(np.linalg.norm(traj.x[-1] - problem.xf))
     failures, kind = failures_of(traj.info or {})
-    return judge(violations, arrival, failures, kind)
+    return judge(violations, arrival, failures, kind, torque_details(traj, problem, torques))
 
 
 def evaluate(
@@ -190,7 +211,9 @@ def evaluate(
     freeboard_mm = 1e3 * model.container_for(problem.container).freeboard
     spill_margin = freeboard_mm - slosh.max_wall_elevation_mm
     arrival_mm = 1e3 * float(np.linalg.norm(x[-1] - xf))
-    judged = judge(violations, arrival_mm, *failures_of(info))
+    judged = judge(
+        violations, arrival_mm, *failures_of(info), torque_details(traj, problem, torques)
+    )
     margin_q = float(np.min(np.minimum(traj.q - robot.lower, robot.upper - traj.q)))
     margin_u = float(np.min(1 - np.abs(traj.u) / robot.velocity_limit)) if len(traj.u) else 1.0
     compute = _compute_stats(info)

@@ -16,6 +16,7 @@ import pinocchio as pin
 import pytest
 
 import ocp_slosh as osl
+from ocp_slosh.contract import TOLERANCES, judge
 from ocp_slosh.dynamics import joint_derivatives, joint_torques, torque_summary
 
 G = 9.81
@@ -198,3 +199,30 @@ def test_robot_without_effort_limits_has_no_torque_family(iiwa) -> None:
     s = torque_summary(free, q, np.diff(q, axis=0) / 0.1, 0.1)
     assert s.violation == 0.0 and np.isnan(s.margin) and np.all(np.isnan(s.ratio))
     assert np.all(s.peak > 0)
+
+
+def test_torque_violation_is_located_and_a_start_in_one_step_explained(problem_a, iiwa) -> None:
+    """The base joint set turning at v in the first step from rest, then slowed down over
+    100 steps: rotating about the vertical base axis, its torque is the inertial M_11 v / dt
+    at t_0 (Pinocchio's CRBA, with the payload), the largest excess over a limit anywhere."""
+    dt, N, v = problem_a.dt, problem_a.N, 3.0
+    u = np.zeros((N, 7))
+    u[:50, 0] = v
+    u[50:150, 0] = np.linspace(v, 0.0, 102)[1:-1]
+    q = problem_a.q0 + np.vstack([np.zeros(7), np.cumsum(u, axis=0) * dt])
+    traj = osl.Trajectory.from_joints(iiwa, problem_a.grid.t, q)
+    c = problem_a.container
+    loaded = iiwa.with_payload(c.payload_mass, -c.fill_height / 2)
+    m11 = pin.crba(loaded.model, loaded.model.createData(), problem_a.q0)[0, 0]
+    s = torque_summary(iiwa, traj.q, traj.u, dt, c)
+    print(f"M_11 = {m11:.4f} kg m^2: tau_1(t_0) = {m11 * v / dt:.1f} Nm")
+    assert (s.worst_sample, s.worst_joint) == (0, 0)
+    assert s.violation == pytest.approx(m11 * v / dt - iiwa.effort_limit[0], rel=1e-9)
+    where = osl.metrics.torque_details(traj, problem_a, s)["torque"]
+    assert where.startswith("at t = 0 s, joint 1 (the arm starts from rest within one step")
+    limited = problem_a.with_options(joint_acceleration_limit=10.0)
+    assert osl.metrics.torque_details(traj, limited, s) == {"torque": "at t = 0 s, joint 1"}
+    verdict = judge(
+        dict.fromkeys(TOLERANCES, 0.0) | {"torque": s.violation}, 0.0, details={"torque": where}
+    )
+    assert verdict.status == "torque_violated" and where in verdict.message
