@@ -157,6 +157,34 @@ def test_plan_and_receding_with_the_joint_acceleration_family(tmp_path, capsys) 
     assert rc != 0 and "joint_acceleration_limit" in err and len(err.strip().splitlines()) == 1
 
 
+def test_plan_on_other_steps_with_family_6_and_track_it(tmp_path, capsys) -> None:
+    """``--steps 100`` plans A on 100 steps of 20 ms and ``--joint-acceleration-limit 10``
+    imposes family 6 there (the saved plan's own velocity changes, from and to rest, within
+    10 rad/s^2); the files say both; ``track`` names the plan's grid when it is not the
+    problem's, and replays it with ``--steps``; a grid too short is one line naming --steps."""
+    out = ["--out", str(tmp_path)]
+    rc = main(["plan", "--steps", "100", "--joint-acceleration-limit", "10", *out])
+    printed, err = capsys.readouterr()
+    assert rc == 0, err
+    plan = tmp_path / "plan_A_zeta0.3_N100_amax10.npz"
+    traj = Trajectory.load(plan)
+    assert traj.q.shape == (101, 7) and traj.t[-1] == pytest.approx(2.0)
+    dt = traj.t[1] - traj.t[0]
+    du = np.diff(np.vstack([np.zeros(7), np.diff(traj.q, axis=0) / dt, np.zeros(7)]), axis=0)
+    assert dt == pytest.approx(0.02) and np.max(np.abs(du)) / dt <= 10.0 + 1e-4
+    assert "status: success" in printed
+    rc = main(["track", str(plan), *out])
+    err = capsys.readouterr().err
+    assert rc != 0 and "(a plan on 100 steps: --steps 100)" in err
+    assert len(err.strip().splitlines()) == 1
+    rc = main(["track", str(plan), "--steps", "100", *out])
+    capsys.readouterr()
+    assert rc == 0 and (tmp_path / "track_plan_A_zeta0.3_N100_amax10.npz").exists()
+    rc = main(["receding", "--steps", "2", *out])
+    err = capsys.readouterr().err
+    assert rc != 0 and err.strip().endswith("--steps 2: N must be a whole number >= 3, got 2")
+
+
 def test_plan_without_manipulability(tmp_path, capsys) -> None:
     """The paper's reference offline: ``--no-manipulability`` reaches HorizonNLP."""
     rc = main(

@@ -127,6 +127,17 @@ def _add_problem(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_steps(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--steps",
+        type=positive_int,
+        default=None,
+        metavar="N",
+        help="control steps over the problem's duration (dt = t_f / N; default: the "
+        "problem's grid, 200 steps of 10 ms for A and B)",
+    )
+
+
 def _add_zetas(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--zetas",
@@ -235,12 +246,23 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
     short, desc = RUN_HELP[name]
     p = sub.add_parser(name, help=short, description=desc)
     _add_problem(p)
+    _add_steps(p)
     _add_zeta(p)
     _add_solver(p)
     _add_run_options(p, offline)
     if not offline:
         _add_closed_loop(p)
     if offline:
+        p.add_argument(
+            "--joint-acceleration-limit",
+            type=positive_float,
+            default=None,
+            metavar="A",
+            help="bound every joint's velocity change to A rad/s^2, from rest and back to "
+            "rest (constraint family 6; default: the problem's option, none for A and B as "
+            "in the paper). On fine grids the paper's set lets a joint start or stop within "
+            "one step, at a torque that grows as 1 / dt",
+        )
         p.add_argument(
             "--warm-start",
             default="auto",
@@ -393,6 +415,7 @@ def _add_mpc_command(sub: _Subparsers) -> None:
         "(.npz, .csv), its metrics (.json) and a summary figure (.png).",
     )
     _add_problem(p)
+    _add_steps(p)
     _add_zeta(p)
     _add_solver(p, "the MPC's QPs")
     _add_mpc_options(p)
@@ -420,6 +443,7 @@ def _add_track_command(sub: _Subparsers) -> None:
     )
     p.add_argument("plan", metavar="PLAN.npz", help="the saved plan (Trajectory.save)")
     _add_problem(p)
+    _add_steps(p)
     p.add_argument(
         "--gain",
         type=nonnegative_float,
@@ -444,6 +468,7 @@ def _add_compare_command(sub: _Subparsers) -> None:
         "problem, each in a sub-folder of --out.",
     )
     _add_problem(p)
+    _add_steps(p)
     _add_zetas(p)
     _add_solver(p)
     _add_run_options(p, offline=True)

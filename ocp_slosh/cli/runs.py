@@ -143,8 +143,12 @@ def offline_failed(traj: Any) -> bool:
 
 def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> str:
     """The file stem of one run: kind, problem, zeta and the options that differ from the
-    defaults, e.g. ``plan_A_zeta0.1_nomanip``."""
+    defaults, e.g. ``plan_A_zeta0.1_nomanip``, ``plan_A_zeta0.3_N1000_amax10``."""
     tags = [kind, safe_name(problem.name), f"zeta{zeta:g}"]
+    if getattr(args, "steps", None) is not None:
+        tags.append(f"N{args.steps}")
+    if getattr(args, "joint_acceleration_limit", None) is not None:
+        tags.append(f"amax{args.joint_acceleration_limit:g}")
     if kind == "mpc":  # the MPC options given, so that two configurations do not overwrite
         tags += mpc_tags(args)
     if getattr(args, "tilt", "quasi-static") != "quasi-static":
@@ -240,10 +244,26 @@ def write_run(
 
 
 def start_run(args: argparse.Namespace) -> tuple[Path, Any]:
-    """Check the QP plugin, prepare ``--out`` and load ``--problem``: (out, problem)."""
+    """Check the QP plugin, prepare ``--out`` and load ``--problem``, on ``--steps`` steps and
+    with ``--joint-acceleration-limit`` when given: (out, problem)."""
     check_solver(args.solver)
-    out = prepare_out(args.out)
-    return out, load_problem(args.problem)
+    return prepare_out(args.out), problem_from_args(args)
+
+
+def problem_from_args(args: argparse.Namespace) -> Any:
+    """``--problem``, on ``--steps`` steps and with ``--joint-acceleration-limit`` when the
+    command has them and they are given."""
+    problem = load_problem(args.problem)
+    steps = getattr(args, "steps", None)
+    if steps is not None:
+        try:
+            problem = problem.with_steps(steps)
+        except ValueError as err:
+            raise ValueError(f"--steps {steps}: {err}") from None
+    limit = getattr(args, "joint_acceleration_limit", None)
+    if limit is not None:
+        problem = problem.with_options(joint_acceleration_limit=limit)
+    return problem
 
 
 def run_and_write(

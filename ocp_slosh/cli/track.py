@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from .common import prepare_out, reported_warnings, safe_name
-from .runs import closed_loop_options, closed_loop_tags, load_problem, run_and_write
+from .runs import closed_loop_options, closed_loop_tags, problem_from_args, run_and_write
 
 
 def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any]) -> Any:
@@ -22,8 +22,10 @@ def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any
     try:
         controller = PlanReplay(problem, plan, gain=gain)
     except ValueError as err:
+        steps = len(plan.t) - 1
+        hint = f" (a plan on {steps} steps: --steps {steps})" if steps != problem.N else ""
         raise ValueError(
-            f"plan {str(plan_file)!r} does not fit problem {problem.name}: {err}"
+            f"plan {str(plan_file)!r} does not fit problem {problem.name}: {err}{hint}"
         ) from None
     with reported_warnings():
         return controller.run(**closed_loop)
@@ -31,7 +33,7 @@ def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any
 
 def cmd_track(args: argparse.Namespace) -> int:
     """Replay ``args.plan`` on ``--plant`` and write its files into ``--out``."""
-    out, problem = prepare_out(args.out), load_problem(args.problem)
+    out, problem = prepare_out(args.out), problem_from_args(args)
     stem = "_".join(["track", safe_name(Path(args.plan).stem), *closed_loop_tags(args)])
     loop = closed_loop_options(args)
     title = f"track {Path(args.plan).name}"
