@@ -76,7 +76,9 @@ def run(names: list[str], horizons: list[int], limit: float) -> list[dict[str, A
 
 def cell(r: dict[str, Any]) -> str:
     over = r["peak_ratio"] > 1 and r["worst_time"] is not None  # a limit exceeded: where
-    where = f" at t = {r['worst_time']:.3g} s, joint {r['worst_joint']}" if over else ""
+    where = (
+        f", largest excess at t = {r['worst_time']:.3g} s, joint {r['worst_joint']}" if over else ""
+    )
     return (
         f"{r['status']}, {r['peak_ratio']:.2f}{where}, J {r['objective']:.5f}, "
         f"{r['iterations']} it, {r['wall_time']:.2f} s"

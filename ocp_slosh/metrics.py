@@ -131,20 +131,25 @@ def trajectory_torques(traj: Trajectory, problem: Problem) -> TorqueSummary:
 def torque_details(traj: Trajectory, problem: Problem, torques: TorqueSummary) -> dict[str, str]:
     """Where the torque family is violated, for the status message: the time and joint of the
     largest excess, and, at the first or last sample of a problem without a joint-acceleration
-    limit, why (the arm starts or stops in one step, so that torque grows as 1 / dt). Empty
-    when the torques hold or a saturated plant's excess is the larger."""
+    limit where that joint moves, why (it starts or stops within one step, so that torque
+    grows as 1 / dt; and, except for the greedy QP, which refuses it, the option that bounds
+    it). Empty when the torques hold or a saturated plant's excess is the larger."""
     saturation = float((traj.info or {}).get("plant_torque_excess") or 0.0)
     if torques.violation <= 0 or saturation > torques.violation or torques.worst_sample is None:
         return {}
-    k, j = torques.worst_sample, torques.worst_joint
-    where = f"at t = {k * problem.dt:.3g} s, joint {(j or 0) + 1}"
+    k, j = torques.worst_sample, int(torques.worst_joint or 0)
+    where = f"at t = {k * problem.dt:.3g} s, joint {j + 1}"
     last = len(traj.q) - 1
-    if problem.joint_acceleration_limit is None and k in (0, last):
-        motion = "starts from rest" if k == 0 else "comes to rest"
-        where += (
-            f" (the arm {motion} within one step of {problem.dt:.3g} s; "
-            "options.joint_acceleration_limit bounds that)"
-        )
+    if problem.joint_acceleration_limit is None and k in (0, last) and len(traj.u):
+        jump = abs(float(traj.u[0 if k == 0 else -1][j]))  # from or to rest [rad/s]
+        if jump > 0.0:
+            motion = "starts from rest" if k == 0 else "comes to rest"
+            bound = (
+                ""
+                if (traj.info or {}).get("method") == "receding_qp"  # the greedy refuses it
+                else "; options.joint_acceleration_limit bounds that"
+            )
+            where += f" (joint {j + 1} {motion} within one step of {problem.dt:.3g} s{bound})"
     return {"torque": where}
 
 

@@ -219,10 +219,39 @@ def test_torque_violation_is_located_and_a_start_in_one_step_explained(problem_a
     assert (s.worst_sample, s.worst_joint) == (0, 0)
     assert s.violation == pytest.approx(m11 * v / dt - iiwa.effort_limit[0], rel=1e-9)
     where = osl.metrics.torque_details(traj, problem_a, s)["torque"]
-    assert where.startswith("at t = 0 s, joint 1 (the arm starts from rest within one step")
+    assert where.startswith("at t = 0 s, joint 1 (joint 1 starts from rest within one step")
     limited = problem_a.with_options(joint_acceleration_limit=10.0)
     assert osl.metrics.torque_details(traj, limited, s) == {"torque": "at t = 0 s, joint 1"}
     verdict = judge(
         dict.fromkeys(TOLERANCES, 0.0) | {"torque": s.violation}, 0.0, details={"torque": where}
     )
     assert verdict.status == "torque_violated" and where in verdict.message
+
+
+def test_torque_violation_at_the_stop_and_on_a_robot_with_some_limits(problem_a, iiwa) -> None:
+    """The same motion reversed in time (slowed up over 100 steps, stopped within the last):
+    the excess is at t_N, where joint 1 comes to rest; on a copy of the arm whose joint 1 has
+    no limit, the largest excess is over the limited joints only (brute force over the RNEA
+    torques), the indices those of the full arm."""
+    dt, N, v = problem_a.dt, problem_a.N, 3.0
+    u = np.zeros((N, 7))
+    u[-50:, 0] = v
+    u[-150:-50, 0] = np.linspace(0.0, v, 102)[1:-1]
+    q = problem_a.q0 + np.vstack([np.zeros(7), np.cumsum(u, axis=0) * dt])
+    traj = osl.Trajectory.from_joints(iiwa, problem_a.grid.t, q)
+    c = problem_a.container
+    s = torque_summary(iiwa, traj.q, traj.u, dt, c)
+    assert (s.worst_sample, s.worst_joint) == (N, 0)
+    where = osl.metrics.torque_details(traj, problem_a, s)["torque"]
+    assert where.startswith(f"at t = {N * dt:.3g} s, joint 1 (joint 1 comes to rest within one")
+    model = pin.Model(iiwa.model)
+    limits = np.array(model.effortLimit)
+    limits[0] = 0.0  # joint 1 unlimited
+    model.effortLimit = limits
+    partial = osl.Robot(model, iiwa.flange_frame, iiwa.container_offset, name="joint 1 unlimited")
+    sp = torque_summary(partial, traj.q, traj.u, dt, c)
+    tau = np.abs(joint_torques(partial, traj.q, traj.u, dt, c))
+    excess = np.where(limits > 0, tau - np.where(limits > 0, limits, 1.0), -np.inf)
+    k, j = np.unravel_index(np.argmax(excess), excess.shape)
+    assert (sp.worst_sample, sp.worst_joint) == (k, j) and j != 0
+    assert sp.violation == pytest.approx(max(0.0, excess[k, j]), abs=1e-12)

@@ -235,6 +235,8 @@ def _report_head(args: argparse.Namespace, problem: Any, elapsed: float) -> list
 
     zetas = ",".join(f"{z:g}" for z in args.zetas)
     cmd = f"ocp-slosh compare --problem {args.problem} --zetas {zetas}"
+    if getattr(args, "steps", None) is not None:
+        cmd += f" --steps {args.steps}"
     methods = compare_methods(args)
     if methods != ["greedy", "offline"]:
         cmd += f" --methods {','.join(methods)}"

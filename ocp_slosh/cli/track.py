@@ -23,7 +23,9 @@ def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any
         controller = PlanReplay(problem, plan, gain=gain)
     except ValueError as err:
         steps = len(plan.t) - 1
-        hint = f" (a plan on {steps} steps: --steps {steps})" if steps != problem.N else ""
+        same_duration = abs(float(plan.t[-1] - plan.t[0]) - problem.t_f) < 1e-9
+        fits = steps != problem.N and same_duration
+        hint = f" (a plan on {steps} steps: --steps {steps})" if fits else ""
         raise ValueError(
             f"plan {str(plan_file)!r} does not fit problem {problem.name}: {err}{hint}"
         ) from None
