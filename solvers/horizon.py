@@ -418,7 +418,13 @@ def plan_offline(
     (the default): stagewise for the NLP with the shared objective and exact Hessians
     (quasi-static or with the liquid model), horizon otherwise (``manipulability=False``,
     ``hessian="limited-memory"``, ``slosh_hessian="gauss-newton"``, ``compiled``).
-    ``info["backend"]`` says which one planned."""
+    ``info["backend"]`` says which one planned.
+
+    Joint torques are judged, not imposed. The paper's set bounds no joint acceleration, so a
+    plan may start or stop a joint within one step, at a torque that grows as 1 / dt: on
+    A and B the plans on 400 steps or more are ``torque_violated`` (README, "Torques and the
+    grid"). ``problem.with_options(joint_acceleration_limit=...)`` [rad/s^2] imposes family 6,
+    with which they succeed on every grid."""
     check_options(HorizonNLP, options, "plan_offline")
     one_of("backend", backend, BACKENDS)
     _checked_solver_arguments(  # named errors before either backend builds
