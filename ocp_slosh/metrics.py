@@ -111,9 +111,7 @@ def contract_violations(
     violations = constraint_violations(traj, problem, **options)
     if torques is None:
         torques = trajectory_torques(traj, problem)
-    # a physical plant that saturated: the torque its tracker lacked [Nm] (ocp_slosh.plants)
-    saturation = float((traj.info or {}).get("plant_torque_excess") or 0.0)
-    violations["torque"] = max(torques.violation, saturation)
+    violations["torque"] = max(torques.violation, plant_torque_excess(traj))
     opts = solved_with(traj.info or {}, problem, **options)
     if opts["tilt"] == "dynamic":
         if slosh is None:
@@ -121,6 +119,12 @@ def contract_violations(
         tol = problem.options["tilt_tolerance_deg"]
         violations["tilt"] = max(0.0, slosh.max_angle_motion_deg - tol)
     return violations
+
+
+def plant_torque_excess(traj: Trajectory) -> float:
+    """The torque a physical plant's tracker lacked where it saturated [Nm] (MuJoCo,
+    :mod:`ocp_slosh.plants`: ``info["plant_torque_excess"]``); 0 on the ideal plant."""
+    return float((traj.info or {}).get("plant_torque_excess") or 0.0)
 
 
 def trajectory_torques(traj: Trajectory, problem: Problem) -> TorqueSummary:
@@ -134,8 +138,8 @@ def torque_details(traj: Trajectory, problem: Problem, torques: TorqueSummary) -
     limit where that joint moves, why (it starts or stops within one step, so that torque
     grows as 1 / dt; and, except for the greedy QP, which refuses it, the option that bounds
     it). Empty when the torques hold or a saturated plant's excess is the larger."""
-    saturation = float((traj.info or {}).get("plant_torque_excess") or 0.0)
-    if torques.violation <= 0 or saturation > torques.violation or torques.worst_sample is None:
+    saturated = plant_torque_excess(traj) > torques.violation  # the plant's excess is judged
+    if torques.violation <= 0 or saturated or torques.worst_sample is None:
         return {}
     k, j = torques.worst_sample, int(torques.worst_joint or 0)
     where = f"at t = {k * problem.dt:.3g} s, joint {j + 1}"
