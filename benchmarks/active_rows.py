@@ -29,7 +29,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    comma_list,
+    finish,
+    header,
+    new_results,
+)
 from ipopt_options import cases  # noqa: E402
 
 from ocp_slosh.report import markdown_table  # noqa: E402
@@ -166,14 +172,17 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--N", type=int, default=1000)
     ap.add_argument("--start", choices=("coarse", "warm"), default="coarse")
-    ap.add_argument("--cases", default="", help="comma-separated (A, B, gen0..gen3); all if empty")
+    ap.add_argument(
+        "--cases",
+        type=comma_list(),
+        default="",
+        help="comma-separated (A, B, gen0..gen3); all if empty",
+    )
     ap.add_argument("--out", default=str(RESULTS / "active_rows_n1000"))
     a = ap.parse_args()
-    names = [c for c in a.cases.split(",") if c] or None
-    res = {"config": {"argv": sys.argv[1:]}, "N": a.N, "start": a.start}
-    res["cases"] = run(a.N, a.start, names)
-    res["machine"] = machine_info(load_end=loadavg())
-    write_results(res, report(res), Path(a.out) if a.out else None)
+    res = {**new_results(None), "N": a.N, "start": a.start}
+    res["cases"] = run(a.N, a.start, a.cases or None)
+    finish(res, report, a.out)
 
 
 if __name__ == "__main__":

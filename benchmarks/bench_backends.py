@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import (  # noqa: E402
     RESULTS,
+    finish,
     header,
     loadavg,
     loglog_slope,
@@ -425,9 +426,8 @@ def main(argv: list[str] | None = None) -> None:
             if out:  # partial results survive an interrupted run
                 res["slopes"] = slopes(rows)
                 write_json(out.with_suffix(".json"), res)
-    res["machine"]["loadavg_at_end"] = loadavg()
     res["slopes"] = slopes(rows)
-    write_results(res, report(res), out)
+    finish(res, report, out)
 
 
 if __name__ == "__main__":

@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common import loadavg, machine_info, write_results
+from common import finish, machine_info
 from offline_profile import bench_profile
 from offline_report import report
 from offline_sections import (
@@ -143,9 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     if not args.no_profile:
         bench_profile(args, extra, res)
     res["config"]["wall_s"] = time.perf_counter() - t_start
-    res["machine"]["loadavg_at_end"] = loadavg()
     res["target"] = target_summary(res)
-    write_results(res, report(res), args.out)
+    finish(res, report, args.out)
     return 0
 
 

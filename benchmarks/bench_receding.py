@@ -30,7 +30,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from common import loadavg, machine_info, quiet_stdout, write_results
+from common import finish, machine_info, quiet_stdout
 from receding_report import report
 from receding_sections import (
     available_plugins,
@@ -147,8 +147,7 @@ def main(argv: list[str] | None = None) -> int:
                     run_config(args, res, problem, zeta, solver)
     res["config"]["wall_s"] = time.perf_counter() - t_start
     res["target"] = target_summary(res)
-    res["machine"]["loadavg_at_end"] = loadavg()
-    write_results(res, report(res), args.out)
+    finish(res, report, args.out)
     return 0
 
 

@@ -26,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from common import header, load_text, loadavg, machine_info, markdown_table, write_results
+from common import finish, header, load_text, loadavg, machine_info, markdown_table
 
 from ocp_slosh import sweep
 from ocp_slosh.problems.task_generator import generate
@@ -133,12 +133,11 @@ def main(argv: list[str] | None = None) -> None:
         for workers in (1, 2):
             print(f"pass with {workers} worker(s)...", file=sys.stderr, flush=True)
             res["passes"].append(one_pass(tasks, methods, args.zeta, workers))
-    res["machine"]["loadavg_at_end"] = loadavg()
     thr = {w: [p["throughput_per_s"] for p in res["passes"] if p["workers"] == w] for w in (1, 2)}
     res["ratio"] = float(np.median(thr[2]) / np.median(thr[1]))
     ctl = {w: [p["control_jobs_per_s"] for p in res["passes"] if p["workers"] == w] for w in (1, 2)}
     res["control_ratio"] = float(np.median(ctl[2]) / np.median(ctl[1]))
-    write_results(res, report(res), args.out)
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":

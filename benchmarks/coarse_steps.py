@@ -32,7 +32,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    comma_list,
+    finish,
+    header,
+    new_results,
+)
 from ipopt_options import cases  # noqa: E402
 
 from ocp_slosh.solvers import horizon_start  # noqa: E402
@@ -144,18 +150,18 @@ def report(res: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--N", type=int, default=1000)
-    p.add_argument("--sizes", default="100,125,200", help="comma-separated coarse_steps")
+    p.add_argument(
+        "--sizes", type=comma_list(int), default="100,125,200", help="comma-separated coarse_steps"
+    )
     p.add_argument("--projection", choices=("on", "off", "both"), default="on")
     p.add_argument("--corrector", choices=("default", "on", "off", "both"), default="default")
     p.add_argument("--reps", type=int, default=2)
     p.add_argument("--out", default=str(RESULTS / "coarse_steps_n1000"), help="'' for none")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore")
-    res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
-    sizes = [int(v) for v in args.sizes.split(",")]
-    res["rows"] = run(args.N, columns(sizes, args.projection, args.corrector), args.reps)
-    res["machine"]["loadavg_at_end"] = loadavg()
-    write_results(res, report(res), Path(args.out) if args.out else None)
+    res = new_results(argv)
+    res["rows"] = run(args.N, columns(args.sizes, args.projection, args.corrector), args.reps)
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":

@@ -8,6 +8,7 @@ with :func:`ocp_slosh.quiet.quiet_stdout` (re-exported here).
 
 from __future__ import annotations
 
+import argparse
 import contextlib
 import ctypes
 import functools
@@ -281,6 +282,39 @@ def write_results(res: dict[str, Any], text: str, out: Path | None) -> None:
         json_path = write_json(out.with_suffix(".json"), res)
         md_path = write_markdown(out.with_suffix(".md"), text)
         print(f"\nresults written to {json_path} and {md_path}", file=sys.stderr)
+
+
+def comma_list(cast: Callable[[str], Any] = str) -> Callable[[str], list[Any]]:
+    """An argparse ``type``: a comma-separated list (empty items dropped), each item passed
+    through ``cast``; a bad item is argparse's one-line usage error naming it."""
+
+    def parse(text: str) -> list[Any]:
+        items = [v for v in text.split(",") if v]
+        try:
+            return [cast(v) for v in items]
+        except ValueError:
+            name = getattr(cast, "__name__", "value")
+            raise argparse.ArgumentTypeError(
+                f"expected comma-separated {name} values, got {text!r}"
+            ) from None
+
+    return parse
+
+
+def new_results(argv: Sequence[str] | None, **machine_extra: Any) -> dict[str, Any]:
+    """A results record to fill: the machine (plus ``machine_extra``) and the script's
+    arguments (``argv``, or the command line's when None)."""
+    args = list(argv) if argv is not None else sys.argv[1:]
+    return {"machine": machine_info(**machine_extra), "config": {"argv": args}}
+
+
+def finish(
+    res: dict[str, Any], report: Callable[[dict[str, Any]], str], out: str | Path | None
+) -> None:
+    """Note the load at the end in ``res``, then write it with its ``report(res)`` text
+    (:func:`write_results`; ``out`` '' or None: print only)."""
+    res["machine"]["loadavg_at_end"] = loadavg()
+    write_results(res, report(res), Path(out) if out else None)
 
 
 # ----------------------------------------------------------------------------- baseline

@@ -30,11 +30,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from common import (  # noqa: E402
     RESULTS,
     case_zeta,
+    comma_list,
+    finish,
     header,
-    loadavg,
-    machine_info,
+    new_results,
     task_problem,
-    write_results,
 )
 
 from ocp_slosh.solvers.stagewise import StagewiseNLP, default_start  # noqa: E402
@@ -114,19 +114,20 @@ def report(res: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--N", default="400,1000", help="comma-separated horizon lengths")
-    p.add_argument("--tasks", default=TASKS, help="comma-separated: A, B, gen0..gen11")
+    p.add_argument(
+        "--N", type=comma_list(int), default="400,1000", help="comma-separated horizon lengths"
+    )
+    p.add_argument(
+        "--tasks", type=comma_list(), default=TASKS, help="comma-separated: A, B, gen0..gen11"
+    )
     p.add_argument("--reps", type=int, default=1)
     p.add_argument("--max-wall-time", type=float, default=120.0, help="per solve [s]")
     p.add_argument("--out", default=str(RESULTS / "default_start"), help="'' for none")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore")
-    res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
-    sizes = [int(v) for v in args.N.split(",")]
-    names = [v for v in args.tasks.split(",") if v]
-    res["rows"] = run(sizes, names, args.reps, args.max_wall_time)
-    res["machine"]["loadavg_at_end"] = loadavg()
-    write_results(res, report(res), Path(args.out) if args.out else None)
+    res = new_results(argv)
+    res["rows"] = run(args.N, args.tasks, args.reps, args.max_wall_time)
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":

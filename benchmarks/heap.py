@@ -25,7 +25,13 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import RESULTS, header, loadavg, machine_info, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    comma_list,
+    finish,
+    header,
+    new_results,
+)
 from ipopt_options import cases  # noqa: E402
 
 from ocp_slosh.solvers import heap  # noqa: E402
@@ -108,18 +114,19 @@ def report(res: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--N", default="1000", help="comma-separated horizon lengths")
-    p.add_argument("--tasks", default="", help="comma-separated cases (A,B,gen0..gen3); all")
+    p.add_argument(
+        "--N", type=comma_list(int), default="1000", help="comma-separated horizon lengths"
+    )
+    p.add_argument(
+        "--tasks", type=comma_list(), default="", help="comma-separated cases (A,B,gen0..gen3); all"
+    )
     p.add_argument("--reps", type=int, default=3)
     p.add_argument("--out", default=str(RESULTS / "heap_n1000"), help="'' for none")
     args = p.parse_args(argv)
     warnings.simplefilter("ignore")
-    res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
-    sizes = [int(v) for v in args.N.split(",")]
-    names = [v for v in args.tasks.split(",") if v] or None
-    res["rows"] = run(sizes, names, args.reps)
-    res["machine"]["loadavg_at_end"] = loadavg()
-    write_results(res, report(res), Path(args.out) if args.out else None)
+    res = new_results(argv)
+    res["rows"] = run(args.N, args.tasks or None, args.reps)
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":

@@ -40,11 +40,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from common import (  # noqa: E402
     RESULTS,
     case_zeta,
+    comma_list,
+    finish,
     header,
-    loadavg,
-    machine_info,
+    new_results,
     task_problem,
-    write_results,
 )
 
 import ocp_slosh as osl  # noqa: E402
@@ -148,8 +148,15 @@ def report(res: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--N", type=int, default=1000)
-    p.add_argument("--tasks", default=",".join(CASES), help="comma-separated: A, B, gen0..gen11")
-    p.add_argument("--starts", default="warm,coarse", help="comma-separated: warm, coarse")
+    p.add_argument(
+        "--tasks",
+        type=comma_list(),
+        default=",".join(CASES),
+        help="comma-separated: A, B, gen0..gen11",
+    )
+    p.add_argument(
+        "--starts", type=comma_list(), default="warm,coarse", help="comma-separated: warm, coarse"
+    )
     p.add_argument("--variants", default="", help="JSON: set name -> Ipopt options")
     p.add_argument("--reps", type=int, default=1)
     p.add_argument("--out", default=str(RESULTS / "ipopt_options_n1000"), help="'' for none")
@@ -160,16 +167,14 @@ def main(argv: list[str] | None = None) -> None:
         p.error(f"--variants is not JSON ({err}): {args.variants!r}")
     if not isinstance(variants, dict) or not variants:
         p.error(f"--variants must be a non-empty JSON object, got {args.variants!r}")
-    starts = [v for v in args.starts.split(",") if v]
+    starts = args.starts
     if not set(starts) <= {"warm", "coarse"}:
-        p.error(f"--starts takes warm and coarse, got {args.starts!r}")
+        p.error(f"--starts takes warm and coarse, got {','.join(starts)!r}")
     warnings.simplefilter("ignore")
-    res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
+    res = new_results(argv)
     res["variants"], res["reps"] = variants, args.reps
-    names = [v for v in args.tasks.split(",") if v]
-    res["rows"] = run(args.N, variants, names, starts, args.reps)
-    res["machine"]["loadavg_at_end"] = loadavg()
-    write_results(res, report(res), Path(args.out) if args.out else None)
+    res["rows"] = run(args.N, variants, args.tasks, starts, args.reps)
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":

@@ -33,10 +33,10 @@ from common import (  # noqa: E402
     RESULTS,
     capture_c_stdout,
     columns_table,
+    comma_list,
+    finish,
     header,
-    loadavg,
-    machine_info,
-    write_results,
+    new_results,
 )
 
 PLUGINS = {
@@ -112,25 +112,31 @@ COLUMNS = [
 ]
 
 
+def report(res: dict[str, Any]) -> str:
+    """The results as markdown: the machine, then one row per (step, QP form, solver)."""
+    config = res["config"]
+    title = f"MPC QPs, {config['problem']} zeta = {config['zeta']:g} (issue 14)"
+    return "\n".join([*header(title, "mpc_qp.py", res), "", columns_table(COLUMNS, res["rows"])])
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--problem", default="A")
     parser.add_argument("--zeta", type=float, default=0.3)
-    parser.add_argument("--steps", default="20,60,120,180", help="control steps whose QP is timed")
+    parser.add_argument(
+        "--steps",
+        type=comma_list(int),
+        default="20,60,120,180",
+        help="control steps whose QP is timed",
+    )
     parser.add_argument("--reps", type=int, default=5)
     parser.add_argument("--out", default=str(RESULTS / "mpc_qp"), help="'' for no files")
     args = parser.parse_args(argv)
     warnings.simplefilter("ignore")
-    steps = sorted(int(s) for s in args.steps.split(","))
-    res = {
-        "config": {"argv": sys.argv[1:] if argv is None else argv, **vars(args)},
-        "machine": machine_info(),
-        "rows": run(args.problem, args.zeta, steps, args.reps),
-    }
-    res["machine"]["loadavg_at_end"] = loadavg()
-    title = f"MPC QPs, {args.problem} zeta = {args.zeta:g} (issue 14)"
-    text = "\n".join([*header(title, "mpc_qp.py", res), "", columns_table(COLUMNS, res["rows"])])
-    write_results(res, text, Path(args.out) if args.out else None)
+    res = new_results(argv)
+    res["config"].update(vars(args))
+    res["rows"] = run(args.problem, args.zeta, sorted(args.steps), args.reps)
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":

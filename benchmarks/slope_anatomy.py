@@ -51,14 +51,15 @@ from common import (  # noqa: E402
     RESULTS,
     capture_c_stdout,
     case_zeta,
+    comma_list,
+    finish,
     header,
     loglog_slope,
-    machine_info,
+    new_results,
     task_problem,
-    write_results,
 )
 
-from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
+from ocp_slosh.solvers.stagewise import DEFAULT_COARSE_N, StagewiseNLP  # noqa: E402
 
 CORRECTORS = ("affine", "none", "default")
 #: row families (indices into active_rows.STAGE_ROWS) whose multipliers are reported
@@ -233,9 +234,18 @@ def report(res: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--tasks", default="A,B", help="A, B, gen0..gen11, comma-separated")
-    parser.add_argument("--N", default="1000,2000,4000", help="horizon lengths, comma-separated")
-    parser.add_argument("--correctors", default="affine,none", help=",".join(CORRECTORS))
+    parser.add_argument(
+        "--tasks", type=comma_list(), default="A,B", help="A, B, gen0..gen11, comma-separated"
+    )
+    parser.add_argument(
+        "--N",
+        type=comma_list(int),
+        default="1000,2000,4000",
+        help="horizon lengths, comma-separated",
+    )
+    parser.add_argument(
+        "--correctors", type=comma_list(), default="affine,none", help=",".join(CORRECTORS)
+    )
     parser.add_argument("--out", default=None, help="'' for none")
     parser.add_argument(
         "--one", nargs=3, metavar=("CASE", "N", "CORRECTOR"), help=argparse.SUPPRESS
@@ -245,13 +255,19 @@ def main(argv: list[str] | None = None) -> None:
         name, N, corrector = args.one
         print(json.dumps(measure(name, int(N), corrector)))
         return
-    correctors = [c for c in args.correctors.split(",") if c]
+    correctors = args.correctors
     if not set(correctors) <= set(CORRECTORS):
-        parser.error(f"--correctors must be among {', '.join(CORRECTORS)}, got {args.correctors!r}")
-    Ns = sorted(int(n) for n in args.N.split(",") if n)
+        parser.error(
+            f"--correctors must be among {', '.join(CORRECTORS)}, got {','.join(correctors)!r}"
+        )
+    Ns = sorted(args.N)
+    if Ns and Ns[0] <= DEFAULT_COARSE_N:  # shorter horizons are not solved from a coarse plan
+        parser.error(
+            f"--N must exceed {DEFAULT_COARSE_N} (the coarse start's threshold), got {Ns[0]}"
+        )
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
     rows = []
-    for name in [t for t in args.tasks.split(",") if t]:
+    for name in args.tasks:
         for corrector in correctors:
             for N in Ns:
                 cmd = [sys.executable, __file__, "--one", name, str(N), corrector]
@@ -268,13 +284,9 @@ def main(argv: list[str] | None = None) -> None:
                     "it",
                     file=sys.stderr,
                 )
-    res = {
-        "machine": machine_info(),
-        "config": {"argv": sys.argv[1:] if argv is None else argv},
-        "rows": rows,
-    }
+    res = {**new_results(argv), "rows": rows}
     out = RESULTS / "slope_anatomy" if args.out is None else Path(args.out) if args.out else None
-    write_results(res, report(res), out)
+    finish(res, report, out)
 
 
 if __name__ == "__main__":

@@ -38,6 +38,7 @@ import numpy as np
 from common import (
     REPO,
     RESULTS,
+    finish,
     git,
     header,
     interleaved_rollouts,
@@ -47,7 +48,6 @@ from common import (
     quiet_stdout,
     step_samples,
     summary,
-    write_results,
 )
 
 import ocp_slosh
@@ -214,8 +214,7 @@ def main(argv: list[str] | None = None) -> int:
         warnings.simplefilter("ignore")  # statuses are the tests' business, not the timing's
         res["rows"] = [compare(s, mods, args.zeta, args.plugin, args.reps) for s in args.scenarios]
     res["config"]["wall_s"] = time.perf_counter() - t0
-    res["machine"]["loadavg_at_end"] = loadavg()
-    write_results(res, report(res), args.out)
+    finish(res, report, args.out)
     return 0
 
 

@@ -28,11 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from common import (  # noqa: E402
     RESULTS,
     case_zeta,
+    comma_list,
+    finish,
     header,
-    loadavg,
-    machine_info,
+    new_results,
     task_problem,
-    write_results,
 )
 
 import ocp_slosh as osl  # noqa: E402
@@ -111,21 +111,23 @@ def report(res: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--tasks", default=CASES, help="comma-separated: A, B, gen0..gen11")
-    p.add_argument("--N", default="200,400,1000,2000", help="horizon lengths, comma-separated")
+    p.add_argument(
+        "--tasks", type=comma_list(), default=CASES, help="comma-separated: A, B, gen0..gen11"
+    )
+    p.add_argument(
+        "--N",
+        type=comma_list(int),
+        default="200,400,1000,2000",
+        help="horizon lengths, comma-separated",
+    )
     p.add_argument("--limit", type=float, default=10.0, help="rad/s^2 of the limited runs")
     p.add_argument("--out", default=str(RESULTS / "torque_vs_steps"), help="'' for none")
     args = p.parse_args(argv)
-    try:
-        horizons = [int(n) for n in args.N.split(",") if n]
-    except ValueError:
-        p.error(f"--N takes comma-separated integers, got {args.N!r}")
     warnings.simplefilter("ignore")
-    res: dict[str, Any] = {"machine": machine_info(), "config": {"argv": argv or sys.argv[1:]}}
+    res = new_results(argv)
     res["limit"] = args.limit
-    res["rows"] = run([v for v in args.tasks.split(",") if v], horizons, args.limit)
-    res["machine"]["loadavg_at_end"] = loadavg()
-    write_results(res, report(res), Path(args.out) if args.out else None)
+    res["rows"] = run(args.tasks, args.N, args.limit)
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":
