@@ -207,6 +207,24 @@ class Robot:
         """``q`` as a float vector of length nq, or a ValueError naming what is wrong."""
         return as_vector(q, self.nq, name)
 
+    def measured_q(self, q: object, predicted: np.ndarray) -> tuple[np.ndarray, list[int]]:
+        """A measurement of the joint positions [rad] for a controller's step: ``q`` as a
+        vector of nq whose non-finite entries (a dropped or corrupt sample) are replaced by
+        those of ``predicted`` [rad], the controller's own estimate; also the indices
+        replaced (empty for a finite measurement). A wrong shape or type is a ValueError as
+        in :meth:`check_q`: that is a caller's error, not a measurement's."""
+        arr = as_vector(q, self.nq, "q", finite=False)
+        bad = np.flatnonzero(~np.isfinite(arr))
+        arr[bad] = np.asarray(predicted, dtype=float)[bad]
+        return arr, bad.tolist()
+
+    @staticmethod
+    def dropout_status(replaced: list[int], source: str, status: str) -> str:
+        """A step's status after :meth:`measured_q` replaced joints ``replaced`` (0-based) by
+        ``source`` (e.g. "predicted"): a fallback, with the step's own ``status``."""
+        joints = ", ".join(str(j + 1) for j in replaced)
+        return f"fallback: joint {joints} measured non-finite, {source} position used ({status})"
+
     def safe_command(self, q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """``u`` [rad/s] (non-finite entries as 0) clipped to the joint box of a command held
         for ``dt`` seconds at ``q``: inside the velocity limits, and towards the position box at

@@ -24,9 +24,10 @@ def _has_non_number(value: object) -> bool:
     return isinstance(value, (bool, np.bool_)) or not isinstance(value, numbers.Real)
 
 
-def as_vector(value: object, length: int, name: str) -> np.ndarray:
-    """``value`` as a finite float vector of ``length``; ValueError otherwise."""
-    expected = f"{name} must be a vector of {length} finite numbers"
+def as_vector(value: object, length: int, name: str, finite: bool = True) -> np.ndarray:
+    """``value`` as a float vector of ``length``, finite unless ``finite=False`` (NaN and inf
+    entries then pass); ValueError otherwise."""
+    expected = f"{name} must be a vector of {length} {'finite ' if finite else ''}numbers"
     if isinstance(value, np.ndarray) and value.dtype.kind in "iuf":
         arr = value.astype(float, copy=True)
     else:
@@ -44,7 +45,7 @@ def as_vector(value: object, length: int, name: str) -> np.ndarray:
         arr = arr.reshape(-1)
     if arr.shape != (length,):
         raise ValueError(f"{name} must have shape ({length},), got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"{name} must be finite, got {arr.tolist()}")
     return arr
 

@@ -428,9 +428,14 @@ class MPC:
         return self._reference[idx].T * (k + np.arange(H) < N)
 
     def step(self, q: np.ndarray, t: float) -> np.ndarray:
-        """Joint velocity command [rad/s] for the measured joints ``q`` at ``t`` = k dt."""
+        """Joint velocity command [rad/s] for the measured joints ``q`` [rad] at ``t`` = k dt.
+
+        Always finite and within the velocity limits: a failed or late solve commands the
+        shifted previous plan, and a non-finite entry of ``q`` (a dropped sample) is replaced
+        by where the drive is expected to be; both are fallback steps
+        (``self.last["fallback"]``, ``self.last["status"]``)."""
         prob = self.problem
-        q = prob.robot.check_q(q)
+        q, dropped = prob.robot.measured_q(q, self._expected_measurement())
         k = grid_step(t, self.problem.dt)
         if k >= prob.N:
             self.last = {"k": k, "status": "done", "success": True, "fallback": False}
@@ -464,11 +469,13 @@ class MPC:
         self._q_model = q_hat + prob.dt * u
         self._past_u = np.vstack([u, self._past_u[:-1]])
         self._next_k = k + 1
+        if dropped:
+            status = prob.robot.dropout_status(dropped, "the expected", status)
         self.last = {
             "k": k,
             "status": status,
-            "success": not fallback,
-            "fallback": fallback,
+            "success": not fallback and not dropped,
+            "fallback": fallback or bool(dropped),
             "slack": slack,
             "solve_time": elapsed,
             "iterations": self.iterations,
@@ -485,8 +492,13 @@ class MPC:
         terminal windows) asked for 0.07 rad/s in the first step and left the tilt cone by
         50 deg; a start away from the problem's is approached at the gain's rate (the
         command's joint box is always the measurement's)."""
-        expected = self._q_model - self.problem.dt * (self._lag_weights @ self._past_u)
-        return self._q_model + self.measurement_gain * (q - expected)
+        return self._q_model + self.measurement_gain * (q - self._expected_measurement())
+
+    def _expected_measurement(self) -> np.ndarray:
+        """Where the drive is expected to be measured [rad]: the model's joints,
+        ``command_lag`` steps of the past commands behind (also what stands in for a
+        non-finite entry of a measurement)."""
+        return self._q_model - self.problem.dt * (self._lag_weights @ self._past_u)
 
     def _liquid_input(self) -> np.ndarray:
         """The window's liquid input: s_{k-2}, p_{k-3}..p_k, R_{k-2}, R_{k-1}."""

@@ -237,6 +237,7 @@ class RecedingQP:
         st.R_prev[:] = self.problem.R0
         self.observer_states = [st.observer.copy()]  # pendulum state at t_{k-1}, k = 0..
         self._u_prev = np.zeros(self._n)
+        self._q_predicted = self.problem.q0.copy()  # stands in for a non-finite measurement
         self._warm_start(None)
         self._next_k = 0
         self.last: dict[str, Any] = {}
@@ -245,11 +246,14 @@ class RecedingQP:
         """Joint velocity command [rad/s] for the measured joint positions ``q`` at time ``t``.
 
         ``t`` must lie on the problem's grid (t = k dt). After t_f the command is zero. The
-        result is always finite: when the QP has to relax constraints it uses its slacks
-        (``self.last["slack"]``) and when its solver fails it falls back to the previous
-        command (``self.last["status"]``).
+        result is always finite and within the velocity limits: when the QP has to relax
+        constraints it uses its slacks (``self.last["slack"]``); when its solver fails it falls
+        back to the previous command; a non-finite entry of ``q`` (a dropped sample) is
+        replaced by the position this controller predicted (q_{k-1} + dt u_{k-1}). The last
+        two are fallback steps (``self.last["fallback"]``, ``self.last["status"]``).
         """
-        q = self.problem.robot.check_q(q)
+        robot = self.problem.robot
+        q, dropped = robot.measured_q(q, self._q_predicted)
         k = grid_step(t, self.problem.dt)
         if k >= self.problem.N:
             self.last = {"k": k, "status": "done", "slack": 0.0}
@@ -279,11 +283,14 @@ class RecedingQP:
             self._warm_start(self._out)
         self._advance(u, trust_model=success and not fallback)
         self._next_k = k + 1
+        self._q_predicted = q + self.problem.dt * u
+        if dropped:
+            status = robot.dropout_status(dropped, "predicted", status)
         self.last = {
             "k": k,
             "status": status,
-            "success": success and not fallback,
-            "fallback": fallback,
+            "success": success and not fallback and not dropped,
+            "fallback": fallback or bool(dropped),
             "slack": float(np.abs(slack).max()),
             "slack_rows": slack,
             "solve_time": elapsed,

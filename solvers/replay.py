@@ -36,6 +36,14 @@ class PlanReplay:
         if not isinstance(plan, Trajectory):
             raise ValueError(f"plan must be an ocp_slosh.Trajectory, got {type(plan).__name__}")
         plan.check_matches(problem)
+        for name in ("q", "u"):
+            bad = np.argwhere(~np.isfinite(getattr(plan, name)))
+            if len(bad):
+                k, j = (int(v) for v in bad[0])
+                raise ValueError(
+                    f"plan.{name} must be finite, got {getattr(plan, name)[k, j]} at sample {k}, "
+                    f"joint {j + 1} ({len(bad)} such entries)"
+                )
         self.problem, self.plan = problem, plan
         self.gain = positive(gain, "gain", allow_zero=True)
         self.last: dict[str, Any] = {}
@@ -44,17 +52,21 @@ class PlanReplay:
         self.last = {}
 
     def step(self, q: np.ndarray, t: float) -> np.ndarray:
-        """Joint velocity command [rad/s] at time ``t`` for the measured ``q``."""
+        """Joint velocity command [rad/s] at time ``t`` for the measured ``q`` [rad]: finite and
+        within the velocity limits; a non-finite entry of ``q`` (a dropped sample) is replaced
+        by the plan's position, a fallback step (``self.last["fallback"]``)."""
         tic = time.perf_counter()
-        q = self.problem.robot.check_q(q)
+        robot = self.problem.robot
         k = grid_step(t, self.problem.dt)
+        q, dropped = robot.measured_q(q, self.plan.q[min(k, self.problem.N)])
         if k >= self.problem.N:
             u = np.zeros_like(q)
         else:
             u = self.plan.u[k] + self.gain * (self.plan.q[k] - q)
-            u = self.problem.robot.safe_command(q, u, self.problem.dt)
-        self.last = {"k": k, "status": "success", "success": True, "slack": 0.0,
-                     "solve_time": time.perf_counter() - tic}  # fmt: skip
+            u = robot.safe_command(q, u, self.problem.dt)
+        status = robot.dropout_status(dropped, "the plan's", "success") if dropped else "success"
+        self.last = {"k": k, "status": status, "success": not dropped, "fallback": bool(dropped),
+                     "slack": 0.0, "solve_time": time.perf_counter() - tic}  # fmt: skip
         return u
 
     def describe(self) -> dict[str, Any]:

@@ -190,7 +190,7 @@ def test_exactly_singular_start_runs(iiwa) -> None:
 
 def test_randomized_control_loop_commands_are_always_safe(problem_a, problem_b) -> None:
     """10,000 control steps on A and B at random zeta with measurements perturbed by noise
-    from 1e-6 to 0.3 rad and sometimes pushed past a joint limit."""
+    from 1e-6 to 0.3 rad, sometimes pushed past a joint limit or not finite (a dropped sample)."""
     rng = np.random.default_rng(2026)
     steps, bad_finite, bad_limit = 0, 0, 0
     controllers = {}
@@ -211,6 +211,8 @@ def test_randomized_control_loop_commands_are_always_safe(problem_a, problem_b) 
                 j = rng.integers(robot.nq)
                 past = rng.uniform(0.0, 0.2)
                 measured[j] = robot.upper[j] + past if rng.random() < 0.5 else robot.lower[j] - past
+            if rng.random() < 0.01:  # a dropped sample
+                measured[rng.integers(robot.nq)] = rng.choice([np.nan, np.inf, -np.inf])
             u = ctl.step(measured, k * problem.dt)
             bad_finite += not np.all(np.isfinite(u))
             bad_limit += not np.all(np.abs(u) <= robot.velocity_limit + 1e-12)
@@ -345,3 +347,67 @@ def test_joint_acceleration_limit_is_checked_and_refused_where_not_imposed(probl
     ):
         with pytest.raises(NotImplementedError, match="does not impose"):
             build()
+
+
+def _ideal_loop(ctl, problem, dropped: dict[int, tuple[int, float]]) -> tuple[list, list]:
+    """``ctl`` on the ideal plant q_{k+1} = q_k + dt u_k; at step k in ``dropped`` the measured
+    joint j reads the given value (NaN, inf). Returns the commands and ``ctl.last`` per step."""
+    ctl.reset()
+    q, commands, records = problem.q0.copy(), [], []
+    for k in range(problem.N):
+        measured = q.copy()
+        if k in dropped:
+            j, value = dropped[k]
+            measured[j] = value
+        u = ctl.step(measured, k * problem.dt)
+        commands.append(u)
+        records.append(dict(ctl.last))
+        q = q + problem.dt * u
+    return commands, records
+
+
+def test_a_dropped_measurement_is_replaced_by_the_prediction(problem_a) -> None:
+    """A NaN or inf in a measurement is a fallback step with a finite command inside the
+    limits, and the loop goes on (it raised, and then refused the next step as out of
+    sequence). On the ideal plant every controller's stand-in (the greedy step's prediction
+    q_{k-1} + dt u_{k-1}, the MPC's expected drive, the replayed plan's position) is the true
+    position, so the commands equal those of the same loop without the dropouts."""
+    from ocp_slosh.solvers.mpc import MPC  # noqa: PLC0415
+    from ocp_slosh.solvers.replay import PlanReplay  # noqa: PLC0415
+
+    problem = problem_a.with_steps(60)  # t_f = 2 s on 60 steps: quick, and the motion is under way
+    dropped = {0: (1, np.nan), 25: (2, np.inf), 26: (6, -np.inf)}
+    greedy = RecedingQP(problem, 0.3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plan = greedy.run(warn=False)
+    controllers = {
+        "greedy": greedy,
+        "mpc": MPC(problem, 0.3, horizon=6, fine=3, block=3),
+        "replay": PlanReplay(problem, plan),
+    }
+    vmax = problem.robot.velocity_limit
+    for name, ctl in controllers.items():
+        reference, _ = _ideal_loop(ctl, problem, {})
+        commands, records = _ideal_loop(ctl, problem, dropped)
+        for k, u in enumerate(commands):
+            assert np.isfinite(u).all() and np.all(np.abs(u) <= vmax + 1e-12), (name, k)
+            assert np.allclose(u, reference[k], rtol=0, atol=1e-9), (name, k)
+            assert records[k]["fallback"] == (k in dropped), (name, k)
+        for k, (j, _) in dropped.items():
+            status = records[k]["status"]
+            assert status.startswith(f"fallback: joint {j + 1} measured non-finite"), status
+            assert not records[k]["success"]
+
+
+def test_a_plan_with_non_finite_entries_is_not_replayed(problem_a) -> None:
+    """A replayed plan with a NaN sends 0 for that joint under a 'success' status: refused."""
+    from ocp_slosh.solvers.replay import PlanReplay  # noqa: PLC0415
+
+    problem = problem_a.with_steps(60)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        plan = RecedingQP(problem, 0.3).run(warn=False)
+    plan.q[30, 2] = np.nan
+    with pytest.raises(ValueError, match=r"plan.q must be finite, got nan at sample 30, joint 3"):
+        PlanReplay(problem, plan)
