@@ -36,6 +36,7 @@ import numpy as np
 from .discretization import joint_accelerations, padded_history
 from .minjerk import scaling
 from .tilt import G, specific_force, twist_angle
+from .validation import flag, is_number
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -58,13 +59,9 @@ def tilt_mode(tilt: bool | str) -> str:
 
 def check_zeta(zeta: object) -> float:
     """The corridor width parameter zeta [m] as a float >= 0, or a ValueError."""
-    try:
-        z = float(zeta)  # type: ignore[arg-type]
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"zeta must be a number >= 0 [m], got {zeta!r}") from err
-    if not np.isfinite(z) or z < 0:
+    if not is_number(zeta) or not np.isfinite(float(zeta)) or float(zeta) < 0:  # type: ignore[arg-type]
         raise ValueError(f"zeta must be a finite number >= 0 [m], got {zeta!r}")
-    return z
+    return float(zeta)  # type: ignore[arg-type]
 
 
 def _lin(w: Array, X: list[Array]) -> Array:
@@ -107,11 +104,11 @@ class ConstraintSet:
         self.zeta = check_zeta(zeta)
         self.tilt = tilt_mode(tilt)
         opts = problem.options
-        self.free_yaw = opts["free_yaw"] if free_yaw is None else bool(free_yaw)
+        self.free_yaw = opts["free_yaw"] if free_yaw is None else flag(free_yaw, "free_yaw")
         self.acceleration_bounds = (
             opts["acceleration_bounds"]
             if acceleration_bounds is None
-            else bool(acceleration_bounds)
+            else flag(acceleration_bounds, "acceleration_bounds")
         )
         self.joint_acceleration_limit = problem.joint_acceleration_limit  # None: family off
         self.tilt_tolerance = np.radians(opts["tilt_tolerance_deg"])

@@ -82,10 +82,11 @@ def whole(value: object, name: str, minimum: int = 0, what: str = "an integer") 
 
 
 def flag(value: object, name: str) -> bool:
-    """``value`` if it is True or False (a bool, not 0 / 1 or a string); ValueError otherwise."""
-    if not isinstance(value, bool):
+    """``value`` if it is True or False (a Python or numpy bool, not 0 / 1 or a string, whose
+    truth would silently turn "False" on); ValueError otherwise."""
+    if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be True or False, got {value!r}")
-    return value
+    return bool(value)
 
 
 def one_of(name: str, value: object, choices: tuple[object, ...]) -> None:

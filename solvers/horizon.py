@@ -25,7 +25,7 @@ from ocp_slosh.objective import shared_objective
 from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import one_of, positive, whole
+from ocp_slosh.validation import flag, one_of, positive, whole
 
 from . import horizon_start
 from .heap import solved_in_kept_heap
@@ -122,11 +122,11 @@ class HorizonNLP:
             problem, zeta, tilt, free_yaw, acceleration_bounds, offline=True
         )
         self.problem, self.zeta, self.tilt = problem, self.constraints.zeta, self.constraints.tilt
-        self.manipulability = bool(manipulability)
+        self.manipulability = flag(manipulability, "manipulability")
         self.free_yaw = self.constraints.free_yaw
         self.hessian = hessian
-        self.slosh_model = bool(slosh_model)
-        self.compiled = bool(compiled)
+        self.slosh_model = flag(slosh_model, "slosh_model")
+        self.compiled = flag(compiled, "compiled")
         self.hessian_compiled = False
         if slosh_hessian not in ("exact", "gauss-newton"):
             raise ValueError(

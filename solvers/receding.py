@@ -54,6 +54,7 @@ from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.trajectory import Trajectory
+from ocp_slosh.validation import flag
 
 from .buffered import BufferedCall
 from .receding_options import (  # noqa: F401 - re-exported
@@ -152,7 +153,7 @@ class RecedingQP:
         self.history = opts.pop("history")
         self.acceleration_bounds = self.constraints.acceleration_bounds
         self.options = StepOptions(
-            manipulability=bool(manipulability),
+            manipulability=flag(manipulability, "manipulability"),
             tilt=self.tilt,
             free_yaw=self.constraints.free_yaw,
             **opts,
@@ -167,7 +168,7 @@ class RecedingQP:
         ):
             self._build()
         self.compiled = False
-        if compiled:
+        if flag(compiled, "compiled"):
             self._compile()
         self._step_params = step_number_table(self.constraints)
         self._bind()

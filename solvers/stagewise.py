@@ -85,7 +85,7 @@ import numpy as np
 from ocp_slosh.constraints import ConstraintSet, check_zeta, tilt_mode
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
-from ocp_slosh.validation import one_of, positive, whole
+from ocp_slosh.validation import flag, one_of, positive, whole
 
 from . import horizon_start
 from .heap import solved_in_kept_heap
@@ -306,7 +306,7 @@ class StagewiseNLP:
         )
         self.free_yaw = self.constraints.free_yaw
         self.manipulability = True  # the shared objective
-        self.slosh_model = bool(slosh_model)
+        self.slosh_model = flag(slosh_model, "slosh_model")
         if self.slosh_model and solver in ("fatrop", "condensed"):
             raise NotImplementedError(f"StagewiseNLP(solver={solver!r}) has no liquid model")
         self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
@@ -319,7 +319,7 @@ class StagewiseNLP:
         self.on_failure = on_failure
         self.method = "horizon_nlp"  # the same NLP as HorizonNLP's; info["backend"] says whose
         self.backend = "stagewise"
-        self.compiled, self.threads, self.cache_dir = bool(compiled), threads, cache_dir
+        self.compiled, self.threads, self.cache_dir = flag(compiled, "compiled"), threads, cache_dir
         self.tol = positive(tol, "tol")
         self.limits = {
             "max_iter": int(max_iter),

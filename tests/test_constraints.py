@@ -109,7 +109,14 @@ def test_stage_windows_line_up_with_the_padding(problem_a: osl.Problem) -> None:
 
 
 def test_zeta_and_tilt_options_are_checked(problem_a: osl.Problem) -> None:
-    with pytest.raises(ValueError, match="zeta must be a finite number >= 0"):
-        ConstraintSet(problem_a, -0.1)
+    # a string or a bool is no zeta: float() took '0.3' and True (as 1 m) before
+    for bad in (-0.1, "0.3", True, float("nan")):
+        with pytest.raises(ValueError, match="zeta must be a finite number >= 0"):
+            ConstraintSet(problem_a, bad)
+    # a flag's truth would turn the string "no" on: every solver's flags go through here
+    for name in ("free_yaw", "acceleration_bounds"):
+        with pytest.raises(ValueError, match=f"{name} must be True or False, got 'no'"):
+            ConstraintSet(problem_a, 0.1, **{name: "no"})
+    assert ConstraintSet(problem_a, np.float64(0.1), free_yaw=np.bool_(True)).free_yaw is True
     with pytest.raises(ValueError, match="tilt must be True, False or one of"):
         ConstraintSet(problem_a, 0.1, tilt="sideways")

@@ -125,6 +125,11 @@ def test_bad_options(problem_a: osl.Problem) -> None:
         HorizonNLP(problem_a, 0.1, hessian="bfgs")
     with pytest.raises(ValueError, match="zeta must be a finite number >= 0"):
         HorizonNLP(problem_a, -1.0)
+    for name in ("manipulability", "slosh_model", "compiled"):
+        with pytest.raises(ValueError, match=f"{name} must be True or False, got 'no'"):
+            HorizonNLP(problem_a, 0.1, **{name: "no"})
+    with pytest.raises(ValueError, match="compiled must be True or False, got 'no'"):
+        osl.plan_offline(problem_a, 0.1, compiled="no")  # it chose the HorizonNLP backend
     with pytest.raises(ValueError, match="warm_start must be"):
         osl.plan_offline(problem_a, 0.1, warm_start="hot")
 

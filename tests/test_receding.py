@@ -123,6 +123,9 @@ def test_bad_arguments(problem_a: osl.Problem) -> None:
         RecedingQP(problem_a, zeta=-0.1)
     with pytest.raises(ValueError, match="unknown QP solver 'gurobo'"):
         RecedingQP(problem_a, zeta=0.1, solver="gurobo")
+    for name in ("manipulability", "compiled"):  # "False" is true: refused, not turned on
+        with pytest.raises(ValueError, match=f"{name} must be True or False, got 'False'"):
+            RecedingQP(problem_a, zeta=0.1, **{name: "False"})
     ctl = RecedingQP(problem_a, zeta=0.1)
     with pytest.raises(ValueError, match=r"q must have shape \(7,\)"):
         ctl.step(np.zeros(5), 0.0)
