@@ -58,8 +58,12 @@ class Container:
     def __post_init__(self) -> None:
         for name in ("radius", "fill_height", "kinematic_viscosity", "g"):
             _check_number("Container", name, getattr(self, name))
-        if self.damping_ratio is not None:
+        if self.damping_ratio is not None:  # an underdamped mode, as LiquidModel's
             _check_number("Container", "damping_ratio", self.damping_ratio, allow_zero=True)
+            if not self.damping_ratio < 1:
+                raise ValueError(
+                    f"Container.damping_ratio must lie in [0, 1), got {self.damping_ratio!r}"
+                )
         _check_number("Container", "glass_mass", self.glass_mass, allow_zero=True)
         _check_number("Container", "liquid_density", self.liquid_density)
         if self.height is None:

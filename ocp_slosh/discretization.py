@@ -201,3 +201,25 @@ def rest_to_rest_spline(t: np.ndarray, y: np.ndarray, t_new: np.ndarray) -> np.n
     b = 1.0 - a
     out = a * Y[j] + b * Y[j + 1] + ((a**3 - a) * M[j] + (b**3 - b) * M[j + 1]) * hj**2 / 6
     return out.ravel() if y.ndim == 1 else out
+
+
+#: An RK4 step h of a mode of frequency omega [rad/s] and damping ratio zeta is kept within
+#: h |lambda|_max <= MAX_STEP_STIFFNESS: |lambda|_max = omega below critical damping (a complex
+#: pair), omega (zeta + sqrt(zeta^2 - 1)) above it (the fast real root).
+#: RK4 is stable up to about 2.8 there, and accurate well below 1: at 0.5 its relative error per
+#: step is (0.5)^5 / 120 = 2.6e-4. The wine glass at 1000 Hz: 0.023 (first mode), 0.071 (sixth).
+MAX_STEP_STIFFNESS = 0.5
+
+
+def check_step_stiffness(omega: float, zeta: float, h_max: float, what: str) -> None:
+    """ValueError unless RK4 steps of at most ``h_max`` [s] integrate a mode of ``omega``
+    [rad/s] and damping ratio ``zeta`` (see MAX_STEP_STIFFNESS); ``what`` names the model.
+    Without it a stiff model (a scaled frequency of 1e6, a damping ratio of 1e6) returned NaN
+    slosh under a run's ``success``."""
+    stiffness = omega * max(1.0, zeta + math.sqrt(max(zeta * zeta - 1.0, 0.0)))
+    if not h_max * stiffness <= MAX_STEP_STIFFNESS:
+        raise ValueError(
+            f"{what}: a mode of {omega:.4g} rad/s with damping ratio {zeta:.4g} needs an "
+            f"integration rate of at least {stiffness / MAX_STEP_STIFFNESS:.4g} Hz, got steps "
+            f"of {h_max:.4g} s ({1 / h_max:.4g} Hz): a frequency or damping ratio out of range?"
+        )

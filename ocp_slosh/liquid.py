@@ -33,7 +33,7 @@ import casadi as ca
 import numpy as np
 
 from .container import Container
-from .discretization import integration_grid
+from .discretization import check_step_stiffness, integration_grid
 from .slosh_summary import SloshSummary
 from .tilt import rotation_log
 
@@ -243,6 +243,7 @@ def simulate_slosh(
     z = R[:, :, 2]
     start = np.concatenate([-z[0] if r0 is None else r0, np.zeros(3)])
     p = container.pendulum_params if params is None else np.asarray(params, dtype=float)
+    check_step_stiffness(float(p[2]), float(p[1]), float(h.max()), "the slosh pendulum")
     states = _integrate(start, a_mid, w_mid, h, p)
 
     axis = np.stack([np.interp(tau, t, z[:, i]) for i in range(3)], axis=1)

@@ -46,7 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from .container import Container
-from .discretization import integration_grid
+from .discretization import check_step_stiffness, integration_grid
 from .slosh_summary import SloshSummary
 from .validation import positive
 
@@ -184,6 +184,9 @@ def simulate_modes(
     inside = (tau >= t[0]) & (tau < t[-1])
     w_term = np.where(inside[:, None], rot_xy[k], 0.0)
     gravity = np.interp(tau, t, f_z / container.g, left=1.0, right=1.0)  # f_z / g
+    h_max = float(np.diff(tau).max())
+    for omega, zeta in zip(ms.omega, ms.damping, strict=True):
+        check_step_stiffness(float(omega), float(zeta), h_max, "the modal reference")
     A = _integrate(tau, force, w_term, gravity, ms, K, container.g)  # (M, n_modes, 2)
     static = -ms.remainder * Rr * force
     wall = A.sum(axis=1) + static

@@ -20,6 +20,7 @@ from ocp_slosh.liquid import (
     simulate_slosh,
     surface_angle,
 )
+from ocp_slosh.liquid_modes import simulate_modes
 
 G = 9.81
 XI = 1.8412  # first zero of the derivative of the Bessel function J1
@@ -95,6 +96,7 @@ def test_damping_formula() -> None:
         ({"kinematic_viscosity": float("inf")}, "kinematic_viscosity"),
         ({"g": 0.0}, "g"),
         ({"damping_ratio": -0.1}, "damping_ratio"),
+        ({"damping_ratio": 1.0}, "damping_ratio"),  # [0, 1), as LiquidModel's
         ({"radius": "big"}, "radius"),
     ],
 )
@@ -182,6 +184,25 @@ def test_free_oscillation_via_step_function() -> None:
         ]
     omega_meas = zero_crossing_frequency(h * np.arange(n + 1), states[:, 0])
     assert omega_meas == pytest.approx(c.natural_frequency, rel=0.01)
+
+
+def test_a_model_too_stiff_for_the_rate_is_refused() -> None:
+    """RK4 at 1 kHz: a free oscillation with h omega = 0.4 (just inside MAX_STEP_STIFFNESS)
+    still has the closed-form frequency; at 0.6, or overdamped with a fast root of that size,
+    it is a ValueError naming the rate it needs (the NaN slosh of a frequency scaled by 1e6 was
+    scored under 'success')."""
+    t, x, R = at_rest(1.0)
+    th0 = math.radians(1.0)
+    r0 = np.array([math.sin(th0), 0.0, -math.cos(th0)])
+    g = Container().g
+    omega = 400.0
+    res = simulate_slosh(t, x, R, hold=0.5, r0=r0, params=np.array([g / omega**2, 0.0, omega]))
+    assert zero_crossing_frequency(res.t, res.r[:, 0]) == pytest.approx(omega, rel=0.01)
+    for zeta, omega in ((0.0, 600.0), (10.0, 50.0)):  # |lambda| h = 0.6, 0.997
+        with pytest.raises(ValueError, match=r"needs an integration rate of at least [0-9.]+ Hz"):
+            simulate_slosh(t, x, R, r0=r0, params=np.array([g / omega**2, zeta, omega]))
+    with pytest.raises(ValueError, match="the modal reference: a mode of"):
+        simulate_modes(t, x, R, frequency_scale=30.0)  # the first mode at 678 rad/s
 
 
 def test_damped_free_oscillation_decay() -> None:
