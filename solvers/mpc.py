@@ -199,6 +199,11 @@ class MPC:
         self.history = history
         if horizon != "to_end":
             horizon = whole(horizon, "horizon", 2, what="'to_end' or a whole number")
+            if horizon > problem.N:  # a longer window only builds (and solves) empty steps
+                raise ValueError(
+                    f"horizon must be at most the problem's N = {problem.N} control steps "
+                    f"(or 'to_end'), got {horizon}"
+                )
         self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)

@@ -49,6 +49,8 @@ def test_interface(problem, controller):
     assert c.describe()["method"] == "mpc"
     with pytest.raises(ValueError):
         MPC(problem, 0.3, mode="fast")
+    with pytest.raises(ValueError, match="horizon must be at most the problem's N = 200"):
+        MPC(problem, 0.3, horizon=problem.N + 1)  # built 1000-step windows for minutes before
 
 
 def test_failed_solve_falls_back_to_the_shifted_plan(problem, controller):
