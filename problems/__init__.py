@@ -76,7 +76,14 @@ def load(name_or_path: str | Path) -> Problem:
         raise ValueError(
             f"unknown problem {key!r}: expected one of {sorted(BUILTIN)} or a TOML file path"
         )
-    return from_toml(path.read_text(), base=path.parent, source=str(path))
+    try:
+        text = path.read_text(encoding="utf-8")  # TOML is UTF-8 by its specification
+    except UnicodeDecodeError as err:
+        raise ValueError(
+            f"problem file {key!r} is not UTF-8 text (a TOML file is expected): byte "
+            f"{err.object[err.start]:#04x} at position {err.start}"
+        ) from None
+    return from_toml(text, base=path.parent, source=str(path))
 
 
 def _check_keys(table: dict[str, Any], section: str, source: str) -> None:

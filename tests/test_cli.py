@@ -315,6 +315,8 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         np.zeros((n, 3)),
         np.tile(np.eye(3), (n, 1, 1)),
     ).save(other)
+    binary = tmp_path / "binary.toml"
+    binary.write_bytes(b"\xff\xfe")
     out = ["--out", str(tmp_path / "o")]
     return [
         ["receding", "--problem", "C", *out],
@@ -336,10 +338,16 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["receding", "--csv-rate", "0", *out],
         # 50 steps are no longer than the coarse grid (60)
         ["plan", "--problem", str(short_toml), "--warm-start", "coarse", *out],
+        # each of these ran (or built) for seconds to minutes before its error
+        ["compare", "--problem", "A,C", "--zetas", "0.3", "--online-only", *out],
+        ["plan", "--tilt", "dynamic", *out],
+        ["mpc", "--horizon", "1000", *out],
+        ["plan", "--warm-start", "bogus", *out],
+        ["receding", "--problem", str(binary), *out],
     ]
 
 
-@pytest.mark.parametrize("case", range(18))
+@pytest.mark.parametrize("case", range(23))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
@@ -358,6 +366,11 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         13: r"corrupt.npz' is not a readable trajectory file",
         15: r"--warm-start .*other.npz.*11 samples",
         17: r"warm_start='coarse' needs a horizon longer .*N = 50 steps, coarse_steps = 60",
+        18: r"unknown problem 'C'",
+        19: r"tilt='dynamic' is an online option",
+        20: r"horizon must be at most the problem's N = 200 control steps",
+        21: r"--warm-start must be auto, online, none, coarse or a saved trajectory .*'bogus'",
+        22: r"binary.toml' is not UTF-8 text \(a TOML file is expected\): byte 0xff",
     }
     for case, pattern in expected.items():
         assert main(cases[case]) == 1

@@ -22,6 +22,7 @@ from .runs import (
     offline_failed,
     offline_options,
     online_options,
+    problem_from_args,
     run_mpc,
     run_offline,
     run_online,
@@ -333,10 +334,15 @@ def cmd_compare_problems(args: argparse.Namespace) -> int:
     names = [n.strip() for n in str(args.problem).split(",") if n.strip()]
     if len(names) <= 1:
         return cmd_compare(args)
-    status = 0
-    for name in names:
-        sub = argparse.Namespace(
+    subs = [
+        argparse.Namespace(
             **{**vars(args), "problem": name, "out": str(Path(args.out) / safe_name(name))}
         )
+        for name in names
+    ]
+    for sub in subs:  # every problem loads (and takes --steps) before the first one runs
+        problem_from_args(sub)
+    status = 0
+    for sub in subs:
         status = max(status, cmd_compare(sub))
     return status

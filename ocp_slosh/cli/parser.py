@@ -268,8 +268,9 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
             default="auto",
             metavar="auto|online|none|coarse|FILE.npz",
             help="initial guess: auto (default: the online run up to 300 steps, coarse "
-            "beyond), online, none, coarse (the same plan on at most 60 steps first), or a "
-            "saved trajectory",
+            "beyond), online, none (the planner's own start: the online run, or with "
+            "--slosh-model the quasi-static plan), coarse (the same plan on at most 60 steps "
+            "first), or a saved trajectory",
         )
     _add_outputs(p)
     p.set_defaults(func=cmd_plan if offline else cmd_receding)

@@ -6,7 +6,10 @@ import argparse
 import sys
 import time
 from functools import partial
+from pathlib import Path
 from typing import Any
+
+from ocp_slosh.constraints import ConstraintSet
 
 from .common import PROG, progress
 from .runs import (
@@ -17,6 +20,7 @@ from .runs import (
     run_offline,
     run_online,
     start_run,
+    tilt_arg,
 )
 
 
@@ -45,6 +49,11 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
             f"status {online.info.get('status')}"
         )
         return online
+    if not Path(choice).is_file():
+        raise ValueError(
+            f"--warm-start must be auto, online, none, coarse or a saved trajectory (.npz), "
+            f"got {choice!r} (no such file)"
+        )
     traj = Trajectory.load(args.warm_start)
     try:
         traj.check_matches(problem)
@@ -57,6 +66,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     """Plan offline at ``--zeta`` and write its files; exit 1 when the plan did not succeed
     (its result is written all the same)."""
     out, problem = start_run(args)
+    # the offline set's own checks (tilt="dynamic" is an online law) before a warm start runs
+    ConstraintSet.for_solver(problem, args.zeta, tilt_arg(args.tilt), offline=True)
     warm = _warm_start(args, problem)
     solve = partial(run_offline, problem, args.zeta, warm_start=warm, **offline_options(args))
     traj = run_and_write("plan", "plan (offline NLP)", problem, out, args, solve)

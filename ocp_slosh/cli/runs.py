@@ -22,7 +22,7 @@ def load_problem(spec: str) -> Any:
     return problems.load(spec)
 
 
-def _tilt_arg(tilt: str) -> bool | str:
+def tilt_arg(tilt: str) -> bool | str:
     return {"quasi-static": True, "none": False}.get(tilt, tilt)
 
 
@@ -32,7 +32,7 @@ def online_options(args: argparse.Namespace) -> dict[str, Any]:
         "solver": args.solver,
         "gradient": args.gradient,
         "manipulability": not args.no_manipulability,
-        "tilt": _tilt_arg(args.tilt),
+        "tilt": tilt_arg(args.tilt),
     }
     if args.free_yaw is not None:
         opts["free_yaw"] = args.free_yaw
@@ -94,7 +94,7 @@ def offline_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``plan_offline``: only those that differ from its defaults."""
     opts: dict[str, Any] = {}
     if args.tilt != "quasi-static":
-        opts["tilt"] = _tilt_arg(args.tilt)
+        opts["tilt"] = tilt_arg(args.tilt)
     if args.no_manipulability:
         opts["manipulability"] = False
     if args.free_yaw is not None:
