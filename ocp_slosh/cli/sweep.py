@@ -89,8 +89,8 @@ def add_sweep_commands(sub: _Subparsers) -> None:
     r = sub.add_parser(
         "sweep-report",
         help="figures and a markdown summary of a sweep store",
-        description="Read a sweep store and write report.md (failure rates, the online - "
-        "offline objective gap, slosh per method, where the greedy step loses most) and "
+        description="Read a sweep store and write report.md (failure rates, the offline - "
+        "online objective gap, slosh per method, where the greedy step loses most) and "
         "its figures (PNG) into --out.",
     )
     r.add_argument("store", metavar="STORE", help="the SQLite result store of ocp-slosh sweep")

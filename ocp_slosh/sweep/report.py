@@ -1,7 +1,7 @@
 """``ocp-slosh sweep-report``: a sweep store summarized as markdown tables and PNG figures.
 
 * failure rates per method and zeta (status other than ``success``; the most common one);
-* the online - offline objective gap: per task and zeta, the offline plan's objective minus
+* the offline - online objective gap: per task and zeta, the offline plan's objective minus
   the online method's (greedy, mpc); the objective is higher-is-better, so a positive gap is
   what the horizon optimum gains over the online controller (a negative one: the offline
   plan ended in a worse local optimum or failed);
@@ -162,7 +162,7 @@ def write_report(store: str | Path, out: str | Path) -> list[Path]:
     sections = [
         _header(frame, store),
         "## Failure rates\n\n" + failure_table(frame),
-        "## Online − offline objective gap\n\n" + gap_table(frame),
+        "## Offline − online objective gap\n\n" + gap_table(frame),
         "## Slosh per method\n\n" + slosh_table(frame),
         "## Where the greedy step loses most\n\nMean gap and greedy failure share by the "
         "container's start distance from the shoulder and its height (terciles):\n\n"
