@@ -10,17 +10,15 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import ctypes
 import functools
 import gc
 import os
 import platform
 import subprocess
 import sys
-import tempfile
 import time
 import warnings
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -28,7 +26,10 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
-from ocp_slosh.quiet import quiet_stdout  # noqa: F401 - re-exported for the scripts
+from ocp_slosh.quiet import (
+    captured_native,
+    quiet_stdout,  # noqa: F401 - re-exported for the scripts
+)
 from ocp_slosh.report import markdown_table, write_json, write_markdown
 from ocp_slosh.simulate import simulate
 
@@ -230,25 +231,10 @@ def time_call(f: Callable[[], Any], n: int = 2000) -> list[int]:
 
 
 # ----------------------------------------------------------------------------- native stdout
-@contextlib.contextmanager
-def capture_c_stdout() -> Iterator[list[str]]:
-    """Redirect file descriptor 1 (Ipopt prints there) to a temporary file; the captured text
-    is appended to the yielded list when the block ends."""
-    out: list[str] = []
-    sys.stdout.flush()
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        saved = os.dup(1)
-        os.dup2(tmp.fileno(), 1)
-        try:
-            yield out
-        finally:
-            sys.stdout.flush()
-            with contextlib.suppress(OSError, AttributeError):
-                ctypes.CDLL(None).fflush(None)
-            os.dup2(saved, 1)
-            os.close(saved)
-            tmp.seek(0)
-            out.append(tmp.read().decode(errors="replace"))
+def capture_c_stdout() -> contextlib.AbstractContextManager[list[str]]:
+    """Capture file descriptor 1 (Ipopt prints there); the captured text is appended to the
+    yielded list when the block ends (:func:`ocp_slosh.quiet.captured_native`)."""
+    return captured_native(1)
 
 
 # ----------------------------------------------------------------------------- results

@@ -1,4 +1,5 @@
-"""Silencing native libraries that print to standard output (the qpOASES licence banner)."""
+"""Silencing native libraries that print to standard output (the qpOASES licence banner), and
+capturing what they print (urdfdom's parse errors on standard error)."""
 
 from __future__ import annotations
 
@@ -6,6 +7,7 @@ import contextlib
 import ctypes
 import os
 import sys
+import tempfile
 from collections.abc import Iterator
 
 
@@ -36,6 +38,34 @@ def quiet_stdout() -> Iterator[None]:
             _flush_c_stdio()
             os.dup2(saved, 1)
             os.close(saved)
+
+
+@contextlib.contextmanager
+def captured_native(fd: int) -> Iterator[list[str]]:
+    """Capture file descriptor ``fd`` (1: standard output, 2: standard error) inside the block,
+    native writes and Python's alike; its text is appended to the yielded list when the block
+    ends (nothing is captured, and the list stays empty, where ``fd`` cannot be duplicated)."""
+    stream = sys.stdout if fd == 1 else sys.stderr
+    captured: list[str] = []
+    with contextlib.suppress(OSError, ValueError, AttributeError):
+        stream.flush()
+    try:
+        saved = os.dup(fd)
+    except (OSError, ValueError):
+        yield captured
+        return
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        os.dup2(tmp.fileno(), fd)
+        try:
+            yield captured
+        finally:
+            with contextlib.suppress(OSError, ValueError, AttributeError):
+                stream.flush()
+            _flush_c_stdio()
+            os.dup2(saved, fd)
+            os.close(saved)
+            tmp.seek(0)
+            captured.append(tmp.read().decode(errors="replace"))
 
 
 def _flush_c_stdio() -> None:

@@ -10,12 +10,14 @@ from __future__ import annotations
 import functools
 import importlib.metadata
 import importlib.resources
+import sys
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from .kinematics import Kinematics, check_supported_joints
+from .quiet import captured_native
 from .validation import as_vector
 
 CONTAINER_FRAME = "glass"
@@ -124,10 +126,18 @@ class Robot:
         path = Path(path)
         if not path.is_file():
             raise ValueError(f"URDF file not found: {str(path)!r}")
-        try:
-            model = pin.buildModelFromUrdf(str(path))
-        except Exception as err:  # pinocchio raises a bare RuntimeError/ValueError
-            raise ValueError(f"could not parse URDF {str(path)!r}: {err}") from err
+        failure: Exception | None = None
+        with captured_native(2) as native:  # urdfdom prints its parse errors on stderr
+            try:
+                model = pin.buildModelFromUrdf(str(path))
+            except Exception as err:  # pinocchio raises a bare RuntimeError/ValueError
+                failure = err
+        said = " ".join(line.strip() for line in "".join(native).splitlines() if line.strip())
+        if failure is not None:
+            detail = f" ({said})" if said else ""
+            raise ValueError(f"could not parse URDF {str(path)!r}: {failure}{detail}") from failure
+        if said:  # a parse that succeeded with remarks: they are the user's to see
+            sys.stderr.write("".join(native))
         return cls(model, flange_frame, container_offset, name=path.stem)
 
     @classmethod

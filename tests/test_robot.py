@@ -103,9 +103,21 @@ def test_bad_input_gives_clear_errors(iiwa: osl.Robot, tmp_path: Path) -> None:
         osl.Robot.from_example_robot_data("kuka_xyz")
     with pytest.raises(ValueError, match="URDF file not found"):
         osl.Robot.from_urdf(tmp_path / "missing.urdf", "flange")
+
     with pytest.raises(ValueError, match=r"q must have shape \(7,\), got shape \(6,\)"):
         iiwa.fk(np.zeros(6))
     with pytest.raises(ValueError, match="q must be finite"):
         iiwa.fk([0, 0, np.nan, 0, 0, 0, 0])
     with pytest.raises(ValueError, match="unknown frame"):
         osl.Robot.from_example_robot_data("panda", flange_frame="no_such_frame")
+
+
+def test_a_malformed_urdf_is_one_error_with_the_parser_s_words(tmp_path: Path, capfd) -> None:
+    """urdfdom prints its parse error on stderr: it goes into the ValueError, not around it
+    (the CLI printed three lines, two of them urdfdom's)."""
+    bad = tmp_path / "bad.urdf"
+    bad.write_text("[robot]\nnot xml\n")
+    capfd.readouterr()
+    with pytest.raises(ValueError, match=r"could not parse URDF .*bad.urdf.*XML_ERROR_PARSING"):
+        osl.Robot.from_urdf(bad, "flange")
+    assert capfd.readouterr().err == ""
