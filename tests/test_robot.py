@@ -103,7 +103,6 @@ def test_bad_input_gives_clear_errors(iiwa: osl.Robot, tmp_path: Path) -> None:
         osl.Robot.from_example_robot_data("kuka_xyz")
     with pytest.raises(ValueError, match="URDF file not found"):
         osl.Robot.from_urdf(tmp_path / "missing.urdf", "flange")
-
     with pytest.raises(ValueError, match=r"q must have shape \(7,\), got shape \(6,\)"):
         iiwa.fk(np.zeros(6))
     with pytest.raises(ValueError, match="q must be finite"):
