@@ -18,7 +18,7 @@ import pinocchio as pin
 
 from .kinematics import Kinematics, check_supported_joints
 from .quiet import captured_native
-from .validation import as_vector
+from .validation import as_vector, positive
 
 CONTAINER_FRAME = "glass"
 
@@ -89,9 +89,12 @@ class Robot:
                 )
             )
         else:
-            offset = 0.10 if container_offset is None else float(container_offset)
-            if not np.isfinite(offset):
-                raise ValueError(f"container_offset must be a finite number, got {offset!r}")
+            # >= 0 as in a problem file: the container sits on the flange or beyond it
+            offset = positive(
+                0.10 if container_offset is None else container_offset,
+                "container_offset",
+                allow_zero=True,
+            )
             self.container_offset = offset
             placement = flange.placement * pin.SE3(np.eye(3), np.array([0.0, 0.0, offset]))
             if model.existFrame(CONTAINER_FRAME):

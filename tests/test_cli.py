@@ -344,10 +344,11 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["mpc", "--horizon", "1000", *out],
         ["plan", "--warm-start", "bogus", *out],
         ["receding", "--problem", str(binary), *out],
+        ["compare", "--zetas", "0.1,,0.3", *out],  # a typo, not two zetas (it was dropped)
     ]
 
 
-@pytest.mark.parametrize("case", range(23))
+@pytest.mark.parametrize("case", range(24))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
@@ -371,6 +372,7 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         20: r"horizon must be at most the problem's N = 200 control steps",
         21: r"--warm-start must be auto, online, none, coarse or a saved trajectory .*'bogus'",
         22: r"binary.toml' is not UTF-8 text \(a TOML file is expected\): byte 0xff",
+        23: r"zetas \[m\] without empty items, got '0.1,,0.3'",
     }
     for case, pattern in expected.items():
         assert main(cases[case]) == 1

@@ -108,6 +108,12 @@ def test_zero_container_offset_is_allowed() -> None:
     assert p.robot.container_offset == 0.0
 
 
+def test_the_robot_checks_its_container_offset_as_the_problem_file_does() -> None:
+    for bad in (-0.1, "0.1", float("nan")):  # -1 was accepted by the API, refused by the TOML
+        with pytest.raises(ValueError, match="container_offset must be a finite number >= 0"):
+            osl.Robot.iiwa7(container_offset=bad)
+
+
 # ------------------------------------------------------------------------- Problem
 @pytest.fixture(scope="module")
 def q0_a() -> np.ndarray:

@@ -50,9 +50,11 @@ def zeta_value(text: str) -> float:
 
 def zeta_list(text: str) -> list[float]:
     """argparse type: comma-separated zetas, e.g. ``0,0.1,0.3,0.5`` (sorted, unique)."""
-    items = [s.strip() for s in text.split(",") if s.strip()]
-    if not items:
-        raise argparse.ArgumentTypeError(f"expected comma-separated zetas [m], got {text!r}")
+    items = [s.strip() for s in text.split(",")]
+    if not all(items):  # "0.1,,0.3" is a typo, not two zetas
+        raise argparse.ArgumentTypeError(
+            f"expected comma-separated zetas [m] without empty items, got {text!r}"
+        )
     return sorted({zeta_value(s) for s in items})
 
 
@@ -73,9 +75,10 @@ def _number(text: str, convert: type, allow_zero: bool) -> float | int:
 def method_list(text: str) -> list[str]:
     """argparse type: comma-separated methods of ``compare``, e.g. ``greedy,mpc,offline``
     (in that order, unique)."""
-    items = {s.strip() for s in text.split(",") if s.strip()}
+    listed = [s.strip() for s in text.split(",")]
+    items = set(listed)
     unknown = sorted(items - set(METHODS))
-    if not items or unknown:
+    if not all(listed) or unknown:
         raise argparse.ArgumentTypeError(
             f"expected comma-separated methods of {','.join(METHODS)}, got {text!r}"
         )
