@@ -374,8 +374,9 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         22: r"binary.toml' is not UTF-8 text \(a TOML file is expected\): byte 0xff",
         23: r"zetas \[m\] without empty items, got '0.1,,0.3'",
     }
+    usage_errors = {23}  # argparse's: exit 2, the project's own input errors exit 1
     for case, pattern in expected.items():
-        assert main(cases[case]) == 1
+        assert main(cases[case]) == (2 if case in usage_errors else 1), case
         assert re.search(pattern, capsys.readouterr().err), case
 
 
