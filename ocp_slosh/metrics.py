@@ -24,7 +24,9 @@ if TYPE_CHECKING:
 
 @dataclass
 class Metrics:
-    """Metrics of a trajectory (SI units unless the name says otherwise)."""
+    """Metrics of a trajectory: SI units unless the name says otherwise (``_mm``: millimetres,
+    ``_deg``: degrees); positions in the world frame (z up); m/m_max is the manipulability
+    over the robot's maximum (dimensionless)."""
 
     mean_manipulability: float  # mean of m(q_k)/m_max over k = 0..N
     min_manipulability: float

@@ -248,7 +248,9 @@ class Robot:
         return np.clip(np.where(np.isfinite(u), u, 0.0), lo, hi)
 
     def fk(self, q: object) -> tuple[np.ndarray, np.ndarray]:
-        """Numerical container pose (position [m], rotation) at ``q`` by Pinocchio."""
+        """The container frame's pose at joints ``q`` [rad] by Pinocchio, in the world frame
+        (the robot's base, z up): its origin [m] (3,) and its rotation (3, 3), whose columns
+        are the container's axes (the third is the glass's axis)."""
         q = self.check_q(q)
         pin.framesForwardKinematics(self.model, self.data, q)
         placement = self.data.oMf[self.frame_id]

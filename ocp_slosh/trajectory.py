@@ -208,9 +208,11 @@ class Trajectory:
         return {"t": t, "q": q, "u": u, "x": x, "R": R}
 
     def to_csv(self, path: str | Path, rate: float | None = None) -> Path:
-        """CSV with t, q_i, u_i (joint velocity over the interval starting at t), the container
-        position x, y, z [m] and its rotation as a unit quaternion qw, qx, qy, qz (qw >= 0);
-        on the control grid, or at another ``rate`` [Hz] when one is given."""
+        """CSV with t [s], q_i [rad], u_i [rad/s] (joint velocity over the interval starting
+        at t; 0 at the last sample), the container origin x, y, z [m] in the world frame (z
+        up) and the container's rotation relative to the world as a unit quaternion qw, qx,
+        qy, qz (scalar first, qw >= 0); on the control grid, or at another ``rate`` [Hz] when
+        one is given. The header names the columns; the units are these."""
         if rate is None:
             data = {
                 "t": self.t,
