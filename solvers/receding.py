@@ -380,8 +380,9 @@ CLOSED_LOOP = ("plant", "plant_options", "noise", "latency", "seed", "q0", "warn
 
 def run_receding(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
     """Roll out the receding QP on ``problem`` at corridor width ``zeta`` [m] (>= 0; see
-    :class:`RecedingQP` for its options); the closed-loop keywords ``plant``, ``plant_options``, ``noise``, ``latency``, ``seed``, ``q0``,
-    ``warn`` go to :func:`ocp_slosh.simulate.simulate`."""
+    :class:`RecedingQP` for its options); the closed-loop keywords ``plant``,
+    ``plant_options``, ``noise``, ``latency``, ``seed``, ``q0``, ``warn`` go to
+    :func:`ocp_slosh.simulate.simulate`."""
     closed = {k: options.pop(k) for k in CLOSED_LOOP if k in options}
     check_options(RecedingQP, options, "run_receding")
     return RecedingQP(problem, zeta, **options).run(**closed)
