@@ -81,6 +81,11 @@ def simulate(
             measured = measured + rng.normal(0.0, noise, n)
         us[k] = controller.step(measured, k * dt)
         qs[k + 1] = model.advance(us[k], dt)
+        if not np.isfinite(qs[k + 1]).all():  # the controllers would carry on from estimates
+            raise ValueError(
+                f"the {plant!r} plant's joints are not finite after step {k} (t = {k * dt:g} s, "
+                f"command {np.round(us[k], 4).tolist()} rad/s): the simulation diverged"
+            )
         last = getattr(controller, "last", {}) or {}
         times[k] = float(last.get("solve_time", np.nan))
         slack[k] = float(last.get("slack", 0.0))

@@ -411,3 +411,22 @@ def test_a_plan_with_non_finite_entries_is_not_replayed(problem_a) -> None:
     plan.q[30, 2] = np.nan
     with pytest.raises(ValueError, match=r"plan.q must be finite, got nan at sample 30, joint 3"):
         PlanReplay(problem, plan)
+
+
+def test_a_diverged_plant_stops_the_simulation_with_its_step(problem_a, monkeypatch) -> None:
+    """The controllers carry on through non-finite measurements (from their estimates), so a
+    plant whose state is no longer finite must stop the loop itself, naming the step."""
+    from ocp_slosh import plants  # noqa: PLC0415
+
+    advance = plants.IdealPlant.advance
+    calls = {"n": 0}
+
+    def diverging(self, u, dt):
+        calls["n"] += 1
+        q = advance(self, u, dt)
+        return np.full_like(q, np.nan) if calls["n"] == 6 else q
+
+    monkeypatch.setattr(plants.IdealPlant, "advance", diverging)
+    problem = problem_a.with_steps(60)
+    with pytest.raises(ValueError, match=r"'ideal' plant's joints are not finite after step 5"):
+        RecedingQP(problem, 0.3).run(warn=False)
