@@ -73,6 +73,21 @@ HISTORIES = ("commanded", "estimated")
 REFERENCE_TIGHTENING = 0.8
 
 
+def check_horizon(horizon: object, N: int) -> int | str:
+    """The window ``horizon``: ``"to_end"``, or a whole number of control steps from 2 to the
+    problem's ``N`` (a longer window only builds, and solves, empty steps); ValueError
+    otherwise."""
+    if horizon == "to_end":
+        return "to_end"
+    steps = whole(horizon, "horizon", 2, what="'to_end' or a whole number")
+    if steps > N:
+        raise ValueError(
+            f"horizon must be at most the problem's N = {N} control steps (or 'to_end'), "
+            f"got {steps}"
+        )
+    return steps
+
+
 class MPC:
     """Receding-horizon NMPC controller with RecedingQP's interface.
 
@@ -197,13 +212,7 @@ class MPC:
         one_of("init", init, INITS)
         one_of("history", history, HISTORIES)
         self.history = history
-        if horizon != "to_end":
-            horizon = whole(horizon, "horizon", 2, what="'to_end' or a whole number")
-            if horizon > problem.N:  # a longer window only builds (and solves) empty steps
-                raise ValueError(
-                    f"horizon must be at most the problem's N = {problem.N} control steps "
-                    f"(or 'to_end'), got {horizon}"
-                )
+        horizon = check_horizon(horizon, problem.N)
         self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)

@@ -380,6 +380,30 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         assert re.search(pattern, capsys.readouterr().err), case
 
 
+def test_bad_input_is_found_before_any_run(tmp_path, monkeypatch, capsys) -> None:
+    """These inputs failed only after a greedy rollout (or a whole problem) had run: now no
+    run starts before the error."""
+    from ocp_slosh.cli import compare, plan  # noqa: PLC0415
+
+    def must_not_run(*args, **kwargs):
+        raise AssertionError("a run started before the bad input was found")
+
+    for module in (compare, plan):
+        for name in ("run_online", "run_offline", "run_mpc"):
+            if hasattr(module, name):
+                monkeypatch.setattr(module, name, must_not_run)
+    out = ["--out", str(tmp_path / "o")]
+    cases = {
+        ("compare", "--problem", "A,C", "--zetas", "0.3", "--online-only"): "unknown problem 'C'",
+        ("compare", "--methods", "greedy,mpc", "--horizon", "1000"): "horizon must be at most",
+        ("compare", "--problem", "A,B", "--tilt", "dynamic"): "'dynamic' is an online option",
+        ("plan", "--tilt", "dynamic"): "'dynamic' is an online option",
+    }
+    for argv, message in cases.items():
+        assert main([*argv, *out]) == 1, argv
+        assert message in capsys.readouterr().err, argv
+
+
 def test_an_unexpected_error_is_one_line_without_traceback(tmp_path, capsys, monkeypatch) -> None:
     def broken(*args, **kwargs):
         raise RuntimeError("CasADi says:\n  something deep\n  failed")

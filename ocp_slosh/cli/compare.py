@@ -27,6 +27,7 @@ from .runs import (
     run_offline,
     run_online,
     start_run,
+    tilt_arg,
 )
 
 
@@ -151,6 +152,20 @@ def compare_methods(args: argparse.Namespace) -> list[str]:
     ``--online-only``."""
     methods = list(getattr(args, "methods", None) or ["greedy", "offline"])
     return [m for m in methods if not (m == "offline" and args.online_only)]
+
+
+def check_before_running(args: argparse.Namespace, problem: Any) -> None:
+    """The bad inputs a comparison of ``problem`` would meet only after some of its runs,
+    found before the first: the MPC's options and window (``--methods mpc``), and the offline
+    set's own checks (``--tilt dynamic`` is an online law)."""
+    from ocp_slosh.constraints import ConstraintSet
+    from ocp_slosh.solvers.mpc import check_horizon
+
+    methods = compare_methods(args)
+    if "mpc" in methods:
+        check_horizon(mpc_options(args).get("horizon", "to_end"), problem.N)
+    if "offline" in methods:
+        ConstraintSet.for_solver(problem, args.zetas[0], tilt_arg(args.tilt), offline=True)
 
 
 def _run_all(args: argparse.Namespace, problem: Any, runs_dir: Path) -> Runs:
@@ -299,6 +314,7 @@ def _print_tables(runs: Runs, tables: dict[str, str], written: list[Any]) -> Non
 def cmd_compare(args: argparse.Namespace) -> int:
     """One comparison of ``--problem`` over ``--zetas`` into ``--out``."""
     out, problem = start_run(args)
+    check_before_running(args, problem)
     runs_dir = prepare_out(out / "runs")
     runs = _run_all(args, problem, runs_dir)
     figures = _figures(runs, problem, out)
@@ -340,8 +356,8 @@ def cmd_compare_problems(args: argparse.Namespace) -> int:
         )
         for name in names
     ]
-    for sub in subs:  # every problem loads (and takes --steps) before the first one runs
-        problem_from_args(sub)
+    for sub in subs:  # every problem's inputs are checked before the first one runs
+        check_before_running(sub, problem_from_args(sub))
     status = 0
     for sub in subs:
         status = max(status, cmd_compare(sub))

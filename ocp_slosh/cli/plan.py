@@ -9,8 +9,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from ocp_slosh.constraints import ConstraintSet
-
 from .common import PROG, progress
 from .runs import (
     offline_failed,
@@ -66,6 +64,8 @@ def cmd_plan(args: argparse.Namespace) -> int:
     """Plan offline at ``--zeta`` and write its files; exit 1 when the plan did not succeed
     (its result is written all the same)."""
     out, problem = start_run(args)
+    from ocp_slosh.constraints import ConstraintSet
+
     # the offline set's own checks (tilt="dynamic" is an online law) before a warm start runs
     ConstraintSet.for_solver(problem, args.zeta, tilt_arg(args.tilt), offline=True)
     warm = _warm_start(args, problem)
