@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from common import (  # noqa: E402
     RESULTS,
+    comma_list,
     finish,
     header,
     loadavg,
@@ -356,17 +357,27 @@ def coarse_section(rows: list[dict[str, Any]]) -> list[str]:
     ]
 
 
+def task_zeta(text: str) -> tuple[str, float]:
+    """A ``problem:zeta`` pair of ``--tasks`` (ValueError when it is not one)."""
+    name, sep, zeta = text.partition(":")
+    if not (name and sep):
+        raise ValueError(text)
+    return name, float(zeta)
+
+
 def parse(argv: list[str]) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
         "--tasks",
+        type=comma_list(task_zeta),
         default="A:0.3,B:0.1",
         help="problem:zeta pairs (A, B or generated tasks gen0..gen11)",
     )
-    p.add_argument("--N", default="100,200,400,1000,2000", help="horizon lengths")
-    p.add_argument("--starts", default="warm,cold")
+    p.add_argument("--N", type=comma_list(int), default="100,200,400,1000,2000", help="horizons")
+    p.add_argument("--starts", type=comma_list(), default="warm,cold")
     p.add_argument(
         "--backends",
+        type=comma_list(),
         default=",".join(DEFAULT_BACKENDS),
         help=f"comma-separated, from {', '.join(BACKENDS)}",
     )
@@ -386,10 +397,6 @@ def parse(argv: list[str]) -> argparse.Namespace:
     p.add_argument("--out", default=str(RESULTS / "backends"), help="'' for no files")
     p.add_argument("--from-json", default="", help="only rewrite the report of a results JSON")
     args = p.parse_args(argv)
-    args.tasks = [(t.split(":")[0], float(t.split(":")[1])) for t in args.tasks.split(",")]
-    args.N = [int(v) for v in args.N.split(",")]
-    args.starts = args.starts.split(",")
-    args.backends = args.backends.split(",")
     unknown = set(args.backends) - set(BACKENDS)
     if unknown or REFERENCE not in args.backends:
         p.error(f"backends must include {REFERENCE!r} and come from {list(BACKENDS)}")

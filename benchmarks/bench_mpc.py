@@ -41,7 +41,7 @@ from ocp_slosh.solvers.mpc import MPC, REFERENCE_TIGHTENING
 from ocp_slosh.solvers.receding import RecedingQP
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import RESULTS, columns_table, machine_info, machine_text  # noqa: E402
+from common import RESULTS, columns_table, comma_list, machine_info, machine_text  # noqa: E402
 
 #: the configuration the README recommends: 10-step windows that end on the offline plan
 #: (solved in reset(), before the motion) and track it (rho 1000), their past path moved with
@@ -338,9 +338,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-compile", action="store_true")
     ap.add_argument("--out", type=Path, default=RESULTS / "mpc")
-    ap.add_argument("--problems", default="A,B,T1,T2", help="e.g. B+a10: B with family 6")
-    ap.add_argument("--zetas", default="0.1,0.3")
-    ap.add_argument("--parts", default="quality,noise,timing")
+    ap.add_argument("--problems", type=comma_list(), default="A,B,T1,T2", help="e.g. B+a10: B with family 6")
+    ap.add_argument("--zetas", type=comma_list(float), default="0.1,0.3")
+    ap.add_argument("--parts", type=comma_list(), default="quality,noise,timing")
     ap.add_argument(
         "--merge",
         action="store_true",
@@ -349,10 +349,10 @@ def main(argv: list[str] | None = None) -> None:
     )
     a = ap.parse_args(argv)
     warnings.simplefilter("ignore")
-    names, zetas = a.problems.split(","), [float(z) for z in a.zetas.split(",")]
+    names, zetas = a.problems, a.zetas
     if a.quick:
         names, zetas = ["A"], [0.3]
-    parts = a.parts.split(",")
+    parts = a.parts
     configs = dict(list(CONFIGS.items())[:1]) if a.quick else CONFIGS
     machine = machine_info(loadavg_at_start=list(os.getloadavg()))
     res: dict[str, Any] = {"machine": machine}

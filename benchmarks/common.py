@@ -233,8 +233,9 @@ def time_call(f: Callable[[], Any], n: int = 2000) -> list[int]:
 # ----------------------------------------------------------------------------- native stdout
 def capture_c_stdout() -> contextlib.AbstractContextManager[list[str]]:
     """Capture file descriptor 1 (Ipopt prints there); the captured text is appended to the
-    yielded list when the block ends (:func:`ocp_slosh.quiet.captured_native`)."""
-    return captured_native(1)
+    yielded list when the block ends (:func:`ocp_slosh.quiet.captured_native`; an OSError
+    where fd 1 cannot be captured, rather than an empty journal parsed as empty rows)."""
+    return captured_native(1, required=True)
 
 
 # ----------------------------------------------------------------------------- results
@@ -271,17 +272,20 @@ def write_results(res: dict[str, Any], text: str, out: Path | None) -> None:
 
 
 def comma_list(cast: Callable[[str], Any] = str) -> Callable[[str], list[Any]]:
-    """An argparse ``type``: a comma-separated list (empty items dropped), each item passed
-    through ``cast``; a bad item is argparse's one-line usage error naming it."""
+    """An argparse ``type``: a comma-separated list ('' for none), each item passed through
+    ``cast``; an empty item (a typo such as "A,,B") or a bad one is argparse's one-line usage
+    error naming the list."""
 
     def parse(text: str) -> list[Any]:
-        items = [v for v in text.split(",") if v]
+        items = text.split(",") if text else []
+        name = getattr(cast, "__name__", "value")
         try:
+            if not all(items):
+                raise ValueError
             return [cast(v) for v in items]
         except ValueError:
-            name = getattr(cast, "__name__", "value")
             raise argparse.ArgumentTypeError(
-                f"expected comma-separated {name} values, got {text!r}"
+                f"expected comma-separated {name} values without empty items, got {text!r}"
             ) from None
 
     return parse

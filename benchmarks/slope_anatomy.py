@@ -266,7 +266,8 @@ def main(argv: list[str] | None = None) -> None:
             f"--N must exceed {DEFAULT_COARSE_N} (the coarse start's threshold), got {Ns[0]}"
         )
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1"}
-    rows = []
+    res = new_results(argv)  # the machine (and its load) before the runs
+    rows = res["rows"] = []
     for name in args.tasks:
         for corrector in correctors:
             for N in Ns:
@@ -284,7 +285,6 @@ def main(argv: list[str] | None = None) -> None:
                     "it",
                     file=sys.stderr,
                 )
-    res = {**new_results(argv), "rows": rows}
     out = RESULTS / "slope_anatomy" if args.out is None else Path(args.out) if args.out else None
     finish(res, report, out)
 

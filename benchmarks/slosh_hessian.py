@@ -5,11 +5,11 @@ plan itself. ``python benchmarks/slosh_hessian.py [--out benchmarks/results/slos
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
+from typing import Any
 
-from common import columns_table, header, machine_info, quiet_stdout, write_results
+from common import columns_table, finish, header, new_results, quiet_stdout
 
 import ocp_slosh as osl
 
@@ -32,10 +32,22 @@ def solve(problem: osl.Problem, label: str, start: object, hessian: str) -> dict
     }
 
 
+def report(res: dict[str, Any]) -> str:
+    """The results as markdown: one row per solve."""
+    rows = res["rows"]
+    cols = [(k, lambda r, k=k: f"{r[k]:.10g}" if isinstance(r[k], float) else r[k])
+            for k in rows[0]]  # fmt: skip
+    return "\n".join(
+        [*header("slosh_hessian, A's start, 0.1 m in 1 s, zeta 0.1", "slosh_hessian.py", res),
+         "", columns_table(cols, rows)]
+    )  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
+    res = new_results(argv)
     a = osl.problems.load("A")
     task = osl.Problem(a.robot, a.q0, [0.0, 0.1, 0.0], t_f=1.0, dt=0.02)
     quasi = osl.plan_offline(task, 0.1)
@@ -43,14 +55,8 @@ def main(argv: list[str] | None = None) -> None:
     rows.append(solve(task, "from the exact plan", rows[0]["plan"], "gauss-newton"))
     for r in rows:
         r.pop("plan")
-    res = {"config": {"argv": sys.argv[1:]}, "machine": machine_info(), "rows": rows}
-    cols = [(k, lambda r, k=k: f"{r[k]:.10g}" if isinstance(r[k], float) else r[k])
-            for k in rows[0]]  # fmt: skip
-    text = "\n".join(
-        [*header("slosh_hessian, A's start, 0.1 m in 1 s, zeta 0.1", "slosh_hessian.py", res),
-         "", columns_table(cols, rows)]
-    )  # fmt: skip
-    write_results(res, text, args.out)
+    res["rows"] = rows
+    finish(res, report, args.out)
 
 
 if __name__ == "__main__":

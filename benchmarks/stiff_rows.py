@@ -38,7 +38,15 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from common import RESULTS, case_zeta, header, machine_info, task_problem, write_results  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    case_zeta,
+    comma_list,
+    finish,
+    header,
+    new_results,
+    task_problem,
+)
 
 from ocp_slosh.solvers import stagewise  # noqa: E402
 from ocp_slosh.solvers.stagewise import StagewiseNLP  # noqa: E402
@@ -75,37 +83,9 @@ def solve(name: str, N: int, way: str) -> dict[str, Any]:
     }
 
 
-def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--N", type=int, default=1000)
-    parser.add_argument("--tasks", default=",".join(TASKS))
-    parser.add_argument(
-        "--ways", default=",".join(WAYS), help="comma-separated, of " + ",".join(WAYS)
-    )
-    parser.add_argument("--out", default=None, help="'' for none")
-    parser.add_argument("--one", nargs=2, metavar=("CASE", "WAY"), help=argparse.SUPPRESS)
-    args = parser.parse_args(argv)
-    if args.one:  # the child process: one solve, its record as JSON on the last line
-        print(json.dumps(solve(args.one[0], args.N, args.one[1])))
-        return
-    tasks = [t for t in args.tasks.split(",") if t]
-    ways = [w for w in args.ways.split(",") if w]
-    if "ipopt" not in ways or not set(ways) <= set(WAYS):
-        parser.error(f"--ways must name ipopt (the reference) and only {', '.join(WAYS)}")
-    rows = []
-    for name in tasks:
-        row: dict[str, Any] = {"case": name, "N": args.N}
-        for way in ways:
-            cmd = [sys.executable, __file__, "--N", str(args.N), "--one", name, way]
-            done = subprocess.run(cmd, capture_output=True, text=True, check=True)
-            row[way] = json.loads(done.stdout.strip().splitlines()[-1])
-        rows.append(row)
-        print(name, {w: (round(row[w]["wall_time"], 2), row[w]["iterations"]) for w in ways})
-    res = {
-        "machine": machine_info(),
-        "config": {"argv": sys.argv[1:] if argv is None else argv, "N": args.N},
-        "rows": rows,
-    }
+def report(res: dict[str, Any]) -> str:
+    """The results as markdown: per case and way, the timed solve against Ipopt's."""
+    ways = res["config"]["ways"]
     text = header("Stiff rows in a band, condensed solver", "stiff_rows.py", res)
     text += [
         "",
@@ -115,7 +95,7 @@ def main(argv: list[str] | None = None) -> None:
         "| case | " + " | ".join(ways) + " |",
         "|---|" + "---|" * len(ways),
     ]
-    for row in rows:
+    for row in res["rows"]:
         ref = row["ipopt"]["objective"]
         cells = []
         for r in (row[w] for w in ways):
@@ -124,14 +104,41 @@ def main(argv: list[str] | None = None) -> None:
                 f"{r['wall_time']:.2f} s, {r['iterations']} it, dJ {dJ:+.1e}, {r['solver_status']}"
             )
         text.append(f"| {row['case']} | " + " | ".join(cells) + " |")
-    out = (
-        RESULTS / f"stiff_rows_n{args.N}"
-        if args.out is None
-        else Path(args.out)
-        if args.out
-        else None
+    return "\n".join(text)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--N", type=int, default=1000)
+    parser.add_argument("--tasks", type=comma_list(), default=",".join(TASKS))
+    parser.add_argument(
+        "--ways",
+        type=comma_list(),
+        default=",".join(WAYS),
+        help="comma-separated, of " + ",".join(WAYS),
     )
-    write_results(res, "\n".join(text), out)
+    parser.add_argument("--out", default=None, help="'' for none")
+    parser.add_argument("--one", nargs=2, metavar=("CASE", "WAY"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.one:  # the child process: one solve, its record as JSON on the last line
+        print(json.dumps(solve(args.one[0], args.N, args.one[1])))
+        return
+    ways = args.ways
+    if "ipopt" not in ways or not set(ways) <= set(WAYS):
+        parser.error(f"--ways must name ipopt (the reference) and only {', '.join(WAYS)}")
+    res = new_results(argv)  # the machine (and its load) before the runs
+    res["config"].update(N=args.N, ways=ways)
+    rows = res["rows"] = []
+    for name in args.tasks:
+        row: dict[str, Any] = {"case": name, "N": args.N}
+        for way in ways:
+            cmd = [sys.executable, __file__, "--N", str(args.N), "--one", name, way]
+            done = subprocess.run(cmd, capture_output=True, text=True, check=True)
+            row[way] = json.loads(done.stdout.strip().splitlines()[-1])
+        rows.append(row)
+        print(name, {w: (round(row[w]["wall_time"], 2), row[w]["iterations"]) for w in ways})
+    out = RESULTS / f"stiff_rows_n{args.N}" if args.out is None else args.out
+    finish(res, report, out)
 
 
 if __name__ == "__main__":

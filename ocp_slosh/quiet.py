@@ -41,17 +41,23 @@ def quiet_stdout() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def captured_native(fd: int) -> Iterator[list[str]]:
-    """Capture file descriptor ``fd`` (1: standard output, 2: standard error) inside the block,
-    native writes and Python's alike; its text is appended to the yielded list when the block
-    ends (nothing is captured, and the list stays empty, where ``fd`` cannot be duplicated)."""
+def captured_native(fd: int, required: bool = False) -> Iterator[list[str]]:
+    """Capture what is written to file descriptor ``fd`` (1: standard output, 2: standard
+    error) inside the block: native libraries' writes, and Python's where ``sys.stdout`` /
+    ``sys.stderr`` is that descriptor (not under pytest's or Jupyter's capture). The text is
+    appended to the yielded list when the block ends. Where ``fd`` cannot be duplicated
+    nothing is captured and the list stays empty, or with ``required`` an OSError is raised."""
     stream = sys.stdout if fd == 1 else sys.stderr
     captured: list[str] = []
     with contextlib.suppress(OSError, ValueError, AttributeError):
         stream.flush()
     try:
-        saved = os.dup(fd)
+        saved: int | None = os.dup(fd)
     except (OSError, ValueError):
+        if required:
+            raise
+        saved = None
+    if saved is None:  # outside the handler: an error in the block is not chained onto it
         yield captured
         return
     with tempfile.TemporaryFile(mode="w+b") as tmp:

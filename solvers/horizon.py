@@ -409,9 +409,11 @@ def plan_offline(
     """Plan the whole motion with the horizon NLP (see :class:`HorizonNLP` for options).
 
     ``zeta``: the corridor width parameter [m] (>= 0; 0: the minimum-jerk path itself).
-    ``warm_start``: None (the online rollout), "online", "reference", "coarse" or a
-    Trajectory of ``problem`` (:meth:`HorizonNLP.solve`). The plan's positions are in the
-    world frame (z up), its joints in rad and rad/s (:class:`~ocp_slosh.Trajectory`).
+    ``warm_start``: None (the planner's own start: the online rollout up to 300 steps and the
+    coarse start beyond, or with ``slosh_model`` the quasi-static plan; HorizonNLP itself
+    starts online at every N), "online", "reference", "coarse" or a Trajectory of
+    ``problem`` (:meth:`HorizonNLP.solve`, :meth:`StagewiseNLP.solve`). The plan's positions
+    are in the world frame (z up), its joints in rad and rad/s (:class:`~ocp_slosh.Trajectory`).
     ``backend``: ``"horizon"`` (:class:`HorizonNLP`, the reference), ``"stagewise"``
     (:class:`~ocp_slosh.solvers.StagewiseNLP`: the same NLP with compiled per-step
     derivatives, solved by its condensed interior point with Ipopt as recorded fallback, or

@@ -59,11 +59,12 @@ class PlanReplay:
         robot = self.problem.robot
         k = grid_step(t, self.problem.dt)
         q, dropped = robot.measured_q(q, self.plan.q[min(k, self.problem.N)])
-        if k >= self.problem.N:
-            u = np.zeros_like(q)
-        else:
-            u = self.plan.u[k] + self.gain * (self.plan.q[k] - q)
-            u = robot.safe_command(q, u, self.problem.dt)
+        if k >= self.problem.N:  # after t_f: at rest, whatever was measured
+            self.last = {"k": k, "status": "done", "success": True, "fallback": False,
+                         "slack": 0.0, "solve_time": time.perf_counter() - tic}  # fmt: skip
+            return np.zeros_like(q)
+        u = self.plan.u[k] + self.gain * (self.plan.q[k] - q)
+        u = robot.safe_command(q, u, self.problem.dt)
         status = robot.dropout_status(dropped, "the plan's", "success") if dropped else "success"
         self.last = {"k": k, "status": status, "success": not dropped, "fallback": bool(dropped),
                      "slack": 0.0, "solve_time": time.perf_counter() - tic}  # fmt: skip

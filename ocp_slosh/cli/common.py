@@ -22,6 +22,15 @@ def one_line(text: object) -> str:
     return " ".join(str(text).split())
 
 
+def comma_items(text: str, what: str) -> list[str]:
+    """The items of a comma-separated list (stripped); a ValueError naming ``what`` for an
+    empty one ("0.1,,0.3" is a typo, not two items) or an empty list."""
+    items = [s.strip() for s in str(text).split(",")]
+    if not all(items):
+        raise ValueError(f"expected comma-separated {what} without empty items, got {text!r}")
+    return items
+
+
 def progress(message: str) -> None:
     """Print a progress line on stderr (stdout holds the results)."""
     print(message, file=sys.stderr, flush=True)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ocp_slosh.report import fmt, markdown_table, metrics_table, write_json, write_markdown
 
-from .common import one_line, prepare_out, progress, safe_name, scalar_info
+from .common import comma_items, one_line, prepare_out, progress, safe_name, scalar_info
 from .runs import (
     iterations_text,
     mpc_options,
@@ -347,7 +347,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 def cmd_compare_problems(args: argparse.Namespace) -> int:
     """``--problem A,B``: one comparison per problem, each in its own sub-folder of --out."""
-    names = [n.strip() for n in str(args.problem).split(",") if n.strip()]
+    names = comma_items(args.problem, "problems (--problem)")
     if len(names) <= 1:
         return cmd_compare(args)
     subs = [

@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from .bench import cmd_bench
-from .common import PROG, one_line
+from .common import PROG, comma_items, one_line
 from .compare import cmd_compare_problems
 from .mpc import cmd_mpc
 from .plan import cmd_plan
@@ -50,11 +50,10 @@ def zeta_value(text: str) -> float:
 
 def zeta_list(text: str) -> list[float]:
     """argparse type: comma-separated zetas, e.g. ``0,0.1,0.3,0.5`` (sorted, unique)."""
-    items = [s.strip() for s in text.split(",")]
-    if not all(items):  # "0.1,,0.3" is a typo, not two zetas
-        raise argparse.ArgumentTypeError(
-            f"expected comma-separated zetas [m] without empty items, got {text!r}"
-        )
+    try:
+        items = comma_items(text, "zetas [m]")
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
     return sorted({zeta_value(s) for s in items})
 
 
@@ -75,10 +74,11 @@ def _number(text: str, convert: type, allow_zero: bool) -> float | int:
 def method_list(text: str) -> list[str]:
     """argparse type: comma-separated methods of ``compare``, e.g. ``greedy,mpc,offline``
     (in that order, unique)."""
-    listed = [s.strip() for s in text.split(",")]
-    items = set(listed)
-    unknown = sorted(items - set(METHODS))
-    if not all(listed) or unknown:
+    try:
+        items = set(comma_items(text, f"methods of {','.join(METHODS)}"))
+    except ValueError as err:
+        raise argparse.ArgumentTypeError(str(err)) from None
+    if items - set(METHODS):
         raise argparse.ArgumentTypeError(
             f"expected comma-separated methods of {','.join(METHODS)}, got {text!r}"
         )
@@ -271,8 +271,8 @@ def _add_run_command(sub: _Subparsers, name: str) -> None:
             default="auto",
             metavar="auto|online|none|coarse|FILE.npz",
             help="initial guess: auto (default: the online run up to 300 steps, coarse "
-            "beyond), online, none (the planner's own start: the online run, or with "
-            "--slosh-model the quasi-static plan), coarse (the same plan on at most 60 steps "
+            "beyond), online, none (the planner's own start: as auto, or with --slosh-model "
+            "the quasi-static plan), coarse (the same plan on at most 60 steps "
             "first), or a saved trajectory",
         )
     _add_outputs(p)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from .common import progress
+from .common import comma_items, progress
 
 _Subparsers = Any  # argparse's _SubParsersAction (private)
 
@@ -30,7 +30,7 @@ def _methods(text: str) -> list[str]:
     from ocp_slosh.sweep.runner import check_methods  # noqa: PLC0415
 
     try:
-        return check_methods([s.strip() for s in text.split(",") if s.strip()])
+        return check_methods(comma_items(text, "methods"))
     except ValueError as err:
         raise argparse.ArgumentTypeError(str(err)) from None
 
