@@ -338,7 +338,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--no-compile", action="store_true")
     ap.add_argument("--out", type=Path, default=RESULTS / "mpc")
-    ap.add_argument("--problems", type=comma_list(), default="A,B,T1,T2", help="e.g. B+a10: B with family 6")
+    ap.add_argument(
+        "--problems", type=comma_list(), default="A,B,T1,T2", help="e.g. B+a10: B with family 6"
+    )
     ap.add_argument("--zetas", type=comma_list(float), default="0.1,0.3")
     ap.add_argument("--parts", type=comma_list(), default="quality,noise,timing")
     ap.add_argument(
