@@ -64,6 +64,13 @@ class Container:
                 raise ValueError(
                     f"Container.damping_ratio must lie in [0, 1), got {self.damping_ratio!r}"
                 )
+        elif not self.damping < 1:  # the boundary-layer formula holds for light damping only
+            raise ValueError(
+                f"Container.kinematic_viscosity = {self.kinematic_viscosity!r} m^2/s gives a "
+                f"damping ratio of {self.damping:.3g} by the boundary-layer formula, which "
+                "holds for light damping (< 1) only: so viscous a liquid is not a lightly "
+                "damped pendulum"
+            )
         _check_number("Container", "glass_mass", self.glass_mass, allow_zero=True)
         _check_number("Container", "liquid_density", self.liquid_density)
         if self.height is None:

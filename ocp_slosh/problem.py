@@ -88,7 +88,7 @@ class Problem:
         self.options["max_start_tilt_deg"] = positive(
             self.options["max_start_tilt_deg"], "options.max_start_tilt_deg"
         )
-        for key in ("acceleration_bounds", "free_yaw"):
+        for key in ("acceleration_bounds", "free_yaw"):  # validation.flag, in TOML's words
             if not isinstance(self.options[key], (bool, np.bool_)):
                 raise ValueError(f"options.{key} must be true or false, got {self.options[key]!r}")
             self.options[key] = bool(self.options[key])

@@ -68,7 +68,7 @@ def load(name_or_path: str | Path) -> Problem:
     key = str(name_or_path)
     if key.upper() in BUILTIN and not Path(key).is_file():
         res = importlib.resources.files("ocp_slosh.problems") / BUILTIN[key.upper()]
-        return from_toml(res.read_text(), base=None, source=BUILTIN[key.upper()])
+        return from_toml(res.read_text(encoding="utf-8"), base=None, source=BUILTIN[key.upper()])
     path = Path(key)
     if not path.is_file():
         if path.suffix.lower() == ".toml" or len(path.parts) > 1:  # meant as a file

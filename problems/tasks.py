@@ -179,7 +179,7 @@ def load(path: str | Path) -> list[Task]:
 
 def _from_toml(path: Path) -> list[Task]:
     try:
-        data = tomllib.loads(path.read_text())
+        data = tomllib.loads(path.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: malformed TOML: {' '.join(str(err).split())}") from err
     if set(data) - {"task"} or not isinstance(data.get("task", []), list):

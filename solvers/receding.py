@@ -139,6 +139,7 @@ class RecedingQP:
         )  # family 6 refused: measured, the myopic step's catch-up then oscillates at the
         # rate limit and loses the tilt (A, zeta 0.3, 20 rad/s^2: 69 deg beyond the cone)
         self.problem, self.zeta, self.tilt = problem, self.constraints.zeta, self.constraints.tilt
+        compiled = flag(compiled, "compiled")  # before the build, which takes a while
         self._plugin_options = plugin_options(solver, solver_options)
         opts = variant_options(
             variant,
@@ -168,7 +169,7 @@ class RecedingQP:
         ):
             self._build()
         self.compiled = False
-        if flag(compiled, "compiled"):
+        if compiled:
             self._compile()
         self._step_params = step_number_table(self.constraints)
         self._bind()

@@ -97,6 +97,7 @@ def test_damping_formula() -> None:
         ({"g": 0.0}, "g"),
         ({"damping_ratio": -0.1}, "damping_ratio"),
         ({"damping_ratio": 1.0}, "damping_ratio"),  # [0, 1), as LiquidModel's
+        ({"kinematic_viscosity": 0.1}, "kinematic_viscosity"),  # formula: 1.82, past its range
         ({"radius": "big"}, "radius"),
     ],
 )
