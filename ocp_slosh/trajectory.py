@@ -197,8 +197,11 @@ class Trajectory:
         t0, t1 = float(self.t[0]), float(self.t[-1])
         t = t0 + np.arange(0.0, t1 - t0 + 0.5 / rate, 1.0 / rate)
         t = t[t <= t1 + 1e-12]
-        k = np.clip(np.searchsorted(self.t, t, side="right") - 1, 0, len(self.t) - 2)
-        s = ((t - self.t[k]) / (self.t[k + 1] - self.t[k]))[:, None]
+        # a time on a step's boundary belongs to the step it starts, also where k dt rounds
+        # above it (0.15000000000000002 for k = 3, dt = 0.05 against 0.15)
+        tol = 1e-9 * float(np.min(np.diff(self.t)))
+        k = np.clip(np.searchsorted(self.t, t + tol, side="right") - 1, 0, len(self.t) - 2)
+        s = np.clip((t - self.t[k]) / (self.t[k + 1] - self.t[k]), 0.0, 1.0)[:, None]
         q = self.q[k] + s * (self.q[k + 1] - self.q[k])
         u = self.u[k]
         x = self.x[k] + s * (self.x[k + 1] - self.x[k])

@@ -60,6 +60,24 @@ def test_resampling_to_1khz(traj: osl.Trajectory, problem_a: osl.Problem) -> Non
         traj.resample(0.0)
 
 
+@pytest.mark.parametrize("steps", [40, 300])
+def test_resampled_velocities_are_those_that_integrate_the_positions(problem_a, steps) -> None:
+    """The held-velocity model: between two resampled times in one step, (q' - q) / h is that
+    step's u. On dt = 0.05 s and 2/300 s, k dt rounds above some resampled boundaries, whose
+    sample then took the previous step's velocity (3.15 rad/s off for 1 ms at 1 kHz)."""
+    problem = problem_a.with_steps(steps)
+    traj = osl.run_receding(problem, 0.3, warn=False)
+    data = traj.resample(1000.0)
+    t, dt = data["t"], problem.dt
+    first = np.floor(t[:-1] / dt + 1e-9)  # the step each interval starts in ...
+    last = np.ceil(t[1:] / dt - 1e-9) - 1  # ... and the one it ends in
+    inside = first == last
+    assert inside.sum() > 0.6 * len(inside)
+    rates = np.diff(data["q"], axis=0) / 1e-3
+    assert np.allclose(rates[inside], data["u"][:-1][inside], rtol=0, atol=1e-8)
+    assert np.array_equal(data["u"][:-1][inside], traj.u[first[inside].astype(int)])
+
+
 def test_shapes_are_checked() -> None:
     t = np.arange(4) * 0.1
     with pytest.raises(ValueError, match=r"Trajectory.x must have shape"):
