@@ -52,7 +52,7 @@ def _quantiles(values: np.ndarray) -> list[str]:
         return [str(values.size), "0", *["-"] * 6]
     q = np.quantile(v, [0.1, 0.5, 0.9])
     return [str(values.size), str(v.size), fmt(v.mean(), 4), fmt(q[0], 4), fmt(q[1], 4),
-            fmt(q[2], 4), fmt(v.max(), 4), f"{100 * np.mean(v > 0):.0f} %"]  # fmt: skip
+            fmt(q[2], 4), fmt(v.max(), 4), f"{int(np.sum(v > 0))} of {v.size}"]  # fmt: skip
 
 
 def failure_table(frame: pd.DataFrame) -> str:
