@@ -235,6 +235,12 @@ class MPC:
         self.slosh_bound_deg = positive(slosh_bound_deg, "slosh_bound_deg")
         self.residual_bound_deg = positive(residual_bound_deg, "residual_bound_deg")
         self.terminal = flag(terminal, "terminal")
+        if init == "greedy" and problem.joint_acceleration_limit is not None:
+            raise NotImplementedError(
+                "init='greedy' starts from the greedy receding QP, which does not impose "
+                "options.joint_acceleration_limit (family 6); with the limit use init='offline' "
+                "(the offline plan imposes it) or init='rest'"
+            )
         if terminal and init == "rest":
             raise ValueError(
                 "terminal=True needs a reference plan to end the windows on: init 'greedy' or "

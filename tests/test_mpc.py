@@ -252,6 +252,9 @@ def test_terminal_needs_a_reference_plan(problem):
         MPC(problem, 0.3, horizon="to_end", init="greedy", terminal=True)
     with pytest.raises(ValueError, match="terminal must be True or False, got 1"):
         MPC(problem, 0.3, **SMALL, init="greedy", terminal=1)
+    limited = problem.with_options(joint_acceleration_limit=10.0)  # the MPC imposes family 6,
+    with pytest.raises(NotImplementedError, match="init='greedy' starts from the greedy"):
+        MPC(limited, 0.3, **SMALL, init="greedy")  # its greedy start does not (named RecedingQP)
     with pytest.raises(ValueError, match="reference_options"):
         MPC(problem, 0.3, **SMALL, init="greedy", reference_options={"slosh_model": True})
     with pytest.raises(ValueError, match=r"unknown option\(s\) \['slosh'\]"):
