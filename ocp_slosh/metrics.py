@@ -16,6 +16,7 @@ from .liquid_model import LiquidModel
 from .minjerk import rest_to_rest
 from .objective import normalized_manipulability, shared_objective
 from .tilt import axis_error
+from .validation import positive
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -190,6 +191,9 @@ def evaluate(
     """All metrics of ``traj`` on ``problem``, judged against the constraint set it was solved
     with (``traj.info``: zeta, tilt, free_yaw, acceleration_bounds; ``zeta`` overrides).
 
+    ``hold``: how long the final pose is held after t_f [s] (> 0); the residual slosh and wave
+    metrics are their maxima over that hold.
+
     ``liquid``: the model of the slosh metrics and the spill margin (a
     :class:`~ocp_slosh.liquid_model.LiquidModel`, "pendulum" (default) or "modes": the
     multimodal reference). The status is always judged with the problem's own pendulum (the
@@ -200,6 +204,7 @@ def evaluate(
     joint and ``torque_margin`` (NaN for a robot without effort limits), and judged as the
     ``"torque"`` family of the contract."""
     check_trajectory(traj, problem)
+    hold = positive(hold, "hold [s]")  # a residual over no time is no measurement
     model = _liquid_model(liquid)
     info = traj.info or {}
     robot = problem.robot
