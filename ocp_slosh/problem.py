@@ -134,6 +134,7 @@ class Problem:
 
     @property
     def N(self) -> int:
+        """Number of control steps (t_f = N dt)."""
         return self.grid.N
 
     @cached_property
@@ -143,10 +144,12 @@ class Problem:
 
     @property
     def x0(self) -> np.ndarray:
+        """Start position of the container origin [m], world frame (z up)."""
         return self.start_pose[0]
 
     @property
     def R0(self) -> np.ndarray:
+        """Start rotation of the container (3, 3): its axes as columns, in the world frame."""
         return self.start_pose[1]
 
     @property
@@ -156,6 +159,10 @@ class Problem:
 
     @property
     def m_max(self) -> float:
+        """The robot's largest manipulability sqrt(det(J J^T)) over its joint box, the
+        objective's normalization (J: the container frame's 6 x nv Jacobian in world-aligned
+        axes, linear rows first; the value mixes m and rad, so only ratios m / m_max mean
+        anything)."""
         return self.robot.max_manipulability()
 
 

@@ -171,6 +171,7 @@ class Robot:
     # ----------------------------------------------------------------- properties
     @property
     def nq(self) -> int:
+        """Number of joint positions (7 for the iiwa)."""
         return self.model.nq
 
     @property

@@ -97,6 +97,7 @@ class Trajectory:
 
     @property
     def dt(self) -> float:
+        """The first sample interval [s] (the grid's step)."""
         return float(self.t[1] - self.t[0])
 
     @property

@@ -678,9 +678,9 @@ class MPC:
 
 
 def run_mpc(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
-    """Roll out the MPC on ``problem`` (see :class:`MPC` for options); the closed-loop
-    keywords ``plant``, ``noise``, ``latency``, ``seed``, ``q0``, ``warn`` go to
-    :func:`ocp_slosh.simulate.simulate`."""
+    """Roll out the MPC on ``problem`` at corridor width ``zeta`` [m] (>= 0; see :class:`MPC`
+    for options); the closed-loop keywords ``plant``, ``plant_options``, ``noise``,
+    ``latency``, ``seed``, ``q0``, ``warn`` go to :func:`ocp_slosh.simulate.simulate`."""
     closed = {k: options.pop(k) for k in CLOSED_LOOP if k in options}
     check_options(MPC, options, "run_mpc")
     return MPC(problem, zeta, **options).run(**closed)
