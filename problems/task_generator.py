@@ -8,7 +8,9 @@ to a whole number of ``dt``), and the container's radius and fill height. The co
 projected onto "container upright" (the nearest configuration with the container axis along
 world +z inside the shrunk box, as :mod:`ocp_slosh.problems.find_scenarios` does, last joint
 centred) and the candidate is kept when :func:`reach` accepts it. Candidates are drawn one after
-another, so the first k tasks of ``generate(n, seed)`` are ``generate(k, seed)``.
+another, so the first k tasks of ``generate(n, seed)`` are ``generate(k, seed)`` whenever both
+find their tasks within their draws (``max_draws``, by default 50 per task: where reachable
+tasks are rare, ``generate(k, seed)`` may run out of draws that ``generate(n, seed)`` has).
 
 :func:`reach` accepts a task when the container is upright at ``q0`` inside the shrunk joint
 box, its start and goal lie in the workspace region (height 0.3-1.0 m, at most 0.95 m from the
