@@ -6,7 +6,10 @@ Families, for a discrete trajectory q_0..q_N with container positions x_k and ro
 2. ``velocity_corridor`` (eq. 12-13): the step velocity (x_{k+1} - x_k)/dt lies, per axis,
    between the velocities of the minimum-jerk replans from the state at t_k towards
    x_f -/+ zeta alpha(t_k); the replans are linear in the target, so the corridor is its
-   centre (replan towards x_f) plus or minus a half-width;
+   centre (replan towards x_f) plus or minus a half-width. The state each bound replan starts
+   from is problem option ``corridor_state``: "per-target" (default) fits it through the last
+   three positions and the bound's own target, "shared" takes the centre's (eq. 13 as
+   written; a narrower corridor at the same zeta);
 3. ``acceleration_corridor``: the acceleration (x_{k+2} - 2 x_{k+1} + x_k)/dt^2 lies between
    the same two replans' accelerations (switch: option ``acceleration_bounds``);
 4. ``tilt``: the angle between the container axis R_k e_z and the target axis is at most the
@@ -34,7 +37,7 @@ import casadi as ca
 import numpy as np
 
 from .discretization import joint_accelerations, padded_history
-from .minjerk import scaling
+from .minjerk import scaling, smoothstep
 from .tilt import G, specific_force, twist_angle
 from .validation import flag, is_number
 
@@ -163,11 +166,19 @@ class ConstraintSet:
             w1 = W[:, 2] if dt < D - 1e-12 else np.array([0.0, 0.0, 0.0, 1.0])
             w2 = W[:, 3] if 2 * dt < D - 1e-12 else np.array([0.0, 0.0, 0.0, 1.0])
         width = self.zeta * float(scaling(k * dt, grid.t_f))
+        # how far x_{k+1} and x_{k+2} move per metre of target: with the target's own state
+        # (w1, w2 fit the state through the target too), or from the centre's state, where the
+        # replan's position depends on its target through s(tau) alone (eq. 13)
+        on1, on2 = abs(w1[3]), abs(w2[3] - 2 * w1[3])
+        if self.problem.options["corridor_state"] == "shared" and k < grid.N:
+            D = grid.remaining(k)
+            s1, s2 = (float(smoothstep(min(j * dt / D, 1.0))) for j in (1, 2))
+            on1, on2 = s1, abs(s2 - 2 * s1)
         return StepData(
             w1=w1,
             w2=w2,
-            half_velocity=abs(w1[3]) * width / dt,
-            half_acceleration=abs(w2[3] - 2 * w1[3]) * width / dt**2,
+            half_velocity=on1 * width / dt,
+            half_acceleration=on2 * width / dt**2,
             velocity_active=k < grid.N,
             acceleration_active=self.acceleration_bounds and k < grid.N - 1,
         )

@@ -24,7 +24,16 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     # family 6 of the shared set: |u_k - u_{k-1}| / dt per joint [rad/s^2], at rest before
     # t_0 and after t_N; None: not imposed (the paper has no joint-acceleration bound)
     "joint_acceleration_limit": None,
+    # family 2-3: the state the corridor's bound replans start from. "per-target" (the default
+    # since round one): each replan, towards x_f or x_f -/+ zeta alpha, is the quintic through
+    # the last three positions ending on its own target, so the bounds start from states that
+    # move with their targets; "shared": both bounds start from the centre replan's state, as
+    # eq. 13 writes it (v^+- = f'(x_f +- zeta alpha, x(t), v(t), a(t), T')): the velocity
+    # corridor is 4-5.9x and the acceleration corridor 1.2-2x narrower (README, Method notes)
+    "corridor_state": "per-target",
 }
+#: the values of option ``corridor_state``
+CORRIDOR_STATES = ("per-target", "shared")
 
 
 @dataclass
@@ -92,6 +101,11 @@ class Problem:
             if not isinstance(self.options[key], (bool, np.bool_)):
                 raise ValueError(f"options.{key} must be true or false, got {self.options[key]!r}")
             self.options[key] = bool(self.options[key])
+        if self.options["corridor_state"] not in CORRIDOR_STATES:
+            raise ValueError(
+                f"options.corridor_state must be one of {CORRIDOR_STATES}, got "
+                f"{short_repr(self.options['corridor_state'])}"
+            )
         self.options["joint_acceleration_limit"] = _acceleration_limit(
             self.options["joint_acceleration_limit"], self.robot.nq
         )

@@ -9,6 +9,7 @@ import pytest
 import ocp_slosh as osl
 from ocp_slosh.constraints import ConstraintSet
 from ocp_slosh.discretization import acceleration, padded_history
+from ocp_slosh.minjerk import scaling
 from ocp_slosh.tilt import desired_rotation
 
 
@@ -120,3 +121,38 @@ def test_zeta_and_tilt_options_are_checked(problem_a: osl.Problem) -> None:
     assert ConstraintSet(problem_a, np.float64(0.1), free_yaw=np.bool_(True)).free_yaw is True
     with pytest.raises(ValueError, match="tilt must be True, False or one of"):
         ConstraintSet(problem_a, 0.1, tilt="sideways")
+
+
+def _quintic(x0, v0, a0, xf, D, t):
+    """DESIGN.md's minimum-jerk quintic from (x0, v0, a0) to xf at rest after D, at time t."""
+    tau = t / D
+    return (
+        x0
+        + (xf - x0) * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+        + v0 * D * (tau - 6 * tau**3 + 8 * tau**4 - 3 * tau**5)
+        + a0 * D**2 / 2 * (tau**2 - 3 * tau**3 + 3 * tau**4 - tau**5)
+    )
+
+
+def test_the_shared_state_corridor_is_eq_13(problem_a: osl.Problem) -> None:
+    """corridor_state='shared': the bounds are the replans from one state (x, v, a) towards
+    x_f -/+ zeta alpha (eq. 13), here from the closed-form quintic at an arbitrary state (the
+    bounds' spread does not depend on it); the default's per-target states are wider."""
+    zeta, rng = 0.3, np.random.default_rng(3)
+    shared = ConstraintSet(problem_a.with_options(corridor_state="shared"), zeta)
+    default = ConstraintSet(problem_a, zeta)
+    grid, dt = problem_a.grid, problem_a.dt
+    for k in (2, 20, 100, 150, 190):
+        D = grid.remaining(k)
+        width = zeta * float(scaling(k * dt, grid.t_f))
+        x0, v0, a0, xf = rng.normal(size=4)
+        ends = []
+        for target in (xf - width, xf + width):
+            x1, x2 = (_quintic(x0, v0, a0, target, D, j * dt) for j in (1, 2))
+            ends.append(((x1 - x0) / dt, (x2 - 2 * x1 + x0) / dt**2))
+        step = shared._step_data(k)
+        assert step.half_velocity == pytest.approx((ends[1][0] - ends[0][0]) / 2, rel=1e-9)
+        assert step.half_acceleration == pytest.approx(abs(ends[1][1] - ends[0][1]) / 2, rel=1e-7)
+        assert default._step_data(k).half_velocity > 3.9 * step.half_velocity
+    with pytest.raises(ValueError, match="options.corridor_state must be one of"):
+        problem_a.with_options(corridor_state="shared-ish")
