@@ -77,13 +77,20 @@ SOLVE_STARTS = "Number of nonzeros in equality constraint Jacobian"
 ITERATION = re.compile(r"^\s*\d+r?\s+\S+\s+\S+\s+\S+\s+\S+\s+\S+\s+(\S+)\s")
 
 
+#: the problem option ``corridor_state`` the tasks are solved with (``--corridor-state``)
+CORRIDOR_STATE = {"value": "per-target"}
+
+
 def planner(name: str, N: int, corrector: str, **options: Any) -> StagewiseNLP:
     """The stage-wise Ipopt planner of task ``name`` on N steps, with the corrector step fixed
     (unless ``default``) and further Ipopt options."""
     if corrector != "default":
         options["corrector_type"] = corrector
     return StagewiseNLP(
-        task_problem(name).with_steps(N), case_zeta(name), solver="ipopt", solver_options=options
+        task_problem(name).with_options(corridor_state=CORRIDOR_STATE["value"]).with_steps(N),
+        case_zeta(name),
+        solver="ipopt",
+        solver_options=options,
     )
 
 
@@ -250,7 +257,14 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument(
         "--one", nargs=3, metavar=("CASE", "N", "CORRECTOR"), help=argparse.SUPPRESS
     )
+    parser.add_argument(
+        "--corridor-state",
+        choices=("per-target", "shared"),
+        default="per-target",
+        help="the problems' option corridor_state (shared: eq. 13's bounds from one state)",
+    )
     args = parser.parse_args(argv)
+    CORRIDOR_STATE["value"] = args.corridor_state
     if args.one:  # the child process: one record as JSON on the last line
         name, N, corrector = args.one
         print(json.dumps(measure(name, int(N), corrector)))
@@ -272,6 +286,7 @@ def main(argv: list[str] | None = None) -> None:
         for corrector in correctors:
             for N in Ns:
                 cmd = [sys.executable, __file__, "--one", name, str(N), corrector]
+                cmd += ["--corridor-state", args.corridor_state]
                 done = subprocess.run(cmd, capture_output=True, text=True, check=True, env=env)
                 row = {"case": name, "corrector": corrector, "N": N}
                 row.update(json.loads(done.stdout.strip().splitlines()[-1]))
