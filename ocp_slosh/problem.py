@@ -28,8 +28,9 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     # since round one): each replan, towards x_f or x_f -/+ zeta alpha, is the quintic through
     # the last three positions ending on its own target, so the bounds start from states that
     # move with their targets; "shared": both bounds start from the centre replan's state, as
-    # eq. 13 writes it (v^+- = f'(x_f +- zeta alpha, x(t), v(t), a(t), T')): the velocity
-    # corridor is 4-5.9x and the acceleration corridor 1.2-2x narrower (README, Method notes)
+    # eq. 13 writes it (v^+- = f'(x_f +- zeta alpha, x(t), v(t), a(t), T')): on most steps
+    # the velocity corridor is 5-5.9x and the acceleration corridor 1.6-1.9x narrower (README,
+    # Method notes)
     "corridor_state": "per-target",
 }
 #: the values of option ``corridor_state``
