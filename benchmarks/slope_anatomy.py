@@ -25,6 +25,7 @@ does not count as CPU time (the wall time is the same within noise; docs/perform
 
     python benchmarks/slope_anatomy.py                     # A and B, N = 1000, 2000, 4000
     python benchmarks/slope_anatomy.py --tasks A --N 1000,2000 --correctors none --out ''
+    python benchmarks/slope_anatomy.py --N 1000,2000 --corridor-state shared   # eq. 13's corridor
 """
 
 from __future__ import annotations
