@@ -24,20 +24,12 @@ def quiet_stdout() -> Iterator[None]:
     for stream in {id(s): s for s in (sys.stdout, sys.__stdout__) if s is not None}.values():
         with contextlib.suppress(OSError, ValueError):
             stream.flush()
-    with open(os.devnull, "w") as null, contextlib.redirect_stdout(null):
-        try:
-            saved = os.dup(1)
-        except (OSError, ValueError):  # no fd 1 (e.g. closed): the Python level suffices
-            yield
-            return
-        try:
-            os.dup2(null.fileno(), 1)
-            yield
-        finally:
-            sys.stdout.flush()
-            _flush_c_stdio()
-            os.dup2(saved, 1)
-            os.close(saved)
+    with (
+        open(os.devnull, "w") as null,
+        contextlib.redirect_stdout(null),
+        _fd_pointed_at(1, null.fileno()),  # without fd 1 (closed): the Python level suffices
+    ):
+        yield
 
 
 @contextlib.contextmanager
@@ -47,8 +39,25 @@ def captured_native(fd: int, required: bool = False) -> Iterator[list[str]]:
     ``sys.stderr`` is that descriptor (not under pytest's or Jupyter's capture). The text is
     appended to the yielded list when the block ends. Where ``fd`` cannot be duplicated
     nothing is captured and the list stays empty, or with ``required`` an OSError is raised."""
-    stream = sys.stdout if fd == 1 else sys.stderr
     captured: list[str] = []
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        redirected = False
+        try:
+            with _fd_pointed_at(fd, tmp.fileno(), required) as redirected:
+                yield captured
+        finally:  # read once fd is restored and C stdio flushed into the file
+            if redirected:
+                tmp.seek(0)
+                captured.append(tmp.read().decode(errors="replace"))
+
+
+@contextlib.contextmanager
+def _fd_pointed_at(fd: int, target: int, required: bool = False) -> Iterator[bool]:
+    """Point file descriptor ``fd`` (1 or 2) at the open descriptor ``target`` inside the block
+    and restore it after, flushing the Python stream of ``fd`` and C stdio at both ends.
+    Yields whether it did: where ``fd`` cannot be duplicated it does nothing and yields False
+    (with ``required``: the OSError)."""
+    stream = sys.stdout if fd == 1 else sys.stderr
     with contextlib.suppress(OSError, ValueError, AttributeError):
         stream.flush()
     try:
@@ -58,20 +67,17 @@ def captured_native(fd: int, required: bool = False) -> Iterator[list[str]]:
             raise
         saved = None
     if saved is None:  # outside the handler: an error in the block is not chained onto it
-        yield captured
+        yield False
         return
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        os.dup2(tmp.fileno(), fd)
-        try:
-            yield captured
-        finally:
-            with contextlib.suppress(OSError, ValueError, AttributeError):
-                stream.flush()
-            _flush_c_stdio()
-            os.dup2(saved, fd)
-            os.close(saved)
-            tmp.seek(0)
-            captured.append(tmp.read().decode(errors="replace"))
+    os.dup2(target, fd)
+    try:
+        yield True
+    finally:
+        with contextlib.suppress(OSError, ValueError, AttributeError):
+            (sys.stdout if fd == 1 else sys.stderr).flush()
+        _flush_c_stdio()
+        os.dup2(saved, fd)
+        os.close(saved)
 
 
 def _flush_c_stdio() -> None:

@@ -17,6 +17,7 @@ from ocp_slosh.report import fmt, markdown_table, metrics_table, write_json, wri
 
 from .common import comma_items, one_line, prepare_out, progress, safe_name, scalar_info
 from .runs import (
+    check_offline_set,
     iterations_text,
     mpc_options,
     offline_failed,
@@ -27,7 +28,6 @@ from .runs import (
     run_offline,
     run_online,
     start_run,
-    tilt_arg,
 )
 
 
@@ -158,14 +158,13 @@ def check_before_running(args: argparse.Namespace, problem: Any) -> None:
     """The bad inputs a comparison of ``problem`` would meet only after some of its runs,
     found before the first: the MPC's options and window (``--methods mpc``), and the offline
     set's own checks (``--tilt dynamic`` is an online law)."""
-    from ocp_slosh.constraints import ConstraintSet
     from ocp_slosh.solvers.mpc import check_horizon
 
     methods = compare_methods(args)
     if "mpc" in methods:
         check_horizon(mpc_options(args).get("horizon", "to_end"), problem.N)
     if "offline" in methods:
-        ConstraintSet.for_solver(problem, args.zetas[0], tilt_arg(args.tilt), offline=True)
+        check_offline_set(args, problem, args.zetas[0])
 
 
 def _run_all(args: argparse.Namespace, problem: Any, runs_dir: Path) -> Runs:

@@ -11,6 +11,7 @@ from typing import Any
 
 from .common import PROG, progress
 from .runs import (
+    check_offline_set,
     offline_failed,
     offline_options,
     online_options,
@@ -18,7 +19,6 @@ from .runs import (
     run_offline,
     run_online,
     start_run,
-    tilt_arg,
 )
 
 
@@ -64,10 +64,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     """Plan offline at ``--zeta`` and write its files; exit 1 when the plan did not succeed
     (its result is written all the same)."""
     out, problem = start_run(args)
-    from ocp_slosh.constraints import ConstraintSet
-
-    # the offline set's own checks (tilt="dynamic" is an online law) before a warm start runs
-    ConstraintSet.for_solver(problem, args.zeta, tilt_arg(args.tilt), offline=True)
+    check_offline_set(args, problem, args.zeta)  # before a warm start runs
     warm = _warm_start(args, problem)
     solve = partial(run_offline, problem, args.zeta, warm_start=warm, **offline_options(args))
     traj = run_and_write("plan", "plan (offline NLP)", problem, out, args, solve)

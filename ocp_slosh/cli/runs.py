@@ -26,6 +26,14 @@ def tilt_arg(tilt: str) -> bool | str:
     return {"quasi-static": True, "none": False}.get(tilt, tilt)
 
 
+def check_offline_set(args: argparse.Namespace, problem: Any, zeta: float) -> None:
+    """The offline set's own checks of ``--tilt`` (``dynamic`` is an online law) for
+    ``problem`` at ``zeta``, before any run (a warm start, a comparison's first problem)."""
+    from ocp_slosh.constraints import ConstraintSet  # loaded lazily, as the CLI does
+
+    ConstraintSet.for_solver(problem, zeta, tilt_arg(args.tilt), offline=True)
+
+
 def online_options(args: argparse.Namespace) -> dict[str, Any]:
     """Keyword options of ``run_receding`` from the parsed arguments."""
     opts: dict[str, Any] = {
