@@ -24,6 +24,16 @@ def _check_number(owner: str, name: str, value: object, allow_zero: bool = False
     return float(value)
 
 
+def check_damping_ratio(owner: str, value: object) -> float:
+    """A first mode's damping ratio [-]: a number in [0, 1), an underdamped mode (the
+    pendulum and its boundary-layer formula assume light damping); a ValueError naming
+    ``owner``.damping_ratio otherwise."""
+    ratio = _check_number(owner, "damping_ratio", value, allow_zero=True)
+    if not ratio < 1:
+        raise ValueError(f"{owner}.damping_ratio must lie in [0, 1), got {value!r}")
+    return ratio
+
+
 @dataclass(frozen=True)
 class Container:
     """Upright cylindrical container with liquid.
@@ -58,12 +68,8 @@ class Container:
     def __post_init__(self) -> None:
         for name in ("radius", "fill_height", "kinematic_viscosity", "g"):
             _check_number("Container", name, getattr(self, name))
-        if self.damping_ratio is not None:  # an underdamped mode, as LiquidModel's
-            _check_number("Container", "damping_ratio", self.damping_ratio, allow_zero=True)
-            if not self.damping_ratio < 1:
-                raise ValueError(
-                    f"Container.damping_ratio must lie in [0, 1), got {self.damping_ratio!r}"
-                )
+        if self.damping_ratio is not None:
+            check_damping_ratio("Container", self.damping_ratio)
         elif not self.damping < 1:  # the boundary-layer formula holds for light damping only
             raise ValueError(
                 f"Container.kinematic_viscosity = {self.kinematic_viscosity!r} m^2/s gives a "

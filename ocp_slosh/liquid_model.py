@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .container import Container
+from .container import Container, check_damping_ratio
 from .liquid import simulate_slosh
 from .liquid_modes import MAX_MODES, simulate_modes
 from .validation import positive
@@ -47,12 +47,8 @@ class LiquidModel:
             raise ValueError(f"LiquidModel.container must be a Container, got {self.container!r}")
         for name in ("frequency_scale", "fill_scale"):
             positive(getattr(self, name), f"LiquidModel.{name}")
-        if self.damping_ratio is not None and not (
-            isinstance(self.damping_ratio, (int, float)) and 0 <= self.damping_ratio < 1
-        ):
-            raise ValueError(
-                f"LiquidModel.damping_ratio must lie in [0, 1), got {self.damping_ratio!r}"
-            )
+        if self.damping_ratio is not None:
+            check_damping_ratio("LiquidModel", self.damping_ratio)
         if not isinstance(self.modes, int) or not 1 <= self.modes <= MAX_MODES:
             raise ValueError(f"LiquidModel.modes must be in 1..{MAX_MODES}, got {self.modes!r}")
 
