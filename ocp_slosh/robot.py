@@ -228,7 +228,10 @@ class Robot:
         replaced (empty for a finite measurement). A wrong shape or type is a ValueError as
         in :meth:`check_q`: that is a caller's error, not a measurement's."""
         arr = as_vector(q, self.nq, "q", finite=False)
-        bad = np.flatnonzero(~np.isfinite(arr))
+        finite = np.isfinite(arr)
+        if finite.all():  # the control step's usual case: nothing to replace
+            return arr, []
+        bad = np.flatnonzero(~finite)
         arr[bad] = np.asarray(predicted, dtype=float)[bad]
         return arr, bad.tolist()
 
