@@ -26,6 +26,7 @@ import casadi as ca
 import numpy as np
 import pinocchio as pin
 
+from ocp_slosh.cli.common import comma_items
 from ocp_slosh.quiet import (
     captured_native,
     quiet_stdout,  # noqa: F401 - re-exported for the scripts
@@ -277,12 +278,9 @@ def comma_list(cast: Callable[[str], Any] = str) -> Callable[[str], list[Any]]:
     error naming the list."""
 
     def parse(text: str) -> list[Any]:
-        items = text.split(",") if text else []
         name = getattr(cast, "__name__", "value")
-        try:
-            if not all(items):
-                raise ValueError
-            return [cast(v) for v in items]
+        try:  # the command line's rule for list items (ocp_slosh.cli.common.comma_items)
+            return [cast(v) for v in (comma_items(text, f"{name} values") if text else [])]
         except ValueError:
             raise argparse.ArgumentTypeError(
                 f"expected comma-separated {name} values without empty items, got {text!r}"
