@@ -11,7 +11,8 @@ Families, for a discrete trajectory q_0..q_N with container positions x_k and ro
    three positions and the bound's own target, "shared" takes the centre's (eq. 13 as
    written; a narrower corridor at the same zeta);
 3. ``acceleration_corridor``: the acceleration (x_{k+2} - 2 x_{k+1} + x_k)/dt^2 lies between
-   the same two replans' accelerations (switch: option ``acceleration_bounds``);
+   the same two replans' accelerations, for k <= N-2 (k <= N-3 with the shared state, where
+   step N-2's bounds coincide; switch: option ``acceleration_bounds``);
 4. ``tilt``: the angle between the container axis R_k e_z and the target axis is at most the
    tolerance, at t_0..t_N and once more at rest after arrival (the glass is put down upright).
    Target: the specific force a_k + g e_z (``tilt="quasi-static"``, eq. 1) or the start axis
@@ -170,17 +171,25 @@ class ConstraintSet:
         # (w1, w2 fit the state through the target too), or from the centre's state, where the
         # replan's position depends on its target through s(tau) alone (eq. 13)
         on1, on2 = abs(w1[3]), abs(w2[3] - 2 * w1[3])
+        acceleration_active = self.acceleration_bounds and k < grid.N - 1
         if self.problem.options["corridor_state"] == "shared" and k < grid.N:
             D = grid.remaining(k)
             s1, s2 = (float(smoothstep(min(j * dt / D, 1.0))) for j in (1, 2))
             on1, on2 = s1, abs(s2 - 2 * s1)
+            # two steps before the end the two-step replan ends on its target at t_N, and the
+            # acceleration at t_{N-1} no longer depends on the target (s(1) - 2 s(1/2) = 0):
+            # eq. 13's two bounds coincide, a zero-width band that would pin x_{N-1} to the
+            # centre replan. That is an artefact of the discrete form, so the row is left out,
+            # as the last step's is; the velocity rows of steps N-2 and N-1 still bound that
+            # acceleration (on A at zeta = 0.3 to +-0.019 m/s^2 about their centres' difference)
+            acceleration_active = acceleration_active and 2 * dt < D - 1e-12
         return StepData(
             w1=w1,
             w2=w2,
             half_velocity=on1 * width / dt,
             half_acceleration=on2 * width / dt**2,
             velocity_active=k < grid.N,
-            acceleration_active=self.acceleration_bounds and k < grid.N - 1,
+            acceleration_active=acceleration_active,
         )
 
     # ---------------------------------------------------------------- residuals

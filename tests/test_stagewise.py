@@ -258,3 +258,26 @@ def test_slosh_aware_stagewise_plan_is_the_horizon_nlps(problem_a) -> None:
     assert fast.info["status"] == ref.info["status"]
     assert np.allclose(fast.info["pendulum_states"], ref.info["pendulum_states"], atol=1e-6)
     assert np.max(np.abs(fast.q - ref.q)) < 1e-5
+
+
+def test_the_backends_agree_on_eq_13s_corridor() -> None:
+    """corridor_state="shared" (eq. 13): every active corridor band has a positive width (two
+    steps before the end eq. 13's acceleration bounds coincide, and that row is left out), so
+    the default condensed interior point takes the NLP and reaches HorizonNLP's plan."""
+    from ocp_slosh.constraints import ConstraintSet
+
+    problem = osl.problems.load("A").with_options(corridor_state="shared")
+    lo, hi = ConstraintSet(problem, 0.3).stage_bounds
+    bounded = np.isfinite(lo) & np.isfinite(hi)
+    assert np.all(hi[bounded] > lo[bounded])
+    online = osl.run_receding(problem, 0.3, warn=False)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        reference = osl.plan_offline(problem, 0.3, warm_start=online, backend="horizon")
+        fast = StagewiseNLP(problem, 0.3, compiled=False).solve(online)
+    assert fast.info["solver"] == "condensed" and fast.info["fallback"] is None
+    assert fast.info["solver_success"] and fast.info["status"] == reference.info["status"]
+    assert fast.info["objective"] == pytest.approx(reference.info["objective"], rel=1e-6)
+    assert np.max(np.abs(fast.q - reference.q)) < 1e-5
+    judged = osl.evaluate(fast, problem)
+    assert max(v for k, v in judged.violations.items() if k != "torque") <= 1e-6
