@@ -20,7 +20,10 @@ DEFAULT_OPTIONS: dict[str, Any] = {
     "acceleration_bounds": True,  # constraint family 3 on/off
     "regularization": 0.002,  # weight of mean ||u||^2 [1/(rad/s)^2] in the shared objective
     "free_yaw": False,  # leave the rotation about the container axis free
-    "max_start_tilt_deg": 1.0,  # largest angle of the container axis at q0 from upright [deg]
+    # largest angle of the container axis at q0 from upright [deg]; the default tilt
+    # tolerance, since a start tilted beyond it can meet the tilt family at t_0 only by a lurch
+    # from rest (a sideways acceleration of g tan(tilt) in the first step)
+    "max_start_tilt_deg": 0.5,
     # family 6 of the shared set: |u_k - u_{k-1}| / dt per joint [rad/s^2], at rest before
     # t_0 and after t_N; None: not imposed (the paper has no joint-acceleration bound)
     "joint_acceleration_limit": None,
@@ -48,7 +51,8 @@ class Problem:
         t_f: motion duration [s]; dt: control interval [s], must divide t_f.
         container: liquid container (for slosh metrics).
         options: see ``DEFAULT_OPTIONS``; unknown keys are an error. A start whose container
-            axis is more than ``max_start_tilt_deg`` (default 1 deg) from upright is an error.
+            axis is more than ``max_start_tilt_deg`` (default 0.5 deg, the default tilt
+            tolerance) from upright is an error.
         name, description: labels.
     """
 

@@ -158,6 +158,15 @@ def test_a_tilted_start_is_an_error_naming_the_angle(iiwa: osl.Robot, q0_a) -> N
     # the problem may say otherwise
     p = osl.Problem(iiwa, q0, [0.0, 0.5, 0.0], options={"max_start_tilt_deg": 10.0})
     assert p.start_tilt_deg == pytest.approx(angle, abs=1e-9)
+    # by default a start must lie within the tilt family's tolerance at rest (0.5 deg): one
+    # tilted 0.8 deg could meet it at t_0 only by a lurch of g tan(0.8 deg) = 0.14 m/s^2
+    q0 = q0_a.copy()
+    q0[5] += np.radians(0.8)
+    assert 0.5 < _tilt_deg(iiwa, q0) < 1.0
+    with pytest.raises(ValueError, match="within options.max_start_tilt_deg = 0.5 deg"):
+        osl.Problem(iiwa, q0, [0.0, 0.5, 0.0])
+    assert osl.Problem(iiwa, q0, [0.0, 0.5, 0.0], options={"tilt_tolerance_deg": 1.0,
+                       "max_start_tilt_deg": 1.0}).start_tilt_deg < 1.0  # fmt: skip
 
 
 def test_panda_ready_pose_carries_the_glass_upside_down() -> None:
