@@ -274,8 +274,9 @@ class RecedingQP:
         elapsed = time.perf_counter() - tic
         z, x_next = self._out[0], self._out[5]
         # the fused step clips u to its box, which would turn a NaN into a bound: judge the
-        # QP's own solution
-        fallback = not (np.isfinite(z).all() and np.isfinite(x_next).all())
+        # QP's own solution; a solver that did not succeed (e.g. its iteration limit) has no
+        # solution to trust either, finite or not
+        fallback = not (success and np.isfinite(z).all() and np.isfinite(x_next).all())
         if fallback:
             u = self.safe_command(q, self._u_prev)
             status = f"fallback: previous command clipped to the joint box ({status})"
