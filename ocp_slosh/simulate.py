@@ -21,7 +21,7 @@ from .objective import shared_objective
 from .plants import make_plant
 from .problem import Problem
 from .trajectory import Trajectory
-from .validation import positive, whole
+from .validation import positive, short_repr, whole
 
 
 class Controller(Protocol):
@@ -79,7 +79,7 @@ def simulate(
         measured = qs[max(k - latency, 0)]
         if noise:
             measured = measured + rng.normal(0.0, noise, n)
-        us[k] = controller.step(measured, k * dt)
+        us[k] = _checked_command(controller.step(measured, k * dt), n, k, dt)
         qs[k + 1] = model.advance(us[k], dt)
         if not np.isfinite(qs[k + 1]).all():  # the controllers would carry on from estimates
             raise ValueError(
@@ -114,3 +114,19 @@ def simulate(
     if warn:
         warn_unless_success(judged, str(info.get("method", type(controller).__name__)))
     return traj
+
+
+def _checked_command(u: object, n: int, k: int, dt: float) -> np.ndarray:
+    """A controller's command at step k as (n,) finite floats [rad/s]; otherwise a ValueError
+    naming the step (a physics engine fed NaN resets itself and the run would go on from
+    there, and numpy would broadcast a scalar to every joint)."""
+    try:
+        command = np.asarray(u, dtype=float)
+    except (TypeError, ValueError):
+        command = np.full(0, np.nan)
+    if command.shape != (n,) or not np.isfinite(command).all():
+        raise ValueError(
+            f"the controller's command at step {k} (t = {k * dt:g} s) must be {n} finite joint "
+            f"velocities [rad/s], got {short_repr(u)}"
+        )
+    return command

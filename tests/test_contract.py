@@ -162,6 +162,30 @@ def test_fallback_steps_give_the_fallback_status(problem_a) -> None:
     assert traj.info["status"] != "success"
 
 
+def test_a_failed_solve_with_a_finite_answer_is_a_fallback(problem_a) -> None:
+    """A QP solver that stops without success (here: its iteration limit at step 50) returns
+    an answer that is finite but unconverged: the step holds the previous command, clipped to
+    the joint box, and counts as a fallback (it was sent as the command under "success")."""
+    ctl = RecedingQP(problem_a, 0.3)
+    real_outcome = ctl._call.outcome
+    calls = {"n": 0}
+
+    def fails_once() -> tuple[bool, str]:
+        calls["n"] += 1  # step 0 evaluates twice (its re-linearization)
+        return (False, "maximum iterations reached") if calls["n"] == 52 else real_outcome()
+
+    ctl._call.outcome = fails_once
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        traj = ctl.run()
+    assert traj.info["fallback_steps"] == 1
+    failed = [k for k, s in enumerate(traj.info["statuses"]) if s.startswith("fallback")]
+    assert failed == [50] and "maximum iterations reached" in traj.info["statuses"][50]
+    held = problem_a.robot.safe_command(traj.q[50], traj.u[49], problem_a.dt)
+    assert np.array_equal(traj.u[50], held)
+    assert traj.info["status"] != "success"
+
+
 def test_exactly_singular_start_runs(iiwa) -> None:
     """q = 0 (arm straight up: m = 0, the AD gradient 0/0) runs. Along x the arm can move
     and arrives; along y, a direction the singular arm cannot move in at all, it stays and
@@ -430,3 +454,26 @@ def test_a_diverged_plant_stops_the_simulation_with_its_step(problem_a, monkeypa
     problem = problem_a.with_steps(60)
     with pytest.raises(ValueError, match=r"'ideal' plant's joints are not finite after step 5"):
         RecedingQP(problem, 0.3).run(warn=False)
+
+
+@pytest.mark.parametrize("plant", ["ideal", "mujoco"])
+def test_a_user_controllers_bad_command_stops_the_simulation(problem_a, plant) -> None:
+    """A user's controller that returns NaN, a scalar or the wrong length: simulate stops at
+    that step, naming it (MuJoCo fed NaN reset the arm to q = 0 and the run went on, judged
+    on a 7e4 Nm jump; a scalar was broadcast to every joint)."""
+    problem = problem_a.with_steps(40)
+
+    class Faulty:
+        def __init__(self, bad) -> None:
+            self.bad = bad
+
+        def reset(self) -> None:
+            pass
+
+        def step(self, q, t):
+            k = round(t / problem.dt)
+            return self.bad if k == 10 else np.zeros(problem.robot.nq)
+
+    for bad in (np.full(7, np.nan), 0.1, np.zeros(6), "fast"):
+        with pytest.raises(ValueError, match=r"command at step 10 \(t = 0\.5 s\) must be 7 fin"):
+            osl.simulate(problem, Faulty(bad), plant=plant)
