@@ -113,7 +113,8 @@ class MPC:
         fine: the first ``fine`` steps have a node and rows each; then every ``block`` steps.
         block: node and row spacing after the fine part [steps].
         mode: ``"rti"`` (one QP per step) or ``"iterations"`` (``iterations`` QPs).
-        iterations: QPs per step in mode ``"iterations"``.
+        iterations: QPs per step in mode ``"iterations"`` (default 2; an error in mode
+            ``"rti"``, which solves one).
         rho: proximal weight [1/(rad/s)^2] on the change of the nodes per QP.
         solver: CasADi conic plugin (dense: ``"daqp"``, ``"qpoases"``, ...).
         solver_options: extra plugin options.
@@ -191,7 +192,7 @@ class MPC:
         fine: int = 10,
         block: int = 10,
         mode: str = "rti",
-        iterations: int = 2,
+        iterations: int | None = None,
         rho: float = 3.0,
         solver: str = "daqp",
         solver_options: dict[str, Any] | None = None,
@@ -215,9 +216,21 @@ class MPC:
         horizon = check_horizon(horizon, problem.N)
         self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
-        self.mode, self.init, self.solver, self.rho = mode, init, solver, float(rho)
-        self.iterations = whole(iterations, "iterations", 1) if mode == "iterations" else 1
-        self.budget = None if budget is None else float(budget)
+        self.mode, self.init, self.solver = mode, init, solver
+        self.rho = positive(rho, "rho")  # the slack weight: <= 0 made every step a fallback
+        if iterations is not None and mode != "iterations":
+            raise ValueError(
+                f"iterations={iterations!r} is the QP count per step of mode='iterations', "
+                f"got mode={mode!r} (one QP per step)"
+            )
+        self.iterations = (
+            1
+            if mode != "iterations"
+            else whole(2 if iterations is None else iterations, "iterations", 1)
+        )
+        self.budget = None if budget is None else positive(budget, "budget [s]")
+        fine = whole(fine, "fine", 1, "a whole number of steps")
+        block = whole(block, "block", 1, "a whole number of steps")
         self.warmup = whole(warmup, "warmup", what="a whole number")
         self.measurement_gain = positive(measurement_gain, "measurement_gain")
         if self.measurement_gain > 1.0:

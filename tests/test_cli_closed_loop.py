@@ -125,3 +125,6 @@ def test_mpc_options_of_the_real_time_configuration() -> None:
     }
     assert lag == {"--latency 2": 2.0, "--plant mujoco --latency 1": 1.5,
                    "--plant mujoco --drive hold": None}  # fmt: skip
+    # a lag the MPC cannot model names --latency, which the user gave (it named command_lag)
+    with pytest.raises(ValueError, match="--latency 5 makes the MPC's command lag 5.5"):
+        mpc_options(build_parser().parse_args(["mpc", "--plant", "mujoco", "--latency", "5"]))

@@ -394,6 +394,24 @@ def test_slosh_model_options_are_checked(problem):
             MPC(problem, 0.3, slosh_model=True, **bad)
 
 
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        ({"rho": -1.0}, "rho must be a finite number > 0, got -1.0"),  # every step fell back
+        ({"rho": "abc"}, "rho must be a finite number > 0, got 'abc'"),
+        ({"budget": 0}, r"budget \[s\] must be a finite number > 0, got 0"),
+        ({"fine": 0}, "fine must be a whole number of steps >= 1, got 0"),  # was an IndexError
+        ({"block": -3}, "block must be a whole number of steps >= 1, got -3"),  # was 1
+        ({"fine": 3.7}, "fine must be a whole number of steps >= 1, got 3.7"),  # was 3
+        ({"iterations": 3}, "iterations=3 is the QP count per step of mode='iterations'"),
+    ],
+)
+def test_window_options_are_checked(problem, bad, message):
+    """Options that used to be taken by float() or int(), or ignored: named errors."""
+    with pytest.raises(ValueError, match=message):
+        MPC(problem, 0.3, horizon=5, **bad)
+
+
 def test_with_family_6_the_windows_meet_b_s_exact_set_and_recover_the_gap():
     """B's offline plan on the paper's set needs 1.09 x joint 2's torque limit at t_0 (its
     first step), so every method that tracks it inherits torque_violated. With the joint-

@@ -93,6 +93,13 @@ def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
         # --drive hold) and the measurement latency
         ramped = loop.get("plant_options", {}).get("reference", "ramp") == "ramp"
         lag = (0.5 if loop.get("plant") == "mujoco" and ramped else 0.0) + loop.get("latency", 0)
+        from ocp_slosh.solvers.mpc import MAX_COMMAND_LAG  # noqa: PLC0415 - the MPC's module
+
+        if lag > MAX_COMMAND_LAG:
+            raise ValueError(
+                f"--latency {loop.get('latency', 0)} makes the MPC's command lag {lag:g} control "
+                f"steps (the latency plus the drive's), beyond the {MAX_COMMAND_LAG:g} it models"
+            )
     if lag:
         opts["command_lag"] = float(lag)
     return {**opts, **loop}
