@@ -28,6 +28,7 @@ from ocp_slosh.problems.tasks import Task
 pd = pytest.importorskip("pandas")
 distributed = pytest.importorskip("distributed")
 from ocp_slosh import sweep  # noqa: E402 - after the extra's check
+from ocp_slosh.sweep.report import share_text, write_report  # noqa: E402
 
 #: short tasks (6-8 control steps of 50 ms) keep the 80-record sweeps lean
 SHORT = {"length": (0.03, 0.06), "duration": (0.3, 0.4), "dt": 0.05}
@@ -232,6 +233,16 @@ def test_exception_in_a_task_is_a_record(tmp_path, short_tasks) -> None:
     assert frame.objective.isna().all() and "max_slosh_deg" in frame.columns
     with pytest.raises(ValueError, match="solved with options"):
         sweep.run(short_tasks[:2], ["greedy"], [0.1], store, workers=1, progress=False)
+    # a store of errors only is reported, not a crash (matplotlib's boxplot of no groups)
+    files = {p.name for p in write_report(store, tmp_path / "report")}
+    assert files == {"report.md", "failures.png"}
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "| greedy | 0.1 | 2 | 0 % | 2 | error: ValueError: " in text
+
+
+def test_success_shares_never_round_a_failure_away() -> None:
+    assert [share_text(k, 200) for k in (0, 1, 104, 199, 200)] == [
+        "0 %", "0.5 %", "52 %", "99.5 %", "100 %"]  # fmt: skip
 
 
 # ---------------------------------------------------------------------------- bad input

@@ -32,12 +32,15 @@ def gap_histogram(g: pd.DataFrame, path: Path, online: str = "greedy") -> Path:
     return _save(fig, path)
 
 
-def slosh_boxes(frame: pd.DataFrame, path: Path) -> Path:
-    """Box plots of the max and residual slosh angle per method and zeta."""
-    fig = Figure(figsize=(8.0, 3.8), layout="constrained")
-    axes = fig.subplots(1, 2)
+def slosh_boxes(frame: pd.DataFrame, path: Path) -> Path | None:
+    """Box plots of the max and residual slosh angle per method and zeta (None, and no file,
+    when every record is an error)."""
     ok = frame[~frame.status.str.startswith("error")]
     groups = list(ok.groupby(["method", "zeta"]))
+    if not groups:
+        return None
+    fig = Figure(figsize=(8.0, 3.8), layout="constrained")
+    axes = fig.subplots(1, 2)
     labels = [f"{m}\nζ={z:g}" for (m, z), _ in groups]
     for ax, column, title in zip(
         axes, ("max_slosh_deg", "residual_slosh_deg"), ("during motion", "after arrival"),

@@ -41,7 +41,8 @@ def gaps(frame: pd.DataFrame, online: str = "greedy") -> pd.DataFrame:
     off = frame[frame.method == OFFLINE][keep]
     on = frame[frame.method == online][[*keep, "start_x", "start_y", "start_z", "length"]]
     both = on.merge(off, on=["task", "zeta"], suffixes=("_online", "_offline"))
-    both["gap"] = both.objective_offline - both.objective_online
+    # an error record has no objective (None): a column of errors only is not numeric
+    both["gap"] = both.objective_offline.astype(float) - both.objective_online.astype(float)
     both["reach"] = np.hypot(np.hypot(both.start_x, both.start_y), both.start_z - SHOULDER_Z)
     return both
 
@@ -55,6 +56,16 @@ def _quantiles(values: np.ndarray) -> list[str]:
             fmt(q[2], 4), fmt(v.max(), 4), f"{int(np.sum(v > 0))} of {v.size}"]  # fmt: skip
 
 
+def share_text(k: int, n: int) -> str:
+    """``k`` of ``n`` as a percentage that never rounds a failure away: 199 of 200 is
+    "99.5 %", not "100 %" (one decimal where whole percent would read 0 or 100)."""
+    pct = 100.0 * k / n if n else 0.0
+    whole = f"{pct:.0f}"
+    if (0 < k < n) and whole in ("0", "100"):
+        return f"{pct:.1f} %"
+    return f"{whole} %"
+
+
 def failure_table(frame: pd.DataFrame) -> str:
     """Markdown: per method and zeta, records, success rate, errors, the commonest failure."""
     rows = []
@@ -63,8 +74,8 @@ def failure_table(frame: pd.DataFrame) -> str:
         common = failed.value_counts()
         top = f"{common.index[0]} ({common.iloc[0]})" if len(common) else "-"
         errors = int(g.status.str.startswith("error").sum())
-        success = 100 * float(np.mean(g.status == "success"))
-        rows.append([method, f"{zeta:g}", len(g), f"{success:.0f} %", errors, top])
+        rows.append([method, f"{zeta:g}", len(g), share_text(int(np.sum(g.status == "success")),
+                     len(g)), errors, top])  # fmt: skip
     return markdown_table(
         ["method", "ζ [m]", "records", "success", "errors", "commonest failure"], rows
     )
@@ -90,6 +101,9 @@ def slosh_table(frame: pd.DataFrame) -> str:
     rows = []
     for (method, zeta), g in frame.groupby(["method", "zeta"]):
         ok = g[~g.status.str.startswith("error")]
+        if ok.empty:  # every record an error: nothing measured
+            rows.append([method, f"{zeta:g}", 0, "-", "-", "-", "-", 0])
+            continue
         slosh, resid = ok.max_slosh_deg.to_numpy(float), ok.residual_slosh_deg.to_numpy(float)
         spills = int(ok.spills.astype("boolean").fillna(False).sum())
         rows.append([method, f"{zeta:g}", len(ok), fmt(np.nanmedian(slosh)),
@@ -154,9 +168,10 @@ def write_report(store: str | Path, out: str | Path) -> list[Path]:
         raise ValueError(f"store {str(store)!r} holds no record")
     out.mkdir(parents=True, exist_ok=True)
     g = gaps(frame, "greedy")
-    files = [figures.failure_bars(frame, out / "failures.png"),
-             figures.slosh_boxes(frame, out / "slosh.png")]  # fmt: skip
-    if not g.empty:
+    files = [figures.failure_bars(frame, out / "failures.png")]
+    slosh = figures.slosh_boxes(frame, out / "slosh.png")
+    files += [slosh] if slosh is not None else []
+    if np.isfinite(g.gap).any():  # a pair where both runs have an objective
         files += [figures.gap_histogram(g, out / "gap_hist.png"),
                   figures.gap_workspace(g, out / "gap_workspace.png")]  # fmt: skip
     sections = [
