@@ -257,6 +257,12 @@ def test_success_shares_never_round_a_failure_away() -> None:
         ({"tasks": "A"}, "non-empty list of Task"),
         ({"executor": 42}, "executor must be None"),
         ({"workers": 0}, "workers must be an integer >= 1, got 0"),
+        # an option name the method's function does not take: before any task, not as one
+        # error record per task that then locks the store for the corrected rerun
+        (
+            {"options": {"greedy": {"corridor_state": "shared"}}},
+            r"run_receding: unknown option\(s\) \['corridor_state'\]",
+        ),  # fmt: skip
         ({"executor": "localhost:8786"}, "tcp://HOST:PORT, got 'localhost:8786'"),
     ],
 )

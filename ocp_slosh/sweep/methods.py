@@ -63,6 +63,23 @@ def solver_of(method: str) -> Callable[..., Any]:
     raise ValueError(f"unknown method {method!r}; expected one of {list(METHODS)}")
 
 
+def check_method_options(method: str, options: dict[str, Any]) -> None:
+    """ValueError naming the keyword ``options`` that ``method``'s function does not take,
+    before any task runs (the check that function makes, which inside a task would give every
+    record an error status, and records made with those options would then lock the store)."""
+    from ocp_slosh import solvers  # noqa: PLC0415 - the core runs named solvers lazily
+    from ocp_slosh.options import check_options  # noqa: PLC0415
+    from ocp_slosh.solvers.receding import CLOSED_LOOP  # noqa: PLC0415
+
+    if method in ("offline", "slosh-aware"):  # plan_offline's own arguments, then HorizonNLP's
+        rest = {k: v for k, v in options.items() if k not in ("warm_start", "backend")}
+        check_options(solvers.HorizonNLP, rest, "plan_offline")
+        return
+    rest = {k: v for k, v in options.items() if k not in CLOSED_LOOP}
+    target = solvers.RecedingQP if method == "greedy" else solvers.MPC
+    check_options(target, rest, solver_of(method).__name__)
+
+
 @lru_cache(maxsize=1)
 def versions() -> dict[str, str]:
     """Versions of the packages a result depends on, in this process."""

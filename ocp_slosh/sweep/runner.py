@@ -15,7 +15,14 @@ from typing import Any
 
 from .deps import require
 from .executors import open_executor
-from .methods import ERROR_PREFIX, METHOD_OPTIONS, METHODS, error_status, solve_record
+from .methods import (
+    ERROR_PREFIX,
+    METHOD_OPTIONS,
+    METHODS,
+    check_method_options,
+    error_status,
+    solve_record,
+)
 from .store import Store, canonical_options, zeta_key
 
 Key = tuple[str, str, float]
@@ -84,6 +91,7 @@ def _method_options(
     out = {}
     for m in methods:
         out[m] = dict(options.get(m, {}))
+        check_method_options(m, {**METHOD_OPTIONS[m], **out[m]})
         wanted = canonical_options({**METHOD_OPTIONS[m], **out[m]})
         other = stored.get(m, set()) - {wanted}
         if other:
