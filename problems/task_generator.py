@@ -136,7 +136,7 @@ def _candidate(
     azimuth = rng.uniform(0.0, 2 * np.pi)
     elevation = np.radians(rng.uniform(-1.0, 1.0) * ranges["elevation"][1])
     length = rng.uniform(*ranges["length"])
-    steps = max(3, round(rng.uniform(*ranges["duration"]) / dt))
+    steps = round(rng.uniform(*ranges["duration"]) / dt)  # >= 3: generate checks 3 dt
     radius, fill = rng.uniform(*ranges["radius"]), rng.uniform(*ranges["fill_height"])
     solver = _upright_solver()
     sol = solver(x0=sample, p=sample, lbx=lo, ubx=hi, lbg=0, ubg=0)
@@ -180,8 +180,19 @@ def generate(
         "elevation": (0.0, positive(elevation_deg, "elevation_deg", allow_zero=True)),
     }
     dt, margin = positive(dt, "dt [s]"), positive(margin, "margin [rad]", allow_zero=True)
+    if ranges["duration"][0] < 3 * dt:  # a task has at least 3 steps: durations stay in range
+        raise ValueError(
+            f"duration [s] must start at 3 dt = {3 * dt:g} s or later (a task has at least 3 "
+            f"control steps), got {duration!r} with dt = {dt:g} s"
+        )
+    lo, hi = _box(0.0)
+    if margin >= float(np.min(hi - lo)) / 2:  # the joint box shrunk by margin must not vanish
+        raise ValueError(
+            f"margin [rad] must be below half the narrowest joint range, "
+            f"{float(np.min(hi - lo)) / 2:.3f} rad, got {margin!r}"
+        )
     rng, tasks, ids = np.random.default_rng(int(seed)), [], set()
-    limit = 50 * int(n) if max_draws is None else max_draws
+    limit = 50 * int(n) if max_draws is None else whole(max_draws, "max_draws", 1)
     for _ in range(limit):
         task = _candidate(rng, ranges, dt, margin)
         if task is not None and task.id not in ids and reach(task, margin) is not None:

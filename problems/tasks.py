@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import csv
 import hashlib
+import io
 import json
 import math
 from collections.abc import Iterable, Sequence
@@ -84,7 +85,13 @@ class Task:
         object.__setattr__(self, "displacement", _rounded(disp, DECIMALS["displacement"]))
         for name in ("t_f", "dt", "radius", "fill_height"):
             value = positive(getattr(self, name), f"task {name}")
-            object.__setattr__(self, name, round(value, DECIMALS[name]))
+            rounded = round(value, DECIMALS[name])
+            if rounded <= 0:  # checked after the rounding the task is stored with
+                raise ValueError(
+                    f"task {name} must be at least {10.0 ** -DECIMALS[name]:g} (it is kept to "
+                    f"{DECIMALS[name]} decimals), got {value!r}"
+                )
+            object.__setattr__(self, name, rounded)
         n = round(self.t_f / self.dt)
         if n < 3 or abs(n * self.dt - self.t_f) > 1e-9 * max(1.0, self.t_f):
             raise ValueError(
@@ -177,16 +184,26 @@ def load(path: str | Path) -> list[Task]:
     return tasks
 
 
+def _utf8_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8-sig")  # a byte-order mark, as spreadsheets write
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not UTF-8 text ({err.reason} at byte {err.start})") from None
+
+
 def _from_toml(path: Path) -> list[Task]:
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
+        data = tomllib.loads(_utf8_text(path))
     except tomllib.TOMLDecodeError as err:
         raise ValueError(f"{path}: malformed TOML: {' '.join(str(err).split())}") from err
-    if set(data) - {"task"} or not isinstance(data.get("task", []), list):
+    tables = data.get("task", [])
+    if set(data) - {"task"} or not isinstance(tables, list):
         raise ValueError(f"{path}: expected only [[task]] tables, got keys {sorted(data)}")
     tasks = []
-    for i, table in enumerate(data.get("task", [])):
+    for i, table in enumerate(tables):
         where = f"{path}: task {i + 1}"
+        if not isinstance(table, dict):
+            raise ValueError(f"{where}: expected a [[task]] table, got {short_repr(table)}")
         unknown = sorted(set(table) - _TOML_KEYS)
         if unknown:
             raise ValueError(f"{where}: unknown key(s) {unknown}; expected {sorted(_TOML_KEYS)}")
@@ -202,9 +219,12 @@ def _from_toml(path: Path) -> list[Task]:
 
 
 def _from_csv(path: Path) -> list[Task]:
-    with path.open(newline="") as f:
+    with io.StringIO(_utf8_text(path), newline="") as f:
         reader = csv.DictReader(f)
         header = reader.fieldnames or []
+        repeated = sorted({c for c in header if header.count(c) > 1})
+        if repeated:
+            raise ValueError(f"{path}: CSV header names {repeated} more than once")
         missing = [c for c in [*CSV_JOINTS, "dx", "dy", "dz"] if c not in header]
         unknown = [c for c in header if c not in CSV_COLUMNS]
         if missing or unknown:
@@ -216,6 +236,9 @@ def _from_csv(path: Path) -> list[Task]:
 
 
 def _csv_task(row: dict[str, str], where: str) -> Task:
+    if None in row:  # csv.DictReader's key for values beyond the header's columns
+        raise ValueError(f"{where}: more values than the header's columns, {short_repr(row[None])}")
+
     def number(key: str) -> float:
         text = row.get(key)
         try:

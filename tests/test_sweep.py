@@ -300,6 +300,29 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
     bad_toml.write_text("[[task]]\nq0 = [0, 0, 0, 0, 0, 0, 0]\ndisplacement = [0, 0, 1]\nT = 1\n")
     with pytest.raises(ValueError, match=r"task 1: unknown key\(s\) \['T'\]"):
         tasks.load(bad_toml)
+    q0 = (0.0,) * 7
+    # checked after the rounding a task is kept with (dt = 1e-7 was a ZeroDivisionError, a
+    # radius of 1e-7 loaded and made every record an error)
+    with pytest.raises(ValueError, match=r"task dt must be at least 1e-06 .* got 1e-07"):
+        Task(q0=q0, displacement=(0.0, 0.3, 0.0), t_f=1.0, dt=1e-7)
+    with pytest.raises(ValueError, match="task radius must be at least 1e-06"):
+        Task(q0=q0, displacement=(0.0, 0.3, 0.0), radius=1e-7)
+    # the generator keeps to its duration range (dt = 2 s made t_f = 6 s of a 1.5-3 s range)
+    with pytest.raises(ValueError, match=r"duration \[s\] must start at 3 dt = 6 s"):
+        task_generator.generate(2, seed=3, dt=2.0)
+    with pytest.raises(ValueError, match="max_draws must be an integer >= 1, got -3"):
+        task_generator.generate(1, max_draws=-3)
+    for name, content, match in [
+        ("list.toml", "task = [1, 2]\n", r"task 1: expected a \[\[task\]\] table, got 1"),
+        ("utf16.toml", "[[task]]\n".encode("utf-16"), "not UTF-8 text"),
+        ("dup.csv", "q1,q2,q3,q4,q5,q6,q7,dx,dy,dx\n", r"names \['dx'\] more than once"),
+        ("extra.csv", "q1,q2,q3,q4,q5,q6,q7,dx,dy,dz\n" + "0," * 10 + "9\n",
+         r"row 2: more values than the header's columns, \['9'\]"),
+    ]:  # fmt: skip
+        path = tmp_path / name
+        path.write_bytes(content if isinstance(content, bytes) else content.encode())
+        with pytest.raises(ValueError, match=match):
+            tasks.load(path)
 
 
 def test_missing_extra_names_it(monkeypatch) -> None:
