@@ -280,6 +280,15 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
         sweep.run(short_tasks[:1], ["greedy"], [0.1], junk, progress=False)
     with pytest.raises(ValueError, match="is a folder"):
         sweep.run(short_tasks[:1], ["greedy"], [0.1], tmp_path, progress=False)
+    # another program's database, or another schema: refused before anything is written
+    foreign = tmp_path / "foreign.sqlite"
+    with contextlib.closing(sqlite3.connect(foreign)) as db, db:
+        db.execute("CREATE TABLE records (a)")
+    with pytest.raises(ValueError, match=r"not an ocp-slosh sweep store: .* tables \['records'\]"):
+        sweep.Store(foreign)
+    with contextlib.closing(sqlite3.connect(foreign)) as db:
+        assert [r[0] for r in db.execute("SELECT name FROM sqlite_master")] == ["records"]
+        assert db.execute("PRAGMA user_version").fetchone()[0] == 0
     with pytest.raises(ValueError, match="does not exist"):
         sweep.read(tmp_path / "missing.sqlite")
     with pytest.raises(ValueError, match=r"tasks\[1\] and tasks\[0\] are the same task"):

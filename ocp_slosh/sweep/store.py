@@ -74,17 +74,37 @@ class Store:
             raise OSError(f"cannot create the folder of store {str(self.path)!r}: {err}") from None
         self._db = connect(self.path)
         try:
+            self._check_before_writing()
             with self._db:
                 self._db.executescript(_SCHEMA)
-                version = self._db.execute("PRAGMA user_version").fetchone()[0]
-                if version not in (0, SCHEMA_VERSION):
-                    raise ValueError(f"store {str(self.path)!r} has schema {version}")
                 self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
         except sqlite3.DatabaseError as err:
             self._db.close()
             raise ValueError(
                 f"{str(self.path)!r} is not an ocp-slosh sweep store (SQLite): {err}"
             ) from None
+        except ValueError:
+            self._db.close()
+            raise
+
+    def _check_before_writing(self) -> None:
+        """ValueError, before anything is written, for a database that is not a store of this
+        schema: another schema version, or tables of another program (a new store is empty)."""
+        version = self._db.execute("PRAGMA user_version").fetchone()[0]
+        if version not in (0, SCHEMA_VERSION):
+            raise ValueError(
+                f"store {str(self.path)!r} has schema {version}; this ocp-slosh reads schema "
+                f"{SCHEMA_VERSION}: use another store"
+            )
+        tables = [
+            r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type='table'")
+        ]
+        columns = {r[1] for r in self._db.execute("PRAGMA table_info(records)")}
+        if (version == 0 and tables) or (tables and not set(RECORD_COLUMNS) <= columns):
+            raise ValueError(
+                f"{str(self.path)!r} is not an ocp-slosh sweep store: an SQLite database with "
+                f"tables {sorted(tables)} (a store has 'records' and 'tasks'); use another path"
+            )
 
     def __enter__(self) -> Store:
         return self
