@@ -111,8 +111,11 @@ def test_kill_and_resume(tmp_path) -> None:
         count, deadline = 0, time.monotonic() + 120
         while count < 4 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.05)
-            if store.is_file():
-                with sqlite3.connect(store, timeout=60) as db:
+            if store.is_file():  # (the file exists a moment before its tables do)
+                with (
+                    sqlite3.connect(store, timeout=60) as db,
+                    contextlib.suppress(sqlite3.OperationalError),
+                ):
                     count = db.execute("SELECT count(*) FROM records").fetchone()[0]
     finally:
         with contextlib.suppress(ProcessLookupError):  # (gone already: the assert below says so)
@@ -231,13 +234,25 @@ def test_exception_in_a_task_is_a_record(tmp_path, short_tasks) -> None:
     assert summary.errors == summary.failed == 2 and len(frame) == 2
     assert all(s.startswith("error: ValueError: ") and "no-such-qp" in s for s in frame.status)
     assert frame.objective.isna().all() and "max_slosh_deg" in frame.columns
-    with pytest.raises(ValueError, match="solved with options"):
-        sweep.run(short_tasks[:2], ["greedy"], [0.1], store, workers=1, progress=False)
     # a store of errors only is reported, not a crash (matplotlib's boxplot of no groups)
     files = {p.name for p in write_report(store, tmp_path / "report")}
     assert files == {"report.md", "failures.png"}
     text = (tmp_path / "report" / "report.md").read_text()
     assert "| greedy | 0.1 | 2 | 0 % | 2 | error: ValueError: " in text
+    # error records hold no result: a rerun (here with the corrected options) solves them
+    # again and replaces them, and a result is never replaced
+    with ThreadPoolExecutor(1) as pool:
+        again = sweep.run(short_tasks[:2], ["greedy"], [0.1], store, executor=pool,
+                          progress=False)  # fmt: skip
+    frame = sweep.read(store)
+    assert again.stored == 2 and again.skipped == 0 and len(frame) == 2
+    assert not any(s.startswith("error") for s in frame.status)
+    with ThreadPoolExecutor(1) as pool:
+        assert sweep.run(short_tasks[:2], ["greedy"], [0.1], store, executor=pool,
+                         progress=False).skipped == 2  # fmt: skip
+    with pytest.raises(ValueError, match="solved with options"):
+        sweep.run(short_tasks[:2], ["greedy"], [0.1], store, workers=1, progress=False,
+                  options={"greedy": {"solver": "osqp"}})  # fmt: skip
 
 
 def test_success_shares_never_round_a_failure_away() -> None:

@@ -3,10 +3,12 @@
 Why SQLite: it is in the standard library (no pyarrow), one file, and every record is one
 transaction, atomic and durable (SQLite's rollback journal): a process killed with SIGKILL
 mid-write leaves the file as it was before that transaction, so no finished record is lost
-and none is half-written. ``PRIMARY KEY (task, method, zeta)`` with ``INSERT OR IGNORE`` means
-a record is never written twice, even by two sweeps on the same store at once; a rerun reads
-the keys that are done and skips them. Only the driver process writes (the workers of a Dask
-cluster may not share a file system): each record as its task finishes.
+and none is half-written. ``PRIMARY KEY (task, method, zeta)`` with an insert that keeps a
+stored result means a result is never written twice, even by two sweeps on the same store at
+once; a rerun reads the keys that hold a result and skips them. An error record (an exception
+in the task, a lost Dask worker) holds no result: a rerun solves it again and replaces it.
+Only the driver process writes (the workers of a Dask cluster may not share a file system):
+each record as its task finishes.
 
 Tables: ``tasks`` (task id, parameters as JSON, container start position [m], world frame) and
 ``records`` (the key, ``status``, ``objective``, ``message``, the metrics of ``evaluate`` as
@@ -50,6 +52,10 @@ RECORD_COLUMNS = (
     "options", "versions", "compute_time_s", "host", "finished_at",
 )  # fmt: skip
 JSON_COLUMNS = ("metrics", "options", "versions")
+
+
+#: SQL: a record that holds a result (its status is not "error: ...", ``methods.ERROR_PREFIX``)
+_RESULT = "substr(status, 1, 7) != 'error: '"
 
 
 def zeta_key(zeta: float) -> float:
@@ -125,19 +131,22 @@ class Store:
             self._db.executemany("INSERT OR IGNORE INTO tasks VALUES (?, ?, ?, ?, ?)", rows)
 
     def done(self) -> set[tuple[str, str, float]]:
-        """The keys (task, method, zeta) that have a record."""
-        return set(self._db.execute("SELECT task, method, zeta FROM records"))
+        """The keys (task, method, zeta) that have a result: a record whose status is not an
+        error (an error record, e.g. a lost Dask worker's, is solved again by a rerun)."""
+        return set(self._db.execute(f"SELECT task, method, zeta FROM records WHERE {_RESULT}"))
 
     def options(self) -> dict[str, set[str]]:
-        """The options (canonical JSON) each method's records were solved with."""
+        """The options (canonical JSON) each method's results were solved with (error records
+        hold no result, and a rerun replaces them)."""
         out: dict[str, set[str]] = {}
-        for method, opts in self._db.execute("SELECT DISTINCT method, options FROM records"):
+        query = f"SELECT DISTINCT method, options FROM records WHERE {_RESULT}"
+        for method, opts in self._db.execute(query):
             out.setdefault(method, set()).add(opts)
         return out
 
     def put(self, record: dict[str, Any]) -> bool:
-        """Write one record in its own transaction; False if its key was already stored (the
-        stored record is kept as it is)."""
+        """Write one record in its own transaction; False if its key already holds a result
+        (kept as it is). A stored error record of the key is replaced."""
         values = [record[c] for c in RECORD_COLUMNS]
         values[2] = zeta_key(values[2])
         for i, name in enumerate(RECORD_COLUMNS):
@@ -147,7 +156,12 @@ class Store:
             values[4] = None  # NaN objective
         with self._db:
             marks = ", ".join("?" for _ in values)
-            cur = self._db.execute(f"INSERT OR IGNORE INTO records VALUES ({marks})", values)
+            update = ", ".join(f"{c} = excluded.{c}" for c in RECORD_COLUMNS[3:])
+            cur = self._db.execute(
+                f"INSERT INTO records VALUES ({marks}) ON CONFLICT (task, method, zeta) "
+                f"DO UPDATE SET {update} WHERE NOT ({_RESULT.replace('status', 'records.status')})",
+                values,
+            )
         return cur.rowcount == 1
 
 
