@@ -255,6 +255,33 @@ def test_exception_in_a_task_is_a_record(tmp_path, short_tasks) -> None:
                   options={"greedy": {"solver": "osqp"}})  # fmt: skip
 
 
+def test_results_of_other_code_are_named(tmp_path, short_tasks) -> None:
+    """A store holding results that other ocp_slosh source made (e.g. judged by an older
+    status rule, under the same version string): the rerun warns and counts them, and the
+    report says its records come from more than one code state."""
+    from ocp_slosh.sweep.methods import source_fingerprint
+
+    store = tmp_path / "mixed.sqlite"
+    old = {"task": short_tasks[1].id, "method": "greedy", "zeta": 0.1, "status": "success",
+           "objective": 0.5, "message": None, "metrics": {}, "options": {},
+           "versions": {"ocp_slosh": "0.1.0", "ocp_slosh_source": "000000000000"},
+           "compute_time_s": 1.0, "host": "h:1", "finished_at": "t"}  # fmt: skip
+    with sweep.Store(store) as db:
+        db.add_tasks(short_tasks[1:2])
+        assert db.put(old)
+    with ThreadPoolExecutor(1) as pool, pytest.warns(UserWarning, match=r"holds 1 result\(s\) "
+                                                     "made by other ocp-slosh code"):  # fmt: skip
+        summary = sweep.run(short_tasks[:2], ["greedy"], [0.1], store, executor=pool,
+                            progress=False)  # fmt: skip
+    assert summary.other_code == 1 and summary.stored == 1 and summary.skipped == 1
+    frame = sweep.read(store)
+    new = frame[frame.task == short_tasks[0].id].versions.iloc[0]
+    assert f'"ocp_slosh_source":"{source_fingerprint()}"' in new
+    write_report(store, tmp_path / "report")
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "000000000000 (1)" in text and "more than one code state" in text
+
+
 def test_success_shares_never_round_a_failure_away() -> None:
     assert [share_text(k, 200) for k in (0, 1, 104, 199, 200)] == [
         "0 %", "0.5 %", "52 %", "99.5 %", "100 %"]  # fmt: skip

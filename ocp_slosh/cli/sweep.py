@@ -7,7 +7,7 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
-from .common import comma_items, progress
+from .common import comma_items, progress, reported_warnings
 
 _Subparsers = Any  # argparse's _SubParsersAction (private)
 
@@ -122,10 +122,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     task_list = _tasks(args)
     if args.save_tasks:
         save_csv(task_list, args.save_tasks)
-    summary = sweep.run(
-        task_list, args.methods, args.zetas, args.store, executor=args.scheduler,
-        workers=args.workers, progress=not args.no_progress,
-    )  # fmt: skip
+    with reported_warnings():  # e.g. a store with results of other code: one stderr line
+        summary = sweep.run(
+            task_list, args.methods, args.zetas, args.store, executor=args.scheduler,
+            workers=args.workers, progress=not args.no_progress,
+        )  # fmt: skip
     print(summary)
     if summary.statuses:
         counts = ", ".join(f"{s}: {n}" for s, n in sorted(summary.statuses.items()))

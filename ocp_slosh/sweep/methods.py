@@ -81,8 +81,31 @@ def check_method_options(method: str, options: dict[str, Any]) -> None:
 
 
 @lru_cache(maxsize=1)
+def source_fingerprint() -> str:
+    """The first 12 hex digits of SHA-256 over this process's ocp_slosh source (the .py and
+    .toml files of the package and of its solvers and problems, by relative path): records made
+    by other code, e.g. judged by another status rule, carry another fingerprint, while the
+    package's version string stays "0.1.0"."""
+    import hashlib  # noqa: PLC0415
+    from pathlib import Path  # noqa: PLC0415
+
+    import ocp_slosh  # noqa: PLC0415
+    from ocp_slosh import problems, solvers  # noqa: PLC0415
+
+    digest = hashlib.sha256()
+    for package in (ocp_slosh, solvers, problems):
+        root = Path(package.__file__).parent
+        files = sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml"))
+        for path in files:
+            digest.update(f"{package.__name__}/{path.relative_to(root).as_posix()}\0".encode())
+            digest.update(path.read_bytes())
+    return digest.hexdigest()[:12]
+
+
+@lru_cache(maxsize=1)
 def versions() -> dict[str, str]:
-    """Versions of the packages a result depends on, in this process."""
+    """Versions of the packages a result depends on, in this process (``ocp_slosh_source``:
+    :func:`source_fingerprint`)."""
     import casadi  # noqa: PLC0415
     import numpy  # noqa: PLC0415
     import pinocchio  # noqa: PLC0415
@@ -91,6 +114,7 @@ def versions() -> dict[str, str]:
 
     return {
         "ocp_slosh": ocp_slosh.__version__,
+        "ocp_slosh_source": source_fingerprint(),
         "casadi": casadi.__version__,
         "pinocchio": pinocchio.__version__,
         "numpy": numpy.__version__,

@@ -147,13 +147,23 @@ def worst_table(frame: pd.DataFrame, k: int = 8) -> str:
 
 
 def _header(frame: pd.DataFrame, store: Path) -> str:
-    versions = sorted(set(frame.versions.dropna()))
+    parsed = [json.loads(v) for v in frame.versions.dropna()]
+    versions = sorted({json.dumps({k: v for k, v in p.items() if k != "ocp_slosh_source"})
+                       for p in parsed if p})  # fmt: skip
+    sources: dict[str, int] = {}
+    for p in parsed:
+        if p:  # an error record of a lost worker has no versions
+            key = p.get("ocp_slosh_source", "unknown")
+            sources[key] = sources.get(key, 0) + 1
+    code = ", ".join(f"{k} ({n})" for k, n in sorted(sources.items())) or "-"
+    mixed = (" **Records from more than one code state: their statuses may follow different "
+             "rules.**") if len(sources) > 1 else ""  # fmt: skip
     return "\n".join([
         f"# Sweep report: {store.name}",
         "",
         f"{frame.task.nunique()} tasks, methods {sorted(frame.method.unique())}, ζ "
         f"{sorted(float(z) for z in frame.zeta.unique())} m: {len(frame)} records. "
-        f"Versions: {', '.join(json.dumps(json.loads(v)) for v in versions) or '-'}.",
+        f"Versions: {', '.join(versions) or '-'}. ocp_slosh source (records): {code}.{mixed}",
         "Objective: the shared one (mean normalized manipulability minus the regularization; "
         "higher is better). Gap = offline − online objective per task and ζ.",
     ])  # fmt: skip

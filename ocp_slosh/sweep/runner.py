@@ -7,6 +7,7 @@ import concurrent.futures as cf
 import math
 import sys
 import time
+import warnings
 from collections.abc import Iterable, Mapping, Sequence
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
@@ -22,6 +23,7 @@ from .methods import (
     check_method_options,
     error_status,
     solve_record,
+    source_fingerprint,
 )
 from .store import Store, canonical_options, zeta_key
 
@@ -40,13 +42,33 @@ class Summary:
     errors: int = 0  # of those, an exception inside the task ("error: ...")
     elapsed_s: float = 0.0
     statuses: dict[str, int] = field(default_factory=dict)
+    other_code: int = 0  # results in the store made by other ocp_slosh source (a warning)
 
     def __str__(self) -> str:
+        other = f"; {self.other_code} stored by other code" if self.other_code else ""
         return (
             f"{self.stored} record(s) stored ({self.failed} not success, {self.errors} errors), "
-            f"{self.skipped} already done, of {self.total}, in {self.elapsed_s:.1f} s "
+            f"{self.skipped} already done{other}, of {self.total}, in {self.elapsed_s:.1f} s "
             f"-> {self.store}"
         )
+
+
+def _other_code(db: Store) -> int:
+    """The store's results made by other ocp_slosh source than this process's, with a
+    warning: their statuses may follow another rule than the records this sweep adds."""
+    this = source_fingerprint()
+    other = {k: n for k, n in db.sources().items() if k != this}
+    if other:
+        names = sorted(k or "unknown (older records)" for k in other)
+        warnings.warn(
+            f"store {str(db.path)!r} holds {sum(other.values())} result(s) made by other "
+            f"ocp-slosh code (source {', '.join(names)}; this is {this}): they are kept, and "
+            "the records added now are judged by this code; use another store for a study "
+            "judged by one",
+            UserWarning,
+            stacklevel=3,
+        )
+    return sum(other.values())
 
 
 def check_methods(methods: Iterable[str]) -> list[str]:
@@ -136,11 +158,13 @@ def run(
     tic = time.perf_counter()
     with Store(store) as db:
         opts = _method_options(methods, options, db)
+        other_code = _other_code(db)
         done = db.done()
         jobs = [(t, m, z) for t in tasks for m in methods for z in zetas]
         jobs = [job for job in jobs if (job[0].id, job[1], job[2]) not in done]
         summary = Summary(db.path, len(tasks) * len(methods) * len(zetas), 0)
         summary.skipped = summary.total - len(jobs)
+        summary.other_code = other_code
         if jobs:
             db.add_tasks(tasks)
             with open_executor(executor, workers) as (pool, slots):

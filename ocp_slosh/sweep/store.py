@@ -144,6 +144,15 @@ class Store:
             out.setdefault(method, set()).add(opts)
         return out
 
+    def sources(self) -> dict[str | None, int]:
+        """How many results each ocp_slosh source fingerprint made (``versions`` field
+        ``ocp_slosh_source``; None: records older than the field)."""
+        query = (
+            "SELECT json_extract(versions, '$.ocp_slosh_source'), count(*) FROM records "
+            f"WHERE {_RESULT} GROUP BY 1"
+        )
+        return dict(self._db.execute(query).fetchall())
+
     def put(self, record: dict[str, Any]) -> bool:
         """Write one record in its own transaction; False if its key already holds a result
         (kept as it is). A stored error record of the key is replaced."""
