@@ -128,3 +128,22 @@ def test_mpc_options_of_the_real_time_configuration() -> None:
     # a lag the MPC cannot model names --latency, which the user gave (it named command_lag)
     with pytest.raises(ValueError, match="--latency 5 makes the MPC's command lag 5.5"):
         mpc_options(build_parser().parse_args(["mpc", "--plant", "mujoco", "--latency", "5"]))
+
+
+def test_run_files_of_two_configurations_do_not_overwrite() -> None:
+    """The file stem names every option given that changes a run (the QP plugin, the FD
+    gradient and the MPC's command lag wrote over the default run's files)."""
+    import ocp_slosh as osl
+    from ocp_slosh.cli.parser import build_parser
+    from ocp_slosh.cli.runs import run_stem
+
+    problem = osl.problems.load("A")
+    argvs = {
+        "mpc": [[], ["--command-lag", "2"], ["--solver", "qpoases"]],
+        "receding": [[], ["--gradient", "fd"], ["--solver", "osqp"]],
+    }
+    for kind, extras in argvs.items():
+        stems = [
+            run_stem(kind, problem, 0.3, build_parser().parse_args([kind, *e])) for e in extras
+        ]
+        assert len(set(stems)) == len(stems), stems

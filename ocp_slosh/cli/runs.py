@@ -67,7 +67,7 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
 MPC_KEYWORDS = ("horizon", "fine", "block", "rho", "warmup", "mode", "iterations", "init")
 MPC_KEYWORDS += ("terminal", "history")
 #: ... and those that name its files when given (--reference becomes reference_options)
-MPC_NAMED = (*MPC_KEYWORDS, "reference")
+MPC_NAMED = (*MPC_KEYWORDS, "reference", "command_lag")
 
 
 def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
@@ -166,6 +166,11 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
         tags.append(f"amax{args.joint_acceleration_limit:g}")
     if kind == "mpc":  # the MPC options given, so that two configurations do not overwrite
         tags += mpc_tags(args)
+    if kind in ("mpc", "receding"):  # the QP plugin and the gradient, when not the defaults
+        if getattr(args, "solver", "daqp") != "daqp":
+            tags.append(safe_name(args.solver))
+        if getattr(args, "gradient", "ad") != "ad":
+            tags.append(f"gradient-{safe_name(args.gradient)}")
     if getattr(args, "tilt", "quasi-static") != "quasi-static":
         tags.append(f"tilt-{args.tilt}")
     if getattr(args, "no_manipulability", False):
