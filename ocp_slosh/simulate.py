@@ -106,6 +106,7 @@ def simulate(
         statuses=statuses,
         fallback_steps=fallbacks,
         arrival_error=float(np.linalg.norm(traj.x[-1] - problem.xf)),
+        goal=problem.xf.tolist(),  # the container's goal [m], world frame (check_matches)
         objective=shared_objective(problem, traj.q, traj.u),
     )
     traj.info = info

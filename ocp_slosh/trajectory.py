@@ -120,7 +120,8 @@ class Trajectory:
     def check_matches(self, problem: Any) -> None:
         """ValueError naming the mismatch when this is not a trajectory of ``problem``: its
         joint count (q's width vs the robot's nq), its sample count (len(t) vs N + 1), its time
-        grid (t_k vs k dt) or its start (q[0] vs q0, beyond 1e-6 rad)."""
+        grid (t_k vs k dt), its start (q[0] vs q0, beyond 1e-6 rad) or, when ``info`` records
+        it (every solver's and simulate's trajectories do), its goal (beyond 1 um)."""
         from .problem import Problem
 
         if not isinstance(problem, Problem):
@@ -152,6 +153,14 @@ class Trajectory:
                 f"trajectory of another problem: its start q[0] differs from the q0 of {label} "
                 f"by {dq[i]:.3g} rad on joint {i + 1} (tolerance 1e-6 rad)"
             )
+        goal = (self.info or {}).get("goal")
+        if goal is not None:
+            off = float(np.linalg.norm(np.asarray(goal, dtype=float) - problem.xf))
+            if not off <= 1e-6:
+                raise ValueError(
+                    f"trajectory of another problem: it was made for the goal "
+                    f"{np.round(goal, 4).tolist()} m, {1e3 * off:.1f} mm from the goal of {label}"
+                )
 
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:

@@ -307,7 +307,7 @@ def finished_plan(
         judged = verdict(traj, prob)
     else:  # never seen; the verdict cannot measure a non-finite plan
         judged = Verdict("solver_failed", "the solver returned a non-finite plan", None, 0.0)
-    info.update(judged.as_info())
+    info.update(judged.as_info(), goal=prob.xf.tolist())  # Trajectory.check_matches reads it
     name = type(planner).__name__
     if not info["solver_success"] and planner.on_failure == "raise":
         raise SolverError(

@@ -264,6 +264,13 @@ def test_check_matches_names_the_mismatch(grid_traj) -> None:
     q = traj.q.copy()
     q[0, 3] += 5e-7
     osl.Trajectory(traj.t, q, traj.u, traj.x, traj.R).check_matches(p)
+    # the same start and grid, another goal: told apart by the goal the solvers record
+    away = osl.Problem(p.robot, p.q0, [0.0, -0.3, 0.0], t_f=p.t_f, dt=p.dt)
+    planned = osl.run_receding(away.with_steps(20), 0.0, warn=False)
+    assert planned.info["goal"] == pytest.approx(away.xf.tolist())
+    with pytest.raises(ValueError, match=r"made for the goal .* mm from the goal of problem"):
+        planned.check_matches(p.with_steps(20))
+    planned.check_matches(away.with_steps(20))
 
 
 def test_rest_to_rest_spline_reproduces_a_cubic_motion() -> None:
