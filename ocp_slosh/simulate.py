@@ -63,10 +63,19 @@ def simulate(
     and the verdict (``status``, ``status_message``, ...). On MuJoCo the ``"torque"`` family
     also counts the torque the tracker demanded beyond a joint's limit (saturation).
     """
+    if plant_options is not None and not isinstance(plant_options, Mapping):
+        raise ValueError(
+            f"plant_options must be a mapping of the plant's keywords (e.g. {{'reference': "
+            f"'ramp'}}), got {short_repr(plant_options)}"
+        )
     model = make_plant(plant, problem.robot, problem.container, **dict(plant_options or {}))
     noise = positive(noise, "noise", allow_zero=True)
     latency = whole(latency, "latency", what="a whole number of steps")
-    rng = np.random.default_rng(seed)
+    if latency > problem.N:
+        raise ValueError(
+            f"latency must be at most the problem's N = {problem.N} steps, got {latency}"
+        )
+    rng = np.random.default_rng(None if seed is None else whole(seed, "seed", what="an integer"))
     N, dt, n = problem.N, problem.dt, problem.robot.nq
     qs = np.zeros((N + 1, n))
     qs[0] = problem.q0 if q0 is None else problem.robot.check_q(q0, "q0")

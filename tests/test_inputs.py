@@ -181,3 +181,20 @@ def test_builtin_starts_are_upright() -> None:
     for name in ("A", "B"):
         p = osl.problems.load(name)
         assert _tilt_deg(p.robot, p.q0) < 1e-3
+
+
+@pytest.mark.parametrize(
+    ("bad", "message"),
+    [
+        ({"noise": -1e-3}, "noise must be a finite number >= 0, got -0.001"),
+        ({"latency": 1.5}, "latency must be a whole number of steps >= 0, got 1.5"),
+        ({"latency": 300}, "latency must be at most the problem's N = 20 steps, got 300"),
+        ({"seed": -1}, "seed must be an integer >= 0, got -1"),  # numpy's words named no seed
+        ({"seed": 1.5}, "seed must be an integer >= 0, got 1.5"),  # was a TypeError
+        ({"plant_options": "ramp"}, "plant_options must be a mapping"),
+    ],
+)
+def test_closed_loop_options_are_checked(problem_a, bad, message) -> None:
+    problem = problem_a.with_steps(20)
+    with pytest.raises(ValueError, match=message):
+        osl.simulate(problem, osl.solvers.RecedingQP(problem, 0.0), warn=False, **bad)
