@@ -6,6 +6,26 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+#: DAQP's exit flags (its constants.h), which CasADi's daqp plugin reports as the bare number
+DAQP_EXIT = {
+    1: "optimal",
+    2: "soft optimal",
+    -1: "infeasible",
+    -2: "cycling",
+    -3: "unbounded",
+    -4: "iteration limit",
+    -5: "nonconvex",
+    -6: "overdetermined initial active set",
+}
+
+
+def status_names(solver: str) -> dict[str, str]:
+    """Readable return statuses of a CasADi QP plugin whose stats give a bare code (daqp:
+    "1" -> "1 (optimal)"); empty for plugins that report words."""
+    if solver != "daqp":
+        return {}
+    return {str(code): f"{code} ({name})" for code, name in DAQP_EXIT.items()}
+
 
 class BufferedCall:
     """``function`` bound to numpy arrays it owns: ``args[i]`` are its inputs, ``out[i]`` its
@@ -26,6 +46,7 @@ class BufferedCall:
         for i, a in enumerate(self.out):
             self._buf.set_res(i, memoryview(a))
         self.compiled = function.class_name() == "External" or function is not self.vm
+        self.status_names: dict[str, str] = {}  # solver code -> words (status_names)
 
     def outcome(self) -> tuple[bool, str]:
         """(success, status) of the last evaluation, from the solver's stats (the VM) or the
@@ -33,12 +54,14 @@ class BufferedCall:
         code = self._buf.ret()
         if not self.compiled:
             stats = self._buf.stats()
-            return bool(stats.get("success", True)) and code == 0, str(
-                stats.get("return_status", "unknown")
+            status = str(stats.get("return_status", "unknown"))
+            return bool(stats.get("success", True)) and code == 0, self.status_names.get(
+                status, status
             )
         if code == 0:
             return True, "success (compiled)"
         for a, v in zip(self.out, self.vm(*self.args), strict=True):
             a[:] = np.asarray(v).ravel(order="F")
         stats = self.vm.stats()
-        return bool(stats.get("success", False)), str(stats.get("return_status", f"code {code}"))
+        status = str(stats.get("return_status", f"code {code}"))
+        return bool(stats.get("success", False)), self.status_names.get(status, status)

@@ -56,7 +56,7 @@ from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import flag
 
-from .buffered import BufferedCall
+from .buffered import BufferedCall, status_names
 from .receding_options import (  # noqa: F401 - re-exported
     DEFAULT_VARIANT,
     PAPER_VARIANT,
@@ -217,6 +217,7 @@ class RecedingQP:
         step's parameters, named by ``self.state`` (views into it: the controller's state
         and the step's numbers); ``_z0``, ``_lam_x0``, ``_lam_a0`` the warm start."""
         call = BufferedCall(self.fused_step, vm=self._vm_step)
+        call.status_names = status_names(self.solver)
         self._call, self._bound = call, self.fused_step
         self._eval = call.raw_evaluate
         self._p, self._z0, self._lam_x0, self._lam_a0 = call.args

@@ -154,3 +154,12 @@ def test_online_violation_of_the_exact_set_is_measured(problem_a: osl.Problem, r
     # linearization leaves a small, nonzero residual, reported in its unit (m/s^2)
     assert m.worst_family == "acceleration_corridor"
     assert 0.0 < m.worst_violation < 0.1
+
+
+def test_step_statuses_are_words(problem_a: osl.Problem, rollouts) -> None:
+    """daqp reports its exit flag as a bare number ("1"); the step's status says what it
+    means (DAQP's constants: 1 optimal, -4 iteration limit, ...)."""
+    from ocp_slosh.solvers.buffered import status_names
+
+    assert set(rollouts.get(problem_a, 0.3).info["statuses"]) == {"1 (optimal)"}
+    assert status_names("daqp")["-4"] == "-4 (iteration limit)" and status_names("osqp") == {}
