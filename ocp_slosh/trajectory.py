@@ -182,6 +182,8 @@ class Trajectory:
         """Read a file written by :meth:`save`; ValueError for a missing, truncated or corrupt
         file, or one that lacks an array or the info."""
         path = Path(path)
+        if path.is_dir():
+            raise ValueError(f"{str(path)!r} is a folder; expected a trajectory .npz file")
         if not path.is_file():
             raise ValueError(f"trajectory file not found: {str(path)!r}")
         arrays, text = _read_npz(path)

@@ -70,6 +70,8 @@ def load(name_or_path: str | Path) -> Problem:
         res = importlib.resources.files("ocp_slosh.problems") / BUILTIN[key.upper()]
         return from_toml(res.read_text(encoding="utf-8"), base=None, source=BUILTIN[key.upper()])
     path = Path(key)
+    if path.is_dir():
+        raise ValueError(f"problem {key!r} is a folder; expected a built-in name or a TOML file")
     if not path.is_file():
         if path.suffix.lower() == ".toml" or len(path.parts) > 1:  # meant as a file
             raise ValueError(f"problem file {key!r} not found (from {Path.cwd()})")

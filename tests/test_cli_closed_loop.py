@@ -87,6 +87,8 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
     ("argv", "pattern"),
     [
         (["track", "missing.npz"], r"trajectory file not found: 'missing.npz'"),
+        (["track", "."], r"'\.' is a folder; expected a trajectory \.npz file"),
+        (["track", "PLAN", "--problem", "."], r"problem '\.' is a folder"),
         (["track", "PLAN", "--problem", "B"], r"does not fit problem B: .*N\+1 = 201"),
         (["track", "PLAN", "--plant", "gazebo"], r"invalid choice: 'gazebo'"),
         (["track", "PLAN", "--gain", "-1"], r"--gain: expected a non-negative number"),
