@@ -395,6 +395,12 @@ def test_missing_extra_names_it(monkeypatch) -> None:
         (["sweep", "--tasks", "2", "--store", "s", "--scheduler", "x:1"], 1, "tcp://HOST:PORT"),
         (["sweep", "--task-file", "none.csv", "--store", "s.sqlite"], 1, "does not exist"),
         (["sweep-report", "none.sqlite"], 1, "does not exist"),
+        # generator options next to a task file were ignored without a word
+        (
+            ["sweep", "--task-file", "t.csv", "--store", "s.sqlite", "--seed", "3", "--dt", "0.02"],
+            1,
+            "--seed, --dt shape generated tasks (--tasks N)",
+        ),  # fmt: skip
     ],
 )
 def test_cli_errors_are_one_line(argv, code, text, capsys, tmp_path, monkeypatch) -> None:

@@ -41,18 +41,16 @@ def _add_task_options(p: argparse.ArgumentParser) -> None:
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--tasks", type=positive_int, metavar="N", help="generate N tasks")
     src.add_argument("--task-file", metavar="FILE", help="tasks from a TOML ([[task]]) or CSV list")
-    p.add_argument("--seed", type=nonnegative_int, default=0, help="generator seed (default: 0)")
+    p.add_argument("--seed", type=nonnegative_int, help="generator seed (default: 0)")
     p.add_argument(
-        "--length", type=_pair, default=(0.2, 0.5), metavar="LO,HI",
+        "--length", type=_pair, metavar="LO,HI",
         help="displacement length range [m] (default: 0.2,0.5)",
     )  # fmt: skip
     p.add_argument(
-        "--duration", type=_pair, default=(1.5, 3.0), metavar="LO,HI",
+        "--duration", type=_pair, metavar="LO,HI",
         help="duration range [s] (default: 1.5,3)",
     )  # fmt: skip
-    p.add_argument(
-        "--dt", type=positive_float, default=0.01, help="control interval [s] (default: 0.01)"
-    )
+    p.add_argument("--dt", type=positive_float, help="control interval [s] (default: 0.01)")
     p.add_argument("--save-tasks", metavar="FILE.csv", help="also write the tasks as a CSV list")
 
 
@@ -101,14 +99,24 @@ def add_sweep_commands(sub: _Subparsers) -> None:
 def _tasks(args: argparse.Namespace) -> list[Any]:
     from ocp_slosh.problems import task_generator, tasks  # noqa: PLC0415
 
+    shape = {name: getattr(args, name) for name in GENERATOR_DEFAULTS}
     if args.task_file:
+        given = [f"--{name}" for name, value in shape.items() if value is not None]
+        if given:  # they would be ignored: a task file lists its own tasks
+            raise ValueError(
+                f"{', '.join(given)} shape generated tasks (--tasks N); the tasks of "
+                f"--task-file {args.task_file} are listed as they are: drop {', '.join(given)}"
+            )
         listed = tasks.load(args.task_file)
         task_generator.check_reachable(listed)
         return listed
-    progress(f"generating {args.tasks} tasks (seed {args.seed})")
-    return task_generator.generate(
-        args.tasks, args.seed, length=args.length, duration=args.duration, dt=args.dt
-    )
+    shape = {k: GENERATOR_DEFAULTS[k] if v is None else v for k, v in shape.items()}
+    progress(f"generating {args.tasks} tasks (seed {shape['seed']})")
+    return task_generator.generate(args.tasks, shape.pop("seed"), **shape)
+
+
+#: the generator options of ``sweep --tasks N`` and their defaults
+GENERATOR_DEFAULTS = {"seed": 0, "length": (0.2, 0.5), "duration": (1.5, 3.0), "dt": 0.01}
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
