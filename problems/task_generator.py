@@ -136,7 +136,7 @@ def _candidate(
     azimuth = rng.uniform(0.0, 2 * np.pi)
     elevation = np.radians(rng.uniform(-1.0, 1.0) * ranges["elevation"][1])
     length = rng.uniform(*ranges["length"])
-    steps = round(rng.uniform(*ranges["duration"]) / dt)  # >= 3: generate checks 3 dt
+    steps = round(rng.uniform(*ranges["duration"]) / dt)  # >= 3: generate checks the range
     radius, fill = rng.uniform(*ranges["radius"]), rng.uniform(*ranges["fill_height"])
     solver = _upright_solver()
     sol = solver(x0=sample, p=sample, lbx=lo, ubx=hi, lbg=0, ubg=0)
@@ -180,7 +180,7 @@ def generate(
         "elevation": (0.0, positive(elevation_deg, "elevation_deg", allow_zero=True)),
     }
     dt, margin = positive(dt, "dt [s]"), positive(margin, "margin [rad]", allow_zero=True)
-    if ranges["duration"][0] < 3 * dt:  # a task has at least 3 steps: durations stay in range
+    if round(ranges["duration"][0] / dt) < 3:  # a task has at least 3 steps (t_f: whole steps)
         raise ValueError(
             f"duration [s] must start at 3 dt = {3 * dt:g} s or later (a task has at least 3 "
             f"control steps), got {duration!r} with dt = {dt:g} s"

@@ -88,8 +88,8 @@ class Task:
             rounded = round(value, DECIMALS[name])
             if rounded <= 0:  # checked after the rounding the task is stored with
                 raise ValueError(
-                    f"task {name} must be at least {10.0 ** -DECIMALS[name]:g} (it is kept to "
-                    f"{DECIMALS[name]} decimals), got {value!r}"
+                    f"task {name} must be at least {0.5 * 10.0 ** -DECIMALS[name]:g} (it is "
+                    f"kept to {DECIMALS[name]} decimals), got {value!r}"
                 )
             object.__setattr__(self, name, rounded)
         n = round(self.t_f / self.dt)

@@ -217,7 +217,9 @@ class MPC:
         self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver = mode, init, solver
-        self.rho = positive(rho, "rho")  # the slack weight: <= 0 made every step a fallback
+        # the proximal weight on the plan's change per QP: a negative one made every step a
+        # fallback (0 runs: no proximal term)
+        self.rho = positive(rho, "rho", allow_zero=True)
         if iterations is not None and mode != "iterations":
             raise ValueError(
                 f"iterations={iterations!r} is the QP count per step of mode='iterations', "

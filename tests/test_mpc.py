@@ -397,8 +397,8 @@ def test_slosh_model_options_are_checked(problem):
 @pytest.mark.parametrize(
     ("bad", "message"),
     [
-        ({"rho": -1.0}, "rho must be a finite number > 0, got -1.0"),  # every step fell back
-        ({"rho": "abc"}, "rho must be a finite number > 0, got 'abc'"),
+        ({"rho": -1.0}, "rho must be a finite number >= 0, got -1.0"),  # every step fell back
+        ({"rho": "abc"}, "rho must be a finite number >= 0, got 'abc'"),
         ({"budget": 0}, r"budget \[s\] must be a finite number > 0, got 0"),
         ({"fine": 0}, "fine must be a whole number of steps >= 1, got 0"),  # was an IndexError
         ({"block": -3}, "block must be a whole number of steps >= 1, got -3"),  # was 1

@@ -331,6 +331,13 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
     with contextlib.closing(sqlite3.connect(foreign)) as db:
         assert [r[0] for r in db.execute("SELECT name FROM sqlite_master")] == ["records"]
         assert db.execute("PRAGMA user_version").fetchone()[0] == 0
+    # a store's own tables at version 0 (older code killed between the tables and the
+    # version): still a store
+    ours = tmp_path / "ours.sqlite"
+    sweep.Store(ours).close()
+    with contextlib.closing(sqlite3.connect(ours)) as db:
+        db.execute("PRAGMA user_version = 0")
+    sweep.Store(ours).close()
     with pytest.raises(ValueError, match="does not exist"):
         sweep.read(tmp_path / "missing.sqlite")
     with pytest.raises(ValueError, match=r"tasks\[1\] and tasks\[0\] are the same task"):
@@ -354,9 +361,9 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
     q0 = (0.0,) * 7
     # checked after the rounding a task is kept with (dt = 1e-7 was a ZeroDivisionError, a
     # radius of 1e-7 loaded and made every record an error)
-    with pytest.raises(ValueError, match=r"task dt must be at least 1e-06 .* got 1e-07"):
+    with pytest.raises(ValueError, match=r"task dt must be at least 5e-07 .* got 1e-07"):
         Task(q0=q0, displacement=(0.0, 0.3, 0.0), t_f=1.0, dt=1e-7)
-    with pytest.raises(ValueError, match="task radius must be at least 1e-06"):
+    with pytest.raises(ValueError, match="task radius must be at least 5e-07"):
         Task(q0=q0, displacement=(0.0, 0.3, 0.0), radius=1e-7)
     # the generator keeps to its duration range (dt = 2 s made t_f = 6 s of a 1.5-3 s range)
     with pytest.raises(ValueError, match=r"duration \[s\] must start at 3 dt = 6 s"):
@@ -428,3 +435,29 @@ def test_cli_tiny_run_and_report(tmp_path, capsys, pool_and_dask, short_tasks) -
     gap = gap.xs(0.3, level="zeta")
     text = (out / "report.md").read_text()
     assert f"| greedy | 0.3 | all | 20 | 20 | {gap.mean():.4f} |" in text
+
+
+def test_source_fingerprint_does_not_depend_on_the_install_layout(tmp_path) -> None:
+    """A wheel puts solvers/ and problems/ inside the package, the editable install beside it:
+    the same source gives the same fingerprint either way (and a changed file another)."""
+    import shutil
+
+    from ocp_slosh.sweep.methods import source_fingerprint
+
+    wheel = tmp_path / "site" / "ocp_slosh"
+    ignore = shutil.ignore_patterns("__pycache__")
+    shutil.copytree(Path(osl.__file__).parent, wheel, ignore=ignore)
+    shutil.copytree(Path(osl.solvers.__file__).parent, wheel / "solvers", ignore=ignore)
+    shutil.copytree(Path(osl.problems.__file__).parent, wheel / "problems", ignore=ignore)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import ocp_slosh.solvers; "
+        "from ocp_slosh.sweep.methods import source_fingerprint as f; "
+        "print(ocp_slosh.solvers.__file__.startswith(sys.argv[1]), f())"
+    )
+    run = [sys.executable, "-c", code, str(wheel.parent)]
+    out = subprocess.run(run, capture_output=True, text=True, check=True).stdout.split()
+    assert out == ["True", source_fingerprint()]
+    changed = wheel / "solvers" / "receding.py"
+    changed.write_text(changed.read_text(encoding="utf-8") + "# changed\n", encoding="utf-8")
+    out = subprocess.run(run, capture_output=True, text=True, check=True).stdout.split()
+    assert out[0] == "True" and out[1] != source_fingerprint()

@@ -83,9 +83,14 @@ def scalar_info(info: dict[str, Any]) -> dict[str, Any]:
 
 @contextlib.contextmanager
 def reported_warnings() -> Iterator[None]:
-    """Turn Python warnings raised inside the block into one stderr line each."""
-    with warnings.catch_warnings(record=True) as caught:
+    """Turn Python warnings raised inside the block into one stderr line each, printed as
+    they occur (a warning at a sweep's start is seen at its start, and is not lost when the
+    block raises or is interrupted)."""
+
+    def show(message: Warning | str, *args: object, **kwargs: object) -> None:
+        progress(f"warning: {one_line(message)}")
+
+    with warnings.catch_warnings():
         warnings.simplefilter("always")
+        warnings.showwarning = show
         yield
-    for w in caught:
-        progress(f"warning: {one_line(w.message)}")

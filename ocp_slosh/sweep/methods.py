@@ -92,13 +92,19 @@ def source_fingerprint() -> str:
     import ocp_slosh  # noqa: PLC0415
     from ocp_slosh import problems, solvers  # noqa: PLC0415
 
+    # by module name: an editable install keeps solvers/ and problems/ beside the package, a
+    # wheel inside it, and both layouts must give one fingerprint
+    roots = {pkg.__name__: Path(pkg.__file__).parent for pkg in (ocp_slosh, solvers, problems)}
+    files: dict[str, Path] = {}
+    for name, root in roots.items():
+        nested = [r for n, r in roots.items() if n != name and root in r.parents]
+        for path in root.rglob("*"):
+            if path.suffix in (".py", ".toml") and not any(r in path.parents for r in nested):
+                files[f"{name}/{path.relative_to(root).as_posix()}"] = path
     digest = hashlib.sha256()
-    for package in (ocp_slosh, solvers, problems):
-        root = Path(package.__file__).parent
-        files = sorted(p for p in root.rglob("*") if p.suffix in (".py", ".toml"))
-        for path in files:
-            digest.update(f"{package.__name__}/{path.relative_to(root).as_posix()}\0".encode())
-            digest.update(path.read_bytes())
+    for key in sorted(files):
+        digest.update(f"{key}\0".encode())
+        digest.update(files[key].read_bytes())
     return digest.hexdigest()[:12]
 
 

@@ -146,7 +146,7 @@ def run(
     """Solve every task of ``tasks`` (:class:`~ocp_slosh.problems.tasks.Task`) with every method
     of ``methods`` (``greedy``, ``offline``, ``slosh-aware``, ``mpc``) at every corridor width of
     ``zetas`` [m], and write one record per (task, method, zeta) into the SQLite ``store`` as
-    it finishes; records already in the store are skipped.
+    it finishes; keys that hold a result are skipped (error records are solved again).
 
     ``executor``: None (a local process pool of ``workers`` processes), a
     ``dask.distributed.Client``, a scheduler address ``tcp://HOST:PORT`` or a

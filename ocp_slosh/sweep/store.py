@@ -81,9 +81,11 @@ class Store:
         self._db = connect(self.path)
         try:
             self._check_before_writing()
-            with self._db:
-                self._db.executescript(_SCHEMA)
-                self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            # the tables and the schema version in one transaction: a kill between the two
+            # would leave tables with version 0, which looks like another program's database
+            self._db.executescript(
+                f"BEGIN; {_SCHEMA} PRAGMA user_version = {SCHEMA_VERSION}; COMMIT;"
+            )
         except sqlite3.DatabaseError as err:
             self._db.close()
             raise ValueError(
@@ -106,7 +108,10 @@ class Store:
             r[0] for r in self._db.execute("SELECT name FROM sqlite_master WHERE type='table'")
         ]
         columns = {r[1] for r in self._db.execute("PRAGMA table_info(records)")}
-        if (version == 0 and tables) or (tables and not set(RECORD_COLUMNS) <= columns):
+        ours = {"records", "tasks"}  # (version 0 with exactly these: a store of older code
+        # killed between creating its tables and writing the version)
+        foreign = version == 0 and set(tables) - ours - {"sqlite_sequence"}
+        if foreign or (tables and not set(RECORD_COLUMNS) <= columns):
             raise ValueError(
                 f"{str(self.path)!r} is not an ocp-slosh sweep store: an SQLite database with "
                 f"tables {sorted(tables)} (a store has 'records' and 'tasks'); use another path"
