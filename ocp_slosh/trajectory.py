@@ -207,6 +207,11 @@ class Trajectory:
         """
         rate = _rate(rate)
         t0, t1 = float(self.t[0]), float(self.t[-1])
+        if rate * (t1 - t0) < 1.0 - 1e-9:  # one sample (t_0) would stand for the motion
+            raise ValueError(
+                f"rate must give at least two samples over the {t1 - t0:g} s motion, i.e. be "
+                f">= {1.0 / (t1 - t0):g} Hz, got {rate:g} Hz"
+            )
         t = t0 + np.arange(0.0, t1 - t0 + 0.5 / rate, 1.0 / rate)
         t = t[t <= t1 + 1e-12]
         # a time on a step's boundary belongs to the step it starts, also where k dt rounds

@@ -345,10 +345,11 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["plan", "--warm-start", "bogus", *out],
         ["receding", "--problem", str(binary), *out],
         ["compare", "--zetas", "0.1,,0.3", *out],  # a typo, not two zetas (it was dropped)
+        ["receding", "--csv-rate", "1e-6", *out],  # one CSV row for the motion, after the run
     ]
 
 
-@pytest.mark.parametrize("case", range(24))
+@pytest.mark.parametrize("case", range(25))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)

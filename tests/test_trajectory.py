@@ -291,3 +291,12 @@ def test_rest_to_rest_spline_reproduces_a_cubic_motion() -> None:
         rest_to_rest_spline(coarse[::-1], motion(coarse), fine)
     with pytest.raises(ValueError, match=r"t_new must lie within \[0.0, 2.0\] s"):
         rest_to_rest_spline(coarse, motion(coarse), np.array([2.5]))
+
+
+def test_a_csv_rate_below_one_sample_per_motion_is_refused(tmp_path: Path) -> None:
+    """1e-6 Hz wrote the start alone, one row, for the whole motion."""
+    traj = _traj()
+    duration = float(traj.t[-1] - traj.t[0])
+    with pytest.raises(ValueError, match=r"at least two samples over the .* motion"):
+        traj.to_csv(tmp_path / "run.csv", rate=1e-6)
+    assert len(traj.resample(1.0 / duration)["t"]) == 2  # the start and the end

@@ -283,6 +283,12 @@ def problem_from_args(args: argparse.Namespace) -> Any:
     limit = getattr(args, "joint_acceleration_limit", None)
     if limit is not None:
         problem = problem.with_options(joint_acceleration_limit=limit)
+    rate = getattr(args, "csv_rate", None)
+    if rate is not None and rate * problem.t_f < 1.0 - 1e-9:  # before the run, not after it
+        raise ValueError(
+            f"--csv-rate {rate:g} gives fewer than two samples over the {problem.t_f:g} s "
+            f"motion: use >= {1.0 / problem.t_f:g} Hz"
+        )
     return problem
 
 
