@@ -309,8 +309,8 @@ def test_csv_quaternions_are_unit_and_reproduce_the_rotation(
 ) -> None:
     n = len(Rs)
     R = np.array(Rs)
-    traj = osl.Trajectory(
-        0.01 * np.arange(n), np.zeros((n, 1)), np.zeros((n - 1, 1)), np.zeros((n, 3)), R
+    traj = osl.Trajectory(  # 0.5 s steps: every rate drawn gives two samples or more
+        0.5 * np.arange(n), np.zeros((n, 1)), np.zeros((n - 1, 1)), np.zeros((n, 3)), R
     )
     table = np.loadtxt(traj.to_csv(folder / "q.csv", rate=rate), delimiter=",", skiprows=1, ndmin=2)
     quat = table[:, -4:]
