@@ -12,6 +12,7 @@ status is kept in ``info["solver_status"]``.
 
 from __future__ import annotations
 
+import inspect
 import time
 from typing import Any
 
@@ -431,7 +432,7 @@ def plan_offline(
     A and B the plans on 400 steps or more are ``torque_violated`` (README, "Torques and the
     grid"). ``problem.with_options(joint_acceleration_limit=...)`` [rad/s^2] imposes family 6,
     with which they succeed on every grid."""
-    check_options(HorizonNLP, options, "plan_offline")
+    check_plan_options(options)
     one_of("backend", backend, BACKENDS)
     _checked_solver_arguments(  # named errors before either backend builds
         problem,
@@ -461,6 +462,14 @@ def plan_offline(
     with options_named_on_build_error("stage-wise NLP", "ipopt_options", ipopt):
         planner = StagewiseNLP(problem, zeta, **options)
     return planner.solve(warm_start)
+
+
+def check_plan_options(options: dict[str, Any]) -> None:
+    """ValueError naming the keywords of a :func:`plan_offline` call that it does not take:
+    its own arguments (``warm_start``, ``backend``) aside, the options of :class:`HorizonNLP`."""
+    own = [name for name, p in inspect.signature(plan_offline).parameters.items()
+           if p.kind is p.POSITIONAL_OR_KEYWORD and name not in ("problem", "zeta")]  # fmt: skip
+    check_options(HorizonNLP, {k: v for k, v in options.items() if k not in own}, "plan_offline")
 
 
 def _horizon_only(options: dict[str, Any]) -> dict[str, Any]:

@@ -51,7 +51,7 @@ from .buffered import BufferedCall
 from .horizon_transcription import rest_state, slosh_row_limits
 from .mpc_model import FAMILIES, N_ROWS, SLOSH_ROW_SCALE, Schedule, window_qp_function
 from .mpc_window import Window, build_window, ladder
-from .receding import CLOSED_LOOP, RecedingQP, plugin_options
+from .receding import RecedingQP, plugin_options, split_run_options
 
 MODES = ("rti", "iterations")
 #: the largest ``command_lag`` [control steps], and the past commands it can weigh
@@ -696,6 +696,5 @@ def run_mpc(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
     """Roll out the MPC on ``problem`` at corridor width ``zeta`` [m] (>= 0; see :class:`MPC`
     for options); the closed-loop keywords ``plant``, ``plant_options``, ``noise``,
     ``latency``, ``seed``, ``q0``, ``warn`` go to :func:`ocp_slosh.simulate.simulate`."""
-    closed = {k: options.pop(k) for k in CLOSED_LOOP if k in options}
-    check_options(MPC, options, "run_mpc")
-    return MPC(problem, zeta, **options).run(**closed)
+    own, closed = split_run_options(MPC, options, "run_mpc")
+    return MPC(problem, zeta, **own).run(**closed)

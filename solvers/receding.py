@@ -56,7 +56,7 @@ from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import flag
 
-from .buffered import BufferedCall, status_names
+from .buffered import BufferedCall
 from .receding_options import (  # noqa: F401 - re-exported
     DEFAULT_VARIANT,
     PAPER_VARIANT,
@@ -216,8 +216,7 @@ class RecedingQP:
         """Bind ``fused_step`` to arrays owned here (:class:`BufferedCall`): ``_p`` holds the
         step's parameters, named by ``self.state`` (views into it: the controller's state
         and the step's numbers); ``_z0``, ``_lam_x0``, ``_lam_a0`` the warm start."""
-        call = BufferedCall(self.fused_step, vm=self._vm_step)
-        call.status_names = status_names(self.solver)
+        call = BufferedCall(self.fused_step, vm=self._vm_step, solver=self.solver)
         self._call, self._bound = call, self.fused_step
         self._eval = call.raw_evaluate
         self._p, self._z0, self._lam_x0, self._lam_a0 = call.args
@@ -381,11 +380,21 @@ class RecedingQP:
 CLOSED_LOOP = ("plant", "plant_options", "noise", "latency", "seed", "q0", "warn")
 
 
+def split_run_options(
+    controller: type, options: dict[str, Any], caller: str
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """A ``run_*`` call's keywords as (the ``controller``'s options, the closed loop's
+    :data:`CLOSED_LOOP` ones); ValueError naming any option that neither takes."""
+    closed = {k: v for k, v in options.items() if k in CLOSED_LOOP}
+    own = {k: v for k, v in options.items() if k not in CLOSED_LOOP}
+    check_options(controller, own, caller)
+    return own, closed
+
+
 def run_receding(problem: Problem, zeta: float = 0.0, **options: Any) -> Trajectory:
     """Roll out the receding QP on ``problem`` at corridor width ``zeta`` [m] (>= 0; see
     :class:`RecedingQP` for its options); the closed-loop keywords ``plant``,
     ``plant_options``, ``noise``, ``latency``, ``seed``, ``q0``, ``warn`` go to
     :func:`ocp_slosh.simulate.simulate`."""
-    closed = {k: options.pop(k) for k in CLOSED_LOOP if k in options}
-    check_options(RecedingQP, options, "run_receding")
-    return RecedingQP(problem, zeta, **options).run(**closed)
+    own, closed = split_run_options(RecedingQP, options, "run_receding")
+    return RecedingQP(problem, zeta, **own).run(**closed)

@@ -68,16 +68,14 @@ def check_method_options(method: str, options: dict[str, Any]) -> None:
     before any task runs (the check that function makes, which inside a task would give every
     record an error status, and records made with those options would then lock the store)."""
     from ocp_slosh import solvers  # noqa: PLC0415 - the core runs named solvers lazily
-    from ocp_slosh.options import check_options  # noqa: PLC0415
-    from ocp_slosh.solvers.receding import CLOSED_LOOP  # noqa: PLC0415
+    from ocp_slosh.solvers.horizon import check_plan_options  # noqa: PLC0415
+    from ocp_slosh.solvers.receding import split_run_options  # noqa: PLC0415
 
-    if method in ("offline", "slosh-aware"):  # plan_offline's own arguments, then HorizonNLP's
-        rest = {k: v for k, v in options.items() if k not in ("warm_start", "backend")}
-        check_options(solvers.HorizonNLP, rest, "plan_offline")
+    if method in ("offline", "slosh-aware"):
+        check_plan_options(options)
         return
-    rest = {k: v for k, v in options.items() if k not in CLOSED_LOOP}
     target = solvers.RecedingQP if method == "greedy" else solvers.MPC
-    check_options(target, rest, solver_of(method).__name__)
+    split_run_options(target, options, solver_of(method).__name__)
 
 
 @lru_cache(maxsize=1)
