@@ -93,3 +93,17 @@ def one_of(name: str, value: object, choices: tuple[object, ...]) -> None:
     """Raise a ValueError naming ``name`` and ``value`` unless ``value`` is in ``choices``."""
     if value not in choices:
         raise ValueError(f"{name} must be one of {choices}, got {value!r}")
+
+
+def read_utf8(path: object, what: str, expected: str, encoding: str = "utf-8") -> str:
+    """The text of the file ``path``; a ValueError naming it as ``what`` and the ``expected``
+    kind of file when it is not UTF-8 (``encoding="utf-8-sig"`` also drops a byte-order mark)."""
+    from pathlib import Path  # noqa: PLC0415
+
+    try:
+        return Path(path).read_text(encoding=encoding)  # type: ignore[arg-type]
+    except UnicodeDecodeError as err:
+        raise ValueError(
+            f"{what} {str(path)!r} is not UTF-8 text ({expected}): byte "
+            f"{err.object[err.start]:#04x} at position {err.start}"
+        ) from None

@@ -37,7 +37,7 @@ import numpy as np
 from ocp_slosh.liquid import Container
 from ocp_slosh.problem import Problem
 from ocp_slosh.robot import Robot
-from ocp_slosh.validation import as_vector, positive, short_repr
+from ocp_slosh.validation import as_vector, positive, read_utf8, short_repr
 
 try:  # Python >= 3.11
     import tomllib
@@ -78,13 +78,7 @@ def load(name_or_path: str | Path) -> Problem:
         raise ValueError(
             f"unknown problem {key!r}: expected one of {sorted(BUILTIN)} or a TOML file path"
         )
-    try:
-        text = path.read_text(encoding="utf-8")  # TOML is UTF-8 by its specification
-    except UnicodeDecodeError as err:
-        raise ValueError(
-            f"problem file {key!r} is not UTF-8 text (a TOML file is expected): byte "
-            f"{err.object[err.start]:#04x} at position {err.start}"
-        ) from None
+    text = read_utf8(key, "problem file", "a TOML file is expected")  # TOML is UTF-8
     return from_toml(text, base=path.parent, source=str(path))
 
 

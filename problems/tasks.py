@@ -39,7 +39,7 @@ import numpy as np
 from ocp_slosh.liquid import Container
 from ocp_slosh.problem import Problem
 from ocp_slosh.robot import Robot
-from ocp_slosh.validation import as_vector, positive, short_repr
+from ocp_slosh.validation import as_vector, positive, read_utf8, short_repr
 
 try:  # Python >= 3.11
     import tomllib
@@ -185,10 +185,8 @@ def load(path: str | Path) -> list[Task]:
 
 
 def _utf8_text(path: Path) -> str:
-    try:
-        return path.read_text(encoding="utf-8-sig")  # a byte-order mark, as spreadsheets write
-    except UnicodeDecodeError as err:
-        raise ValueError(f"{path}: not UTF-8 text ({err.reason} at byte {err.start})") from None
+    # utf-8-sig: a byte-order mark, as spreadsheets write, is dropped
+    return read_utf8(path, "task file", "a TOML or CSV task list", encoding="utf-8-sig")
 
 
 def _from_toml(path: Path) -> list[Task]:
