@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 from ocp_slosh.jsonutil import to_json_data
 
 from .deps import require
+from .methods import ERROR_PREFIX
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -54,8 +55,12 @@ RECORD_COLUMNS = (
 JSON_COLUMNS = ("metrics", "options", "versions")
 
 
-#: SQL: a record that holds a result (its status is not "error: ...", ``methods.ERROR_PREFIX``)
-_RESULT = "substr(status, 1, 7) != 'error: '"
+def _result(column: str = "status") -> str:
+    """SQL: a record that holds a result, its status not ``methods.ERROR_PREFIX`` + ..."""
+    return f"substr({column}, 1, {len(ERROR_PREFIX)}) != '{ERROR_PREFIX}'"
+
+
+_RESULT = _result()
 
 
 def zeta_key(zeta: float) -> float:
@@ -173,7 +178,7 @@ class Store:
             update = ", ".join(f"{c} = excluded.{c}" for c in RECORD_COLUMNS[3:])
             cur = self._db.execute(
                 f"INSERT INTO records VALUES ({marks}) ON CONFLICT (task, method, zeta) "
-                f"DO UPDATE SET {update} WHERE NOT ({_RESULT.replace('status', 'records.status')})",
+                f"DO UPDATE SET {update} WHERE NOT ({_result('records.status')})",
                 values,
             )
         return cur.rowcount == 1
