@@ -205,13 +205,8 @@ class Trajectory:
         piecewise constant; container positions linear, rotations interpolated element-wise
         and projected on the nearest rotation.
         """
-        rate = _rate(rate)
         t0, t1 = float(self.t[0]), float(self.t[-1])
-        if rate * (t1 - t0) < 1.0 - 1e-9:  # one sample (t_0) would stand for the motion
-            raise ValueError(
-                f"rate must give at least two samples over the {t1 - t0:g} s motion, i.e. be "
-                f">= {1.0 / (t1 - t0):g} Hz, got {rate:g} Hz"
-            )
+        rate = check_sample_rate(rate, t1 - t0)
         t = t0 + np.arange(0.0, t1 - t0 + 0.5 / rate, 1.0 / rate)
         t = t[t <= t1 + 1e-12]
         # a time on a step's boundary belongs to the step it starts, also where k dt rounds
@@ -268,14 +263,22 @@ def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
-def _rate(rate: object) -> float:
+def check_sample_rate(rate: object, duration: float) -> float:
+    """``rate`` [Hz] of a resampled export as a float, checked: positive, and at least two
+    samples over the ``duration`` [s] of the motion (one sample, t_0, would stand for it)."""
     try:
-        return positive(rate, "rate")
+        rate = positive(rate, "rate")
     except ValueError:
         raise ValueError(
             f"rate must be a positive number of Hz (or None for the control grid), "
             f"got {short_repr(rate)}"
         ) from None
+    if rate * duration < 1.0 - 1e-9:
+        raise ValueError(
+            f"rate must give at least two samples over the {duration:g} s motion, i.e. be "
+            f">= {1.0 / duration:g} Hz, got {rate:g} Hz"
+        )
+    return rate
 
 
 def _writable(path: str | Path) -> Path:

@@ -32,10 +32,13 @@ class BufferedCall:
     outputs (flat, column-major), written by :meth:`evaluate`.
 
     ``vm``: the same Function on CasADi's VM, evaluated instead when a compiled ``function``
-    fails (a compiled QP that fails returns early, without its outputs).
+    fails (a compiled QP that fails returns early, without its outputs). ``solver``: the QP
+    plugin inside, whose bare return codes :meth:`outcome` puts in words (:func:`status_names`).
     """
 
-    def __init__(self, function: ca.Function, vm: ca.Function | None = None) -> None:
+    def __init__(
+        self, function: ca.Function, vm: ca.Function | None = None, solver: str = ""
+    ) -> None:
         self.function = function
         self.vm = function if vm is None else vm
         self._buf, self.raw_evaluate = function.buffer()
@@ -46,7 +49,7 @@ class BufferedCall:
         for i, a in enumerate(self.out):
             self._buf.set_res(i, memoryview(a))
         self.compiled = function.class_name() == "External" or function is not self.vm
-        self.status_names: dict[str, str] = {}  # solver code -> words (status_names)
+        self.status_names = status_names(solver)  # the QP plugin's codes -> words
 
     def outcome(self) -> tuple[bool, str]:
         """(success, status) of the last evaluation, from the solver's stats (the VM) or the

@@ -19,7 +19,7 @@ import casadi as ca
 from ocp_slosh.constraints import ConstraintSet
 from ocp_slosh.problem import Problem
 
-from .buffered import BufferedCall, status_names
+from .buffered import BufferedCall
 from .mpc_model import Schedule, fused_function, qp_function
 
 
@@ -84,6 +84,4 @@ def build_window(
             fc = compile_function(step, max_source_bytes=MAX_STEP_SOURCE)
             if fc is not None:
                 vm, step, done = step, fc, True
-    call = BufferedCall(step, vm=vm)
-    call.status_names = status_names(solver)
-    return Window(schedule, qp_data, step, call, done)
+    return Window(schedule, qp_data, step, BufferedCall(step, vm=vm, solver=solver), done)

@@ -11,6 +11,7 @@ from typing import Any
 
 from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.report import write_json
+from ocp_slosh.trajectory import check_sample_rate
 
 from .common import check_solver, one_line, prepare_out, reported_warnings, safe_name, scalar_info
 
@@ -284,11 +285,11 @@ def problem_from_args(args: argparse.Namespace) -> Any:
     if limit is not None:
         problem = problem.with_options(joint_acceleration_limit=limit)
     rate = getattr(args, "csv_rate", None)
-    if rate is not None and rate * problem.t_f < 1.0 - 1e-9:  # before the run, not after it
-        raise ValueError(
-            f"--csv-rate {rate:g} gives fewer than two samples over the {problem.t_f:g} s "
-            f"motion: use >= {1.0 / problem.t_f:g} Hz"
-        )
+    if rate is not None:  # the export's check, before the run rather than after it
+        try:
+            check_sample_rate(rate, problem.t_f)
+        except ValueError as err:
+            raise ValueError(f"--csv-rate: {err}") from None
     return problem
 
 
