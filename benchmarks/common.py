@@ -272,6 +272,14 @@ def write_results(res: dict[str, Any], text: str, out: Path | None) -> None:
         print(f"\nresults written to {json_path} and {md_path}", file=sys.stderr)
 
 
+def script_parser(doc: str | None) -> argparse.ArgumentParser:
+    """The argument parser of a benchmark script, its docstring as the help text: so that
+    ``--help`` prints it and an unknown argument is an error, instead of running the script."""
+    return argparse.ArgumentParser(
+        description=doc, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+
+
 def comma_list(cast: Callable[[str], Any] = str) -> Callable[[str], list[Any]]:
     """An argparse ``type``: a comma-separated list ('' for none), each item passed through
     ``cast``; an empty item (a typo such as "A,,B") or a bad one is argparse's one-line usage

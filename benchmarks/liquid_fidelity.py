@@ -17,7 +17,7 @@ from pathlib import Path
 import matplotlib
 
 matplotlib.use("Agg")
-from common import RESULTS, machine_info, machine_text  # noqa: E402
+from common import RESULTS, machine_info, machine_text, script_parser  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
 import ocp_slosh as osl  # noqa: E402
@@ -166,4 +166,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    script_parser(__doc__).parse_args()
     raise SystemExit(main())

@@ -9,7 +9,6 @@ Output of the last run: benchmarks/results/mpc_measurement_gain.txt (quoted in t
 
 from __future__ import annotations
 
-import sys
 import warnings
 
 import numpy as np
@@ -47,4 +46,8 @@ def main(names: list[str]) -> None:
 
 
 if __name__ == "__main__":
-    main(sys.argv[1].split(",") if len(sys.argv) > 1 else ["A", "B"])
+    from common import comma_list, script_parser  # noqa: PLC0415 - the script's own folder
+
+    parser = script_parser(__doc__)
+    parser.add_argument("problems", nargs="?", type=comma_list(), default=["A", "B"])
+    main(parser.parse_args().problems)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import sys
 import warnings
 
-from common import RESULTS
+from common import RESULTS, script_parser
 
 import ocp_slosh as osl
 from ocp_slosh.problems import load
@@ -60,7 +60,9 @@ def main(problems: tuple[str, ...] = ("A", "B")) -> str:
 
 
 if __name__ == "__main__":
-    table = main(tuple(sys.argv[1:]) or ("A", "B"))
+    parser = script_parser(__doc__)
+    parser.add_argument("problems", nargs="*", default=["A", "B"], help="problems (default A B)")
+    table = main(tuple(parser.parse_args().problems))
     title = "# The paper's QP as written vs the default (contract statuses)"
     out = write_markdown(RESULTS / "paper_variant.md", f"{title}\n\n{table}")
     print(f"wrote {out}")

@@ -25,7 +25,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import numpy as np  # noqa: E402
-from common import RESULTS, machine_info, machine_text  # noqa: E402
+from common import RESULTS, machine_info, machine_text, script_parser  # noqa: E402
 
 import ocp_slosh as osl  # noqa: E402
 from ocp_slosh.plot_tracking import plot_tracking, tracking_data  # noqa: E402
@@ -197,4 +197,5 @@ def main() -> int:
 
 
 if __name__ == "__main__":
+    script_parser(__doc__).parse_args()
     raise SystemExit(main())
