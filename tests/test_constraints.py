@@ -59,6 +59,26 @@ def test_reference_path_is_the_closed_form_and_satisfies_everything(problem_a: o
     assert max(v.values()) < 1e-6, v
 
 
+def test_put_down_is_the_arrival_axis_from_the_vertical(problem_a: osl.Problem) -> None:
+    """The put-down family: at rest after arrival the glass must stand upright, so its value is
+    the final axis's angle from the world's z beyond the tilt tolerance (computed here from
+    the rotation itself). The same 1 deg turn one sample earlier is a tilt breach only."""
+    prob = problem_a
+    cs = ConstraintSet(prob, 0.3, acceleration_bounds=False)
+    x_ok = corridor_path(cs, np.full(prob.N, 0.5))
+    R_ok = tilted_rotations(prob, x_ok)
+    c, s = np.cos(np.radians(1.0)), np.sin(np.radians(1.0))
+    turn = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])  # 1 deg about x
+    for k, put_down in ((prob.N, True), (prob.N - 1, False)):
+        R = R_ok.copy()
+        R[k] = turn @ R_ok[k]
+        v = violations(cs, x_ok, R)
+        from_vertical = np.degrees(np.arccos(np.clip(R[-1][2, 2], -1.0, 1.0)))
+        expected = max(0.0, from_vertical - prob.options["tilt_tolerance_deg"])
+        assert v["put_down"] == pytest.approx(expected, abs=1e-9)
+        assert (v["put_down"] > 0.4) == put_down and v["tilt"] > 0.4
+
+
 def test_each_family_is_flagged_separately(problem_a: osl.Problem) -> None:
     prob = problem_a
     N, n = prob.N, prob.robot.nq
@@ -69,13 +89,19 @@ def test_each_family_is_flagged_separately(problem_a: osl.Problem) -> None:
     def flagged(v: dict[str, float]) -> set[str]:
         return {k for k, val in v.items() if val > 0}
 
-    q = np.tile(prob.q0, (N + 1, 1))
-    q[50, 3] = prob.robot.upper[3] + 0.01
-    assert flagged(violations(cs, x_ok, R_ok, q=q)) == {"joint_position"}
+    for joint, side, excess in ((3, 1, 0.01), (2, -1, 0.02)):  # past the upper / lower limit
+        q = np.tile(prob.q0, (N + 1, 1))
+        limit = prob.robot.upper if side > 0 else prob.robot.lower
+        q[50, joint] = limit[joint] + side * excess
+        v = violations(cs, x_ok, R_ok, q=q)
+        assert flagged(v) == {"joint_position"} and v["joint_position"] == pytest.approx(excess)
 
-    u = np.zeros((N, n))
-    u[10, 5] = 1.2 * prob.robot.velocity_limit[5]
-    assert flagged(violations(cs, x_ok, R_ok, u=u)) == {"joint_velocity"}
+    for sign in (1, -1):  # either direction of motion
+        u = np.zeros((N, n))
+        u[10, 5] = sign * 1.2 * prob.robot.velocity_limit[5]
+        v = violations(cs, x_ok, R_ok, u=u)
+        assert flagged(v) == {"joint_velocity"}
+        assert v["joint_velocity"] == pytest.approx(0.2 * prob.robot.velocity_limit[5])
 
     x_fast = corridor_path(cs, np.full(N, 1.5))  # 50 % outside the velocity corridor
     assert flagged(violations(cs, x_fast)) == {"velocity_corridor"}

@@ -78,8 +78,43 @@ def test_rule_names_the_worst_family_relative_to_its_tolerance() -> None:
     verdict = judge(v, 0.0)
     assert verdict.status == "tilt_violated" and verdict.worst_violation == 0.1
     assert "0.1 deg" in verdict.message
+    v.update(tilt=0.06, acceleration_corridor=0.03)  # the larger number is the smaller breach
+    verdict = judge(v, 0.0)  # 1.2x vs 1.5x their tolerances
+    assert verdict.status == "acceleration_corridor_violated" and verdict.worst_violation == 0.03
     with pytest.raises(ValueError, match="unknown constraint families"):
         judge({"collision": 1.0}, 0.0)
+
+
+def test_a_runs_record_and_arrival_reach_the_status_rule(problem_a, rollouts, monkeypatch) -> None:
+    """The rule's other branches, as evaluate and the solvers' verdict apply them to a run:
+    with every family held (the measured violations replaced by zeros, so that only the path
+    from a run to its status is under test), a run that arrives is success, one with fallback
+    steps "fallback", one whose solver failed "solver_failed"; a run that never moves
+    "goal_missed", with the arrival error Pinocchio's distance of its last pose from the goal."""
+    import ocp_slosh.metrics as metrics  # noqa: PLC0415 - the module whose lookup is patched
+
+    monkeypatch.setattr(
+        metrics, "contract_violations", lambda *a, **k: dict.fromkeys(TOLERANCES, 0.0)
+    )
+    rollout = rollouts.get(problem_a, 0.3)
+    still = osl.Trajectory.from_joints(
+        problem_a.robot, rollout.t, np.tile(problem_a.q0, (len(rollout.t), 1)), rollout.info
+    )
+    records = {
+        "success": {},
+        "fallback": {"fallback_steps": 3},
+        "solver_failed": {"solver_success": False},
+    }
+    for status, record in records.items():
+        info = {**rollout.info, "fallback_steps": 0, "solver_success": True, **record}
+        run = osl.Trajectory(rollout.t, rollout.q, rollout.u, rollout.x, rollout.R, info)
+        assert osl.evaluate(run, problem_a).status == status
+        assert metrics.verdict(run, problem_a).status == status
+    distance_mm = 1e3 * np.linalg.norm(problem_a.robot.fk(problem_a.q0)[0] - problem_a.xf)
+    m = osl.evaluate(still, problem_a)
+    assert m.status == metrics.verdict(still, problem_a).status == "goal_missed"
+    assert m.arrival_error_mm == pytest.approx(distance_mm, rel=1e-9)
+    assert f"{distance_mm:.3g} mm" in metrics.verdict(still, problem_a).message
 
 
 def test_evaluate_judges_by_the_options_recorded(problem_a, rollouts) -> None:
@@ -132,10 +167,14 @@ def test_non_finite_solution_falls_back_without_poisoning_the_history(problem_a)
         ctl._out[0][:] = np.nan
 
     ctl._eval = nan_solver
+    lower, dt = problem_a.robot.lower, problem_a.dt
+    q[0] = lower[0] - 0.01  # the measurement 10 mrad below joint 1's limit
     u = ctl.step(q, 5 * problem_a.dt)
     assert ctl.last["status"].startswith("fallback") and ctl.last["fallback"]
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= problem_a.robot.velocity_limit)
-    assert np.allclose(u, np.clip(u_prev, -np.inf, np.inf))  # the previous command
+    # the previous command, but joint 1 back into its box within the step: >= 0.01 rad / dt
+    assert u[0] == pytest.approx(max(u_prev[0], 0.01 / dt)) and u_prev[0] < 0.01 / dt
+    assert np.array_equal(u[1:], u_prev[1:])
     assert np.all(np.isfinite(ctl._p))  # the controller's state stays finite
     ctl._eval = real_eval
     u_next = ctl.step(q + problem_a.dt * u, 6 * problem_a.dt)  # and it goes on

@@ -47,7 +47,7 @@ def test_interface(problem, controller):
         c.step(q, 10 * dt)
     assert np.all(c.step(q, problem.N * dt) == 0.0)
     assert c.describe()["method"] == "mpc"
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="mode"):
         MPC(problem, 0.3, mode="fast")
     with pytest.raises(ValueError, match="horizon must be at most the problem's N = 200"):
         MPC(problem, 0.3, horizon=problem.N + 1)  # built 1000-step windows for minutes before
@@ -59,6 +59,10 @@ def test_failed_solve_falls_back_to_the_shifted_plan(problem, controller):
     q = problem.q0.copy()
     u0 = c.step(q, 0.0)
     q = q + problem.dt * u0
+    shifted = c._plan[:, 1].copy()  # the previous plan's command for this step
+    joint = int(np.argmax(np.abs(shifted)))
+    limit = problem.robot.upper if shifted[joint] > 0 else problem.robot.lower
+    q[joint] = limit[joint]  # measured at the limit it is heading for: no room left
     evaluate = c._call.raw_evaluate
 
     def nan_solver():
@@ -74,8 +78,10 @@ def test_failed_solve_falls_back_to_the_shifted_plan(problem, controller):
     assert c.last["fallback"] and c.last["status"].startswith("fallback")
     assert np.isfinite(u).all()
     assert np.all(np.abs(u) <= problem.robot.velocity_limit + 1e-12)
-    # the shifted previous plan: close to the command the previous plan had for this step
-    assert np.linalg.norm(u) > 0
+    # the shifted previous plan, clipped to the measured joint's box: that joint stops
+    others = np.arange(len(u)) != joint
+    assert u[joint] == 0.0 and shifted[joint] != 0.0
+    assert np.allclose(u[others], shifted[others], atol=1e-12)
 
 
 def test_measurement_past_a_joint_limit(problem, controller):
@@ -424,5 +430,9 @@ def test_with_family_6_the_windows_meet_b_s_exact_set_and_recover_the_gap():
             terminal=True, rho=1e3, warmup=0, history="estimated")  # fmt: skip
     m = osl.evaluate(c.run(warn=False), b)
     assert m.status == "success", (m.worst_family, m.worst_violation)
-    assert m.objective >= 0.4802 + 0.8 * (0.6581 - 0.4802)
+    greedy = osl.solvers.RecedingQP(b, 0.3).run(warn=False)
+    offline = osl.plan_offline(b, 0.3, warm_start=greedy)
+    low, high = (osl.evaluate(t, b).objective for t in (greedy, offline))
+    assert high - low > 0.1  # the gap to recover (0.4802 -> 0.6581 when written)
+    assert m.objective >= low + 0.8 * (high - low)
     assert m.arrival_error_mm <= 1.0

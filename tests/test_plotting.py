@@ -159,7 +159,7 @@ def test_plot_summary_shows_the_run(runs, problem_a, tmp_path) -> None:
 def test_single_trajectory_and_empty_input(runs, problem_a) -> None:
     fig = plotting.plot_paths(runs["online ζ=0"], problem_a)
     assert len(fig.axes[1].get_lines()) == 2
-    with pytest.raises(ValueError):
+    with pytest.raises(ValueError, match="no trajectories"):
         plotting.plot_manipulability({}, problem_a)
 
 

@@ -88,12 +88,18 @@ def test_from_urdf_loads_the_shipped_file(iiwa: osl.Robot, tmp_path: Path) -> No
     assert np.allclose(robot.fk(q)[0], iiwa.fk(q)[0])
 
 
-def test_max_manipulability_dominates_random_samples(iiwa: osl.Robot) -> None:
+def test_max_manipulability_dominates_random_samples(iiwa: osl.Robot, monkeypatch) -> None:
     m_max = iiwa.max_manipulability()
     Q = iiwa.random_configurations(10_000, seed=2024)
     m = np.asarray(iiwa.kinematics.manipulability.map(len(Q))(Q.T)).ravel()
     assert m_max >= m.max()
-    assert iiwa.max_manipulability() is m_max or iiwa.max_manipulability() == m_max  # cached
+    import ocp_slosh.manipulability as manipulability  # noqa: PLC0415 - patched below
+
+    def again(robot: osl.Robot) -> float:
+        raise AssertionError("m_max was computed again instead of read from the cache")
+
+    monkeypatch.setattr(manipulability, "maximize_manipulability", again)
+    assert iiwa.max_manipulability() == m_max  # cached: the multi-start NLP runs once
 
 
 def test_bad_input_gives_clear_errors(iiwa: osl.Robot, tmp_path: Path) -> None:
@@ -120,3 +126,26 @@ def test_a_malformed_urdf_is_one_error_with_the_parser_s_words(tmp_path: Path, c
     with pytest.raises(ValueError, match=r"could not parse URDF .*bad.urdf.*XML_ERROR_PARSING"):
         osl.Robot.from_urdf(bad, "flange")
     assert capfd.readouterr().err == ""
+
+
+def test_safe_command_keeps_the_joint_box_on_both_sides(iiwa: osl.Robot) -> None:
+    """A command held for dt from q: inside the velocity limits, and never taking a joint past
+    either position limit; a joint already outside moves back at up to its velocity limit.
+    Expected values from the limits themselves."""
+    dt, vmax, lo, hi = 0.01, iiwa.velocity_limit, iiwa.lower, iiwa.upper
+    q = 0.5 * (lo + hi)
+    full = np.where(np.arange(7) % 2 == 0, 1.0, -1.0) * 2 * vmax  # twice the limit, both signs
+    assert np.array_equal(iiwa.safe_command(q, full, dt), np.sign(full) * vmax)
+    for j in range(7):
+        for side, limit in ((1.0, hi), (-1.0, lo)):
+            near = q.copy()
+            near[j] = limit[j] - side * 1e-3  # 1 mrad inside: 0.1 rad/s of room within dt
+            u = iiwa.safe_command(near, side * vmax, dt)
+            assert u[j] == pytest.approx(side * 1e-3 / dt)
+            assert np.all(np.abs(u[np.arange(7) != j]) == vmax[np.arange(7) != j])
+            past = q.copy()
+            past[j] = limit[j] + side * 0.5  # far outside: back at the limit, even if told on
+            u = iiwa.safe_command(past, side * vmax, dt)
+            assert u[j] == pytest.approx(-side * vmax[j])
+    nan = np.full(7, np.nan)
+    assert np.array_equal(iiwa.safe_command(q, nan, dt), np.zeros(7))
