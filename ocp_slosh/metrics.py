@@ -176,9 +176,22 @@ def verdict(
     that every solver records in ``traj.info`` and that :func:`evaluate` reports."""
     torques = trajectory_torques(traj, problem)
     violations = contract_violations(traj, problem, slosh, torques=torques, **options)
-    arrival = 1e3 * float(np.linalg.norm(traj.x[-1] - problem.xf))
+    return judged(traj, problem, violations, torques)
+
+
+def arrival_error_mm(traj: Trajectory, problem: Problem) -> float:
+    """Distance of the container's final position from the goal x_f [mm]."""
+    return 1e3 * float(np.linalg.norm(traj.x[-1] - problem.xf))
+
+
+def judged(
+    traj: Trajectory, problem: Problem, violations: dict[str, float], torques: TorqueSummary
+) -> Verdict:
+    """The status rule on measured ``violations``, with the run's arrival and its solver's
+    record of failed solves (``traj.info``)."""
     failures, kind = failures_of(traj.info or {})
-    return judge(violations, arrival, failures, kind, torque_details(traj, problem, torques))
+    details = torque_details(traj, problem, torques)
+    return judge(violations, arrival_error_mm(traj, problem), failures, kind, details)
 
 
 def evaluate(
@@ -226,17 +239,14 @@ def evaluate(
         slosh = model.simulate(traj.t, x, traj.R, problem.container, hold)
     freeboard_mm = 1e3 * model.container_for(problem.container).freeboard
     spill_margin = freeboard_mm - slosh.max_wall_elevation_mm
-    arrival_mm = 1e3 * float(np.linalg.norm(x[-1] - xf))
-    judged = judge(
-        violations, arrival_mm, *failures_of(info), torque_details(traj, problem, torques)
-    )
+    judgement = judged(traj, problem, violations, torques)
     margin_q = float(np.min(np.minimum(traj.q - robot.lower, robot.upper - traj.q)))
     margin_u = float(np.min(1 - np.abs(traj.u) / robot.velocity_limit)) if len(traj.u) else 1.0
     compute = _compute_stats(info)
     return Metrics(
         mean_manipulability=float(m.mean()),
         min_manipulability=float(m.min()),
-        arrival_error_mm=arrival_mm,
+        arrival_error_mm=arrival_error_mm(traj, problem),
         path_deviation_mm=1e3 * float(deviation.max()),
         tracking_error_mm=1e3 * float(np.max(np.linalg.norm(x - x_ref, axis=1))),
         max_tilt_deg=float(tilt.max()),
@@ -247,9 +257,9 @@ def evaluate(
         residual_wave_mm=slosh.max_wave_residual_mm,
         joint_position_margin=margin_q,
         joint_velocity_margin=margin_u,
-        status=judged.status,
-        worst_family=judged.worst_family,
-        worst_violation=judged.worst_violation,
+        status=judgement.status,
+        worst_family=judgement.worst_family,
+        worst_violation=judgement.worst_violation,
         violations=violations,
         objective=shared_objective(problem, traj.q, traj.u),
         compute=compute,
