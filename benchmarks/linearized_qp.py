@@ -1,0 +1,236 @@
+"""Is the fine solve's iteration growth (issue 13's slope point) in the interior point itself or
+in the NLP's curvature? Two probes of the stage-wise NLP (``StagewiseNLP(solver="ipopt")``) on
+A at zeta = 0.3 (and B at 0.1), from the coarse start that the default uses beyond 300 steps:
+
+* ``qp``: the NLP replaced by its QP at Ipopt's solution x* (the exact Lagrangian Hessian at
+  x* and its multipliers, the rows linearized at x*), solved by Ipopt from the same coarse
+  start, shifted by -x*, once with the planner's own Ipopt options ("plain") and once with
+  the fine solve's options for a near start (``stagewise.near_start_options``: small mu_init,
+  the corrector up to 1000 steps, the objective scaled beyond). Its iterations per N against
+  the NLP's own (near-start options) show whether the growth survives without curvature.
+* ``sqp``: an SQP outer loop on the NLP (the exact Lagrangian Hessian at the last QP's
+  multipliers, each QP solved by Ipopt within an infinity-norm trust region on the joints,
+  an l1 merit with weight 10 x the largest multiplier at x*, steps accepted at a ratio of
+  actual to predicted decrease above 0.1, the radius quartered on rejection and
+  doubled on a good full step). Its first iterations at one N show the radius the
+  linearized corridor rows allow.
+
+    python benchmarks/linearized_qp.py --out benchmarks/results/linearized_qp_session23
+    python benchmarks/linearized_qp.py --parts qp --tasks A --N 1000,2000 --out ''
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from active_rows import solve_with_multipliers  # noqa: E402
+from common import (  # noqa: E402
+    RESULTS,
+    case_zeta,
+    comma_list,
+    finish,
+    header,
+    new_results,
+    task_problem,
+)
+
+from ocp_slosh.report import markdown_table  # noqa: E402
+from ocp_slosh.solvers.stagewise import StagewiseNLP, near_start_options  # noqa: E402
+
+CONSTANT_QP = {"hessian_constant": "yes", "jac_c_constant": "yes", "jac_d_constant": "yes"}
+
+
+def coarse_start(planner: StagewiseNLP) -> np.ndarray:
+    """The fine solve's start x (the coarse plan on the corridor centre, inside the joint box),
+    as ``solve_with_multipliers`` gives it to Ipopt."""
+    prob = planner.problem
+    q_init, _, _ = planner.initial_guess("coarse")
+    return np.clip(q_init[1:], prob.robot.lower, prob.robot.upper).ravel()
+
+
+def local_qp(planner: StagewiseNLP, x: np.ndarray, lam: np.ndarray) -> dict[str, Any]:
+    """The QP of the NLP at (x, lam) in the step dx: Ipopt's problem dict and its row bounds."""
+    d = planner.derivatives
+    _, grad = d["grad_f"](x, [])
+    g, jac = d["jac_g"](x, [])
+    upper = d["hess_lag"](x, [], 1.0, lam)
+    hess = ca.DM(ca.triu(upper) + ca.triu(upper, False).T)
+    dx = ca.MX.sym("dx", len(x))
+    g = np.asarray(g).ravel()
+    return {
+        "nlp": {
+            "x": dx,
+            "f": 0.5 * ca.bilin(hess, dx, dx) + ca.dot(ca.DM(grad), dx),
+            "g": ca.densify(ca.DM(jac) @ dx),
+        },
+        "lbg": planner._lbg - g,
+        "ubg": planner._ubg - g,
+        "grad": np.asarray(grad).ravel(),
+        "hess": hess,
+        "jac": ca.DM(jac),
+        "g": g,
+    }
+
+
+def qp_solver(planner: StagewiseNLP, qp: dict[str, Any], extra: dict[str, Any]) -> Any:
+    ipopt = {**planner._ipopt_options()["ipopt"], **CONSTANT_QP, **extra}
+    return ca.nlpsol("local_qp", "ipopt", qp["nlp"], {"ipopt": ipopt, "print_time": False})
+
+
+def qp_probe(name: str, N: int) -> dict[str, Any]:
+    """Iterations of the NLP and of its QP at the solution, from the coarse start."""
+    problem = task_problem(name).with_steps(N)
+    planner = StagewiseNLP(problem, case_zeta(name), solver="ipopt")
+    planner.solve("coarse", warn=False)  # compiles and builds the near-start solver
+    tic = time.perf_counter()
+    sol, status = solve_with_multipliers(planner, "coarse")
+    row: dict[str, Any] = {"task": name, "N": N, "nlp_status": status}
+    row["nlp_iterations"] = planner._near_solver().stats()["iter_count"]
+    row["nlp_wall"] = time.perf_counter() - tic
+    x, start = sol["x"], coarse_start(planner)
+    qp = local_qp(planner, x, sol["lam_g"])
+    for label, extra in (("plain", {}), ("near", near_start_options(N, planner.tol))):
+        solver = qp_solver(planner, qp, extra)
+        tic = time.perf_counter()
+        r = solver(
+            x0=start - x,
+            lbx=planner._lbx - x,
+            ubx=planner._ubx - x,
+            lbg=qp["lbg"],
+            ubg=qp["ubg"],
+        )
+        stats = solver.stats()
+        row[label] = {
+            "status": stats["return_status"],
+            "iterations": stats["iter_count"],
+            "wall": time.perf_counter() - tic,
+            "max_dx": float(np.abs(np.asarray(r["x"])).max()),
+        }
+    return row
+
+
+def sqp_probe(name: str, N: int, iterations: int, radius: float) -> dict[str, Any]:
+    """The first ``iterations`` of a trust-region SQP from the coarse start."""
+    problem = task_problem(name).with_steps(N)
+    planner = StagewiseNLP(problem, case_zeta(name), solver="ipopt")
+    sol, _ = solve_with_multipliers(planner, "coarse")
+    d = planner.derivatives
+    f_star = float(d["grad_f"](sol["x"], [])[0])
+    weight = 10.0 * float(np.abs(sol["lam_g"]).max())
+
+    def excess(g: np.ndarray) -> np.ndarray:
+        return np.maximum(planner._lbg - g, 0.0) + np.maximum(g - planner._ubg, 0.0)
+
+    def merit(x: np.ndarray) -> tuple[float, float, float]:
+        f = float(d["grad_f"](x, [])[0])
+        v = excess(np.asarray(d["jac_g"](x, [])[0]).ravel())
+        return f + weight * v.sum(), f, float(v.max())
+
+    x, lam = coarse_start(planner), np.zeros(len(planner._lbg))
+    phi, f, viol = merit(x)
+    steps = []
+    for _ in range(iterations):
+        qp = local_qp(planner, x, lam)
+        solver = qp_solver(planner, qp, {"max_iter": 200})
+        r = solver(
+            x0=np.zeros(len(x)),
+            lbx=np.maximum(planner._lbx - x, -radius),
+            ubx=np.minimum(planner._ubx - x, radius),
+            lbg=qp["lbg"],
+            ubg=qp["ubg"],
+        )
+        dx = np.asarray(r["x"]).ravel()
+        model = float(qp["grad"] @ dx + 0.5 * dx @ np.asarray(qp["hess"] @ dx).ravel())
+        linear = qp["g"] + np.asarray(qp["jac"] @ dx).ravel()
+        predicted = phi - (f + model + weight * excess(linear).sum())
+        phi_new, f_new, viol_new = merit(x + dx)
+        ratio = (phi - phi_new) / predicted if predicted > 0 else float("-inf")
+        accepted = ratio > 0.1 and solver.stats()["success"]
+        steps.append({
+            "radius": radius, "qp_status": solver.stats()["return_status"],
+            "qp_iterations": solver.stats()["iter_count"], "max_dx": float(np.abs(dx).max()),
+            "ratio": ratio, "accepted": bool(accepted), "objective_gap": f - f_star,
+            "violation": viol,
+        })  # fmt: skip
+        print(name, N, steps[-1], file=sys.stderr, flush=True)
+        if accepted:
+            x, lam = x + dx, np.asarray(r["lam_g"]).ravel()
+            phi, f, viol = phi_new, f_new, viol_new
+            if ratio > 0.75 and np.abs(dx).max() > 0.9 * radius:
+                radius *= 2.0
+        else:
+            radius /= 4.0
+    return {"task": name, "N": N, "objective_at_solution": f_star, "steps": steps}
+
+
+def report(res: dict[str, Any]) -> str:
+    lines = header("The NLP's linearization: iterations against N", "linearized_qp.py", res)
+    if res.get("qp"):
+        lines += ["", "## The QP at the solution, from the coarse start", ""]
+        heads = ["task", "N", "NLP it (near options)", "NLP s"]
+        heads += ["QP plain: status, it, s", "QP near: status, it, s", "QP max |dx| plain / near"]
+
+        def qp_cell(r: dict[str, Any]) -> str:
+            return f"{r['status']}, {r['iterations']}, {r['wall']:.2f}"
+
+        rows = [
+            [r["task"], str(r["N"]), str(r["nlp_iterations"]), f"{r['nlp_wall']:.2f}",
+             qp_cell(r["plain"]), qp_cell(r["near"]),
+             f"{r['plain']['max_dx']:.2g} / {r['near']['max_dx']:.2g}"]
+            for r in res["qp"]
+        ]  # fmt: skip
+        lines.append(markdown_table(heads, rows))
+    for run in res.get("sqp", []):
+        lines += ["", f"## Trust-region SQP, {run['task']} at N = {run['N']}", ""]
+        heads = ["SQP it", "radius [rad]", "QP status, it", "max |dx|", "ratio", "step"]
+        heads += ["J* - J", "max violation"]
+        rows = [
+            [str(k), f"{s['radius']:.3g}", f"{s['qp_status']}, {s['qp_iterations']}",
+             f"{s['max_dx']:.3g}", f"{s['ratio']:.3g}", "accepted" if s["accepted"] else "rejected",
+             f"{s['objective_gap']:.3e}", f"{s['violation']:.2e}"]
+            for k, s in enumerate(run["steps"])
+        ]  # fmt: skip
+        lines.append(markdown_table(heads, rows))
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    p.add_argument("--parts", type=comma_list(), default="qp,sqp")
+    p.add_argument("--tasks", type=comma_list(), default="A,B")
+    p.add_argument("--N", type=comma_list(int), default="1000,2000,4000")
+    p.add_argument("--sqp-task", default="A")
+    p.add_argument("--sqp-N", type=int, default=1000)
+    p.add_argument("--sqp-iterations", type=int, default=12)
+    p.add_argument("--radius", type=float, default=0.05, help="first trust radius [rad]")
+    p.add_argument("--out", default=str(RESULTS / "linearized_qp"), help="'' for no files")
+    args = p.parse_args(argv)
+    res = new_results(argv)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        if "qp" in args.parts:
+            res["qp"] = []
+            for name in args.tasks:
+                for N in args.N:
+                    res["qp"].append(qp_probe(name, N))
+                    print(res["qp"][-1], file=sys.stderr, flush=True)
+        if "sqp" in args.parts:
+            res["sqp"] = [sqp_probe(args.sqp_task, args.sqp_N, args.sqp_iterations, args.radius)]
+    finish(res, report, args.out)
+
+
+if __name__ == "__main__":
+    main()
