@@ -6,10 +6,18 @@ A at zeta = 0.3 (and B at 0.1), from the coarse start that the default uses beyo
   x* and its multipliers, the rows linearized at x*), solved by Ipopt from the same coarse
   start, shifted by -x*, once with the planner's own Ipopt options ("plain") and once with
   the fine solve's options for a near start (``stagewise.near_start_options``: small mu_init,
-  the corrector up to 1000 steps, the objective scaled beyond). Its iterations per N against
-  the NLP's own (near-start options) show whether the growth survives without curvature.
-* ``sqp``: an SQP outer loop on the NLP (the exact Lagrangian Hessian at the last QP's
-  multipliers, each QP solved by Ipopt within an infinity-norm trust region on the joints,
+  the corrector up to 1000 steps, the objective scaled beyond 1000 steps). Its iterations per
+  N against the NLP's own (near-start options) show whether the growth survives without
+  curvature.
+* ``steps``: the NLP's fine solve itself (the default path from the coarse start) with Ipopt's
+  journal: per iteration the primal step length alpha_pr and the line search's trials (ls), so
+  whether a step shorter than 1 was cut by the fraction to the boundary (ls = 1: the first
+  trial, at the largest step that keeps the variables and slacks inside, was accepted) or by
+  the filter's backtracking (ls > 1).
+* ``sqp``: an SQP outer loop on the NLP (the exact Lagrangian Hessian at the multipliers of
+  the last accepted QP, from zero (the objective's Hessian) or, with ``--sqp-multipliers
+  solution``, from Ipopt's multipliers at x*; each QP solved by Ipopt within an infinity-norm
+  trust region on the joints,
   an l1 merit with weight 10 x the largest multiplier at x*, steps accepted at a ratio of
   actual to predicted decrease above 0.1, the radius quartered on rejection and
   doubled on a good full step). Its first iterations at one N show the radius the
@@ -21,7 +29,7 @@ A at zeta = 0.3 (and B at 0.1), from the coarse start that the default uses beyo
 
 from __future__ import annotations
 
-import argparse
+import re
 import sys
 import time
 import warnings
@@ -37,11 +45,13 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from active_rows import solve_with_multipliers  # noqa: E402
 from common import (  # noqa: E402
     RESULTS,
+    capture_c_stdout,
     case_zeta,
     comma_list,
     finish,
     header,
     new_results,
+    script_parser,
     task_problem,
 )
 
@@ -120,8 +130,11 @@ def qp_probe(name: str, N: int) -> dict[str, Any]:
     return row
 
 
-def sqp_probe(name: str, N: int, iterations: int, radius: float) -> dict[str, Any]:
-    """The first ``iterations`` of a trust-region SQP from the coarse start."""
+def sqp_probe(
+    name: str, N: int, iterations: int, radius: float, multipliers: str
+) -> dict[str, Any]:
+    """The first ``iterations`` of a trust-region SQP from the coarse start, its first
+    Hessian at zero multipliers or at the solution's (``multipliers``)."""
     problem = task_problem(name).with_steps(N)
     planner = StagewiseNLP(problem, case_zeta(name), solver="ipopt")
     sol, _ = solve_with_multipliers(planner, "coarse")
@@ -137,7 +150,8 @@ def sqp_probe(name: str, N: int, iterations: int, radius: float) -> dict[str, An
         v = excess(np.asarray(d["jac_g"](x, [])[0]).ravel())
         return f + weight * v.sum(), f, float(v.max())
 
-    x, lam = coarse_start(planner), np.zeros(len(planner._lbg))
+    x = coarse_start(planner)
+    lam = sol["lam_g"].copy() if multipliers == "solution" else np.zeros(len(planner._lbg))
     phi, f, viol = merit(x)
     steps = []
     for _ in range(iterations):
@@ -171,7 +185,41 @@ def sqp_probe(name: str, N: int, iterations: int, radius: float) -> dict[str, An
                 radius *= 2.0
         else:
             radius /= 4.0
-    return {"task": name, "N": N, "objective_at_solution": f_star, "steps": steps}
+    return {
+        "task": name,
+        "N": N,
+        "multipliers": multipliers,
+        "objective_at_solution": f_star,
+        "steps": steps,
+    }
+
+
+#: an iteration line of Ipopt's journal: iter (r: restoration), objective, inf_pr, inf_du,
+#: lg(mu), ||d||, lg(rg), alpha_du, alpha_pr (with its one-letter tag), ls
+JOURNAL_ROW = re.compile(
+    r"^\s*(\d+)r?\s+\S+\s+\S+\s+\S+\s+\S+\s+\S+\s+\S+\s+\S+\s+([0-9.eE+-]+)[a-zA-Z]?\s+(\d+)\s*$",
+    re.M,
+)
+
+
+def step_lengths(name: str, N: int) -> dict[str, Any]:
+    """alpha_pr and ls of each iteration of the default fine solve (the last journal)."""
+    problem = task_problem(name).with_steps(N)
+    planner = StagewiseNLP(problem, case_zeta(name), solver="ipopt", print_level=5)
+    with capture_c_stdout() as out:
+        traj = planner.solve("coarse", warn=False)
+    journal = "".join(out).split("This is Ipopt")[-1]
+    rows = [(float(a), int(ls)) for _, a, ls in JOURNAL_ROW.findall(journal)][1:]
+    cut = [(a, ls) for a, ls in rows if a < 0.99]
+    return {
+        "task": name,
+        "N": N,
+        "iterations": traj.info["iterations"],
+        "steps": rows,
+        "cut": len(cut),
+        "cut_at_first_trial": sum(ls == 1 for _, ls in cut),
+        "cut_below_0.1": sum(a < 0.1 for a, _ in cut),
+    }
 
 
 def report(res: dict[str, Any]) -> str:
@@ -191,8 +239,26 @@ def report(res: dict[str, Any]) -> str:
             for r in res["qp"]
         ]  # fmt: skip
         lines.append(markdown_table(heads, rows))
+    if res.get("steps"):
+        lines += ["", "## The NLP's step lengths (the default fine solve, Ipopt's journal)", ""]
+        heads = [
+            "task",
+            "N",
+            "iterations",
+            "alpha_pr < 0.99",
+            "of them at ls = 1",
+            "alpha_pr < 0.1",
+        ]
+        rows = [
+            [r["task"], str(r["N"]), str(r["iterations"]), str(r["cut"]),
+             str(r["cut_at_first_trial"]), str(r["cut_below_0.1"])]
+            for r in res["steps"]
+        ]  # fmt: skip
+        lines.append(markdown_table(heads, rows))
     for run in res.get("sqp", []):
-        lines += ["", f"## Trust-region SQP, {run['task']} at N = {run['N']}", ""]
+        first = run.get("multipliers", "zero")
+        title = f"## Trust-region SQP, {run['task']} at N = {run['N']}, first multipliers {first}"
+        lines += ["", title, "", "J* - J: the gap before the step.", ""]
         heads = ["SQP it", "radius [rad]", "QP status, it", "max |dx|", "ratio", "step"]
         heads += ["J* - J", "max violation"]
         rows = [
@@ -206,9 +272,7 @@ def report(res: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    p = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    p = script_parser(__doc__)
     p.add_argument("--parts", type=comma_list(), default="qp,sqp")
     p.add_argument("--tasks", type=comma_list(), default="A,B")
     p.add_argument("--N", type=comma_list(int), default="1000,2000,4000")
@@ -216,6 +280,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sqp-N", type=int, default=1000)
     p.add_argument("--sqp-iterations", type=int, default=12)
     p.add_argument("--radius", type=float, default=0.05, help="first trust radius [rad]")
+    p.add_argument("--sqp-multipliers", choices=["zero", "solution"], default="zero")
     p.add_argument("--out", default=str(RESULTS / "linearized_qp"), help="'' for no files")
     args = p.parse_args(argv)
     res = new_results(argv)
@@ -228,7 +293,14 @@ def main(argv: list[str] | None = None) -> None:
                     res["qp"].append(qp_probe(name, N))
                     print(res["qp"][-1], file=sys.stderr, flush=True)
         if "sqp" in args.parts:
-            res["sqp"] = [sqp_probe(args.sqp_task, args.sqp_N, args.sqp_iterations, args.radius)]
+            res["sqp"] = [
+                sqp_probe(
+                    args.sqp_task, args.sqp_N, args.sqp_iterations, args.radius,
+                    args.sqp_multipliers,
+                )
+            ]  # fmt: skip
+        if "steps" in args.parts:
+            res["steps"] = [step_lengths(name, N) for name in args.tasks for N in args.N]
     finish(res, report, args.out)
 
 

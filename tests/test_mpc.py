@@ -430,9 +430,12 @@ def test_with_family_6_the_windows_meet_b_s_exact_set_and_recover_the_gap():
             terminal=True, rho=1e3, warmup=0, history="estimated")  # fmt: skip
     m = osl.evaluate(c.run(warn=False), b)
     assert m.status == "success", (m.worst_family, m.worst_violation)
+    assert m.objective >= 0.6225  # issue 14's accepted target
+    # and 80 % of the gap as measured now (B has several local optima: the bar is also met
+    # against the plan the offline solver reaches today)
     greedy = osl.solvers.RecedingQP(b, 0.3).run(warn=False)
     offline = osl.plan_offline(b, 0.3, warm_start=greedy)
     low, high = (osl.evaluate(t, b).objective for t in (greedy, offline))
-    assert high - low > 0.1  # the gap to recover (0.4802 -> 0.6581 when written)
+    assert high - low > 0.1
     assert m.objective >= low + 0.8 * (high - low)
     assert m.arrival_error_mm <= 1.0
