@@ -90,18 +90,22 @@ def judge(
     solver_failures: int = 0,
     failure_kind: str = "solver_failed",
     details: Mapping[str, str] | None = None,
+    failure_status: str | None = None,
 ) -> Verdict:
     """Apply the status rule (module docstring) to per-family violations (in their units).
 
     ``solver_failures``: number of failed solves (offline: 0 or 1; online: fallback steps);
     ``failure_kind``: the status they give (``"solver_failed"`` or ``"fallback"``);
     ``details``: family -> where it is violated (e.g. "at t = 0 s, joint 1"), added to the
-    message when that family is the worst."""
+    message when that family is the worst; ``failure_status``: the failed solver's own status
+    (e.g. Ipopt's "Infeasible_Problem_Detected"), named with the failed solves."""
     unknown = set(violations) - set(FAMILIES)
     if unknown:
         raise ValueError(f"unknown constraint families {sorted(unknown)}; known: {list(FAMILIES)}")
     name, value = worst_family(violations)
     failures = f"; {solver_failures} failed solve(s)" if solver_failures else ""
+    if solver_failures and failure_status:
+        failures += f" ({failure_status})"
     if name is not None and value > TOLERANCES[name]:
         unit = UNITS[name]
         where = f" {details[name]}" if details and details.get(name) else ""
@@ -117,9 +121,10 @@ def judge(
         )
         return Verdict("goal_missed", message, name, value)
     if solver_failures:
+        own = f" ({failure_status})" if failure_status else ""
         message = (
             f"every constraint family within tolerance and the goal reached, but "
-            f"{solver_failures} solve(s) failed"
+            f"{solver_failures} solve(s) failed{own}"
         )
         return Verdict(failure_kind, message, name, value)
     return Verdict(

@@ -189,9 +189,12 @@ def judged(
 ) -> Verdict:
     """The status rule on measured ``violations``, with the run's arrival and its solver's
     record of failed solves (``traj.info``)."""
-    failures, kind = failures_of(traj.info or {})
+    info = traj.info or {}
+    failures, kind = failures_of(info)
     details = torque_details(traj, problem, torques)
-    return judge(violations, arrival_error_mm(traj, problem), failures, kind, details)
+    status = info.get("solver_status") if kind == "solver_failed" else None
+    arrival = arrival_error_mm(traj, problem)
+    return judge(violations, arrival, failures, kind, details, status)
 
 
 def evaluate(

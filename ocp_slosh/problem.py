@@ -40,6 +40,15 @@ DEFAULT_OPTIONS: dict[str, Any] = {
 CORRIDOR_STATES = ("per-target", "shared")
 
 
+#: the most control intervals of a problem: 1 kHz over 100 s. Every solver's memory and time
+#: grow with N (a whole-horizon NLP of 2000 steps takes seconds), and a run of 1e7 steps would
+#: fill the memory before it failed
+MAX_STEPS = 100_000
+#: the longest transport [s]: the liquid's simulation steps at a fraction of its period over
+#: t_f plus the hold, so a duration of 1e9 s would not finish
+MAX_DURATION = 3600.0
+
+
 @dataclass
 class Problem:
     """Carry the container from the pose at ``q0`` by ``displacement`` in ``t_f`` seconds.
@@ -73,9 +82,19 @@ class Problem:
         self.displacement = as_vector(self.displacement, 3, "displacement")
         self.t_f = positive(self.t_f, "t_f")
         self.dt = positive(self.dt, "dt")
+        if self.t_f > MAX_DURATION:
+            raise ValueError(
+                f"t_f={self.t_f} s is beyond the longest transport this library plans, "
+                f"{MAX_DURATION:g} s"
+            )
         n = round(self.t_f / self.dt)
         if n < 3 or abs(n * self.dt - self.t_f) > 1e-9 * max(1.0, self.t_f):
             raise ValueError(f"dt={self.dt} must divide t_f={self.t_f} into at least 3 intervals")
+        if n > MAX_STEPS:
+            raise ValueError(
+                f"dt={self.dt} divides t_f={self.t_f} into {n} intervals; at most {MAX_STEPS} "
+                "are planned (1 kHz for 100 s)"
+            )
         lo, hi = self.robot.lower, self.robot.upper
         bad = np.flatnonzero((self.q0 < lo) | (self.q0 > hi))
         if bad.size:

@@ -263,9 +263,15 @@ def quaternion_wxyz(R: np.ndarray) -> np.ndarray:
     return -q if q[0] < 0 else q
 
 
+#: the most samples of a resampled export (about 1 GB of CSV): a robot controller reads at
+#: most some kHz, and a rate of 1e9 Hz would fill the memory before the file was written
+MAX_SAMPLES = 1e7
+
+
 def check_sample_rate(rate: object, duration: float) -> float:
-    """``rate`` [Hz] of a resampled export as a float, checked: positive, and at least two
-    samples over the ``duration`` [s] of the motion (one sample, t_0, would stand for it)."""
+    """``rate`` [Hz] of a resampled export as a float, checked: positive, at least two
+    samples over the ``duration`` [s] of the motion (one sample, t_0, would stand for it) and
+    at most MAX_SAMPLES."""
     try:
         rate = positive(rate, "rate")
     except ValueError:
@@ -277,6 +283,11 @@ def check_sample_rate(rate: object, duration: float) -> float:
         raise ValueError(
             f"rate must give at least two samples over the {duration:g} s motion, i.e. be "
             f">= {1.0 / duration:g} Hz, got {rate:g} Hz"
+        )
+    if rate * duration > MAX_SAMPLES:
+        raise ValueError(
+            f"rate must give at most {MAX_SAMPLES:g} samples over the {duration:g} s motion, "
+            f"i.e. be <= {MAX_SAMPLES / duration:g} Hz, got {rate:g} Hz"
         )
     return rate
 

@@ -69,15 +69,24 @@ def positive(value: object, name: str, allow_zero: bool = False) -> float:
     return v
 
 
-def whole(value: object, name: str, minimum: int = 0, what: str = "an integer") -> int:
-    """``value`` as an int >= ``minimum`` (a Python or numpy integer, not a bool); otherwise a
-    ValueError "``name`` must be ``what`` >= ``minimum``, got ``value``"."""
+def whole(
+    value: object,
+    name: str,
+    minimum: int = 0,
+    what: str = "an integer",
+    maximum: int | None = None,
+) -> int:
+    """``value`` as an int >= ``minimum`` (and <= ``maximum`` if given; a Python or numpy
+    integer, not a bool); otherwise a ValueError "``name`` must be ``what`` >= ``minimum``,
+    got ``value``" (with the maximum: "in [minimum, maximum]")."""
     if (
         isinstance(value, (bool, np.bool_))
         or not isinstance(value, (int, np.integer))
         or value < minimum
+        or (maximum is not None and value > maximum)
     ):
-        raise ValueError(f"{name} must be {what} >= {minimum}, got {value!r}")
+        bound = f">= {minimum}" if maximum is None else f"in [{minimum}, {maximum}]"
+        raise ValueError(f"{name} must be {what} {bound}, got {value!r}")
     return int(value)
 
 
@@ -107,3 +116,10 @@ def read_utf8(path: object, what: str, expected: str, encoding: str = "utf-8") -
             f"{what} {str(path)!r} is not UTF-8 text ({expected}): byte "
             f"{err.object[err.start]:#04x} at position {err.start}"
         ) from None
+
+
+def not_a_file(path: object) -> str:
+    """Why ``path`` cannot be read as a file: "is a folder" or "does not exist"."""
+    from pathlib import Path  # noqa: PLC0415 - only for this message
+
+    return "is a folder" if Path(str(path)).is_dir() else "does not exist"

@@ -64,9 +64,11 @@ def available() -> dict[str, str]:
 
 
 def load(name_or_path: str | Path) -> Problem:
-    """A built-in problem ("A", "B") or a problem TOML file."""
+    """A built-in problem ("A", "B") or a problem TOML file. A built-in name means the
+    built-in problem even where a file of that name exists; such a file is read when given
+    as a path (``./A``)."""
     key = str(name_or_path)
-    if key.upper() in BUILTIN and not Path(key).is_file():
+    if key.upper() in BUILTIN and not isinstance(name_or_path, Path):
         res = importlib.resources.files("ocp_slosh.problems") / BUILTIN[key.upper()]
         return from_toml(res.read_text(encoding="utf-8"), base=None, source=BUILTIN[key.upper()])
     path = Path(key)

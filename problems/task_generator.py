@@ -35,6 +35,7 @@ SHOULDER = np.array([0.0, 0.0, 0.34])  # iiwa 7 shoulder centre [m], world frame
 HEIGHT = (0.3, 1.0)  # container height range of starts and goals [m]
 MAX_REACH = 0.95  # largest distance shoulder -> container at start and goal [m]
 POSITION_TOL = 1e-6  # IK position tolerance [m]
+MAX_TASKS = 1_000_000  # the most tasks of one generate() call (each drawn and checked by IK)
 TILT_TOL_DEG = 1e-3  # IK uprightness tolerance [deg]
 START_TILT_TOL_DEG = 0.05  # uprightness of a task's q0 (the contract's tilt tolerance) [deg]
 DEFAULT_MARGIN = 0.15  # distance kept from every joint limit [rad]
@@ -169,8 +170,7 @@ def generate(
     [m]; ``elevation_deg`` bounds the displacement's angle to the horizontal [deg]; ``dt`` [s];
     ``margin`` [rad] is kept from every joint limit. ValueError when ``max_draws`` candidates
     (default 50 n) give fewer than ``n`` tasks."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ValueError(f"n must be an integer >= 1 (number of tasks), got {n!r}")
+    whole(n, "n (number of tasks)", 1, maximum=MAX_TASKS)
     whole(seed, "seed")
     ranges = {
         "length": _range(length, "length [m]"),

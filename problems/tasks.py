@@ -39,7 +39,7 @@ import numpy as np
 from ocp_slosh.liquid import Container
 from ocp_slosh.problem import Problem
 from ocp_slosh.robot import Robot
-from ocp_slosh.validation import as_vector, positive, read_utf8, short_repr
+from ocp_slosh.validation import as_vector, not_a_file, positive, read_utf8, short_repr
 
 try:  # Python >= 3.11
     import tomllib
@@ -170,7 +170,9 @@ def load(path: str | Path) -> list[Task]:
     """Tasks from a TOML (``[[task]]`` tables) or CSV file (see the module docstring)."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"task file {str(path)!r} does not exist (expected a .toml or .csv file)")
+        raise ValueError(
+            f"task file {str(path)!r} {not_a_file(path)} (expected a .toml or .csv file)"
+        )
     suffix = path.suffix.lower()
     if suffix == ".toml":
         tasks = _from_toml(path)
@@ -236,6 +238,12 @@ def _from_csv(path: Path) -> list[Task]:
 def _csv_task(row: dict[str, str], where: str) -> Task:
     if None in row:  # csv.DictReader's key for values beyond the header's columns
         raise ValueError(f"{where}: more values than the header's columns, {short_repr(row[None])}")
+    short = [k for k, v in row.items() if v is None]  # csv.DictReader's value for a short row
+    if short:
+        raise ValueError(
+            f"{where}: fewer values than the header's columns; no value for {short} "
+            "(leave a value empty only by removing its column)"
+        )
 
     def number(key: str) -> float:
         text = row.get(key)

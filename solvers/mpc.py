@@ -56,6 +56,9 @@ from .receding import RecedingQP, plugin_options, split_run_options
 MODES = ("rti", "iterations")
 #: the largest ``command_lag`` [control steps], and the past commands it can weigh
 MAX_COMMAND_LAG = 5.0
+#: the most QPs per step of mode "iterations", and of the warm-up at rest before the motion
+#: (each QP 10-60 ms: 100 per step or 1000 at rest already take seconds to minutes)
+MAX_QPS, MAX_WARMUP = 100, 1000
 LAG_STEPS = int(MAX_COMMAND_LAG) + 1
 #: terminal=True: how close the end of a window that stops before t_f stays to the reference
 #: plan: positions [rad] and the last node's joint velocities [rad/s]. Measured on A zeta=0.3,
@@ -228,12 +231,12 @@ class MPC:
         self.iterations = (
             1
             if mode != "iterations"
-            else whole(2 if iterations is None else iterations, "iterations", 1)
+            else whole(2 if iterations is None else iterations, "iterations", 1, maximum=MAX_QPS)
         )
         self.budget = None if budget is None else positive(budget, "budget [s]")
         fine = whole(fine, "fine", 1, "a whole number of steps")
         block = whole(block, "block", 1, "a whole number of steps")
-        self.warmup = whole(warmup, "warmup", what="a whole number")
+        self.warmup = whole(warmup, "warmup", what="a whole number", maximum=MAX_WARMUP)
         self.measurement_gain = positive(measurement_gain, "measurement_gain")
         if self.measurement_gain > 1.0:
             raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")

@@ -530,3 +530,35 @@ def test_plan_default_start_is_coarse_beyond_the_stagewise_threshold(problem_a) 
     assert _warm_start(args, long) == "coarse"
     args.warm_start = "online"
     assert isinstance(_warm_start(args, problem_a.with_steps(40)), Trajectory)
+
+
+def test_file_stems_tell_configurations_apart(tmp_path: Path) -> None:
+    """Two runs whose results differ never share a file stem: zetas that {:g} would round to
+    one name, the offline backend and start, a problem file that calls itself A, and the
+    tracker's gain and the CSV rate; the same run (-0 and 0) keeps one name."""
+    from ocp_slosh.cli.parser import build_parser  # noqa: PLC0415
+    from ocp_slosh.cli.runs import problem_from_args, run_stem  # noqa: PLC0415
+
+    parser = build_parser()
+
+    def stem(*argv: str) -> str:
+        args = parser.parse_args(list(argv))
+        return run_stem(args.command, problem_from_args(args), args.zeta, args)
+
+    copy = tmp_path / "slow_a.toml"
+    text = (Path(osl.problems.__file__).parent / "scenario_a.toml").read_text()
+    copy.write_text(text.replace("t_f = 2.0", "t_f = 1.0"))
+    stems = [
+        stem("plan", "--zeta", "0.1"),
+        stem("plan", "--zeta", "0.1000001"),
+        stem("plan", "--zeta", "0.1", "--backend", "horizon"),
+        stem("plan", "--zeta", "0.1", "--warm-start", "none"),
+        stem("plan", "--zeta", "0.1", "--problem", str(copy)),
+        stem("plan", "--zeta", "0.1", "--csv-rate", "100"),
+        stem("receding", "--zeta", "0.1", "--solver", "osqp"),
+        stem("mpc", "--zeta", "0.1", "--rho", "1e20"),
+        stem("mpc", "--zeta", "0.1", "--rho", "1e-20"),
+    ]
+    assert len(set(stems)) == len(stems), stems
+    assert stem("plan", "--zeta", "-0") == stem("plan", "--zeta", "0")
+    assert "A-slow_a" in stems[4] and "zeta0.1000001" in stems[1]

@@ -103,13 +103,16 @@ def test_a_runs_record_and_arrival_reach_the_status_rule(problem_a, rollouts, mo
     records = {
         "success": {},
         "fallback": {"fallback_steps": 3},
-        "solver_failed": {"solver_success": False},
+        "solver_failed": {"solver_success": False, "solver_status": "Infeasible_Problem_Detected"},
     }
     for status, record in records.items():
         info = {**rollout.info, "fallback_steps": 0, "solver_success": True, **record}
         run = osl.Trajectory(rollout.t, rollout.q, rollout.u, rollout.x, rollout.R, info)
         assert osl.evaluate(run, problem_a).status == status
-        assert metrics.verdict(run, problem_a).status == status
+        verdict = metrics.verdict(run, problem_a)
+        assert verdict.status == status
+        # a failed solver's own status is named with it
+        assert ("Infeasible_Problem_Detected" in verdict.message) == (status == "solver_failed")
     distance_mm = 1e3 * np.linalg.norm(problem_a.robot.fk(problem_a.q0)[0] - problem_a.xf)
     m = osl.evaluate(still, problem_a)
     assert m.status == metrics.verdict(still, problem_a).status == "goal_missed"

@@ -82,3 +82,25 @@ def test_problem_validation_in_code(iiwa: osl.Robot) -> None:
         osl.problems.load("C")
     with pytest.raises(ValueError, match="problem file 'no/such.toml' not found"):
         osl.problems.load("no/such.toml")
+
+
+def test_sizes_beyond_what_a_run_can_hold_are_refused_up_front(
+    iiwa: osl.Robot, problem_a: osl.Problem
+) -> None:
+    """10 million steps filled the memory before any solver failed; 1e9 s never finished."""
+    with pytest.raises(ValueError, match=r"into 10000000 intervals; at most 100000"):
+        problem_a.with_steps(10_000_000)
+    assert problem_a.with_steps(100_000).N == 100_000  # 1 kHz over 100 s: the largest
+    longest = r"t_f=1000000000.0 s is beyond the longest transport this library plans, 3600 s"
+    with pytest.raises(ValueError, match=longest):
+        osl.Problem(iiwa, problem_a.q0, problem_a.displacement, t_f=1e9, dt=5e7)
+
+
+def test_a_builtin_name_means_the_builtin_problem(tmp_path: Path, monkeypatch) -> None:
+    """A stray file named like a built-in problem in the working folder does not shadow it;
+    given as a path it is read."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "A").write_text("not TOML at all\n")
+    assert osl.problems.load("A").name == "A"
+    with pytest.raises(ValueError, match="malformed TOML"):
+        osl.problems.load("./A")

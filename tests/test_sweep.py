@@ -346,7 +346,7 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
         Task(q0=(0.0,) * 6, displacement=(0.0, 0.3, 0.0))
     with pytest.raises(ValueError, match="dt=0.03 s must divide t_f=1.0 s"):
         Task(q0=(0.0,) * 7, displacement=(0.0, 0.3, 0.0), t_f=1.0, dt=0.03)
-    with pytest.raises(ValueError, match="n must be an integer >= 1"):
+    with pytest.raises(ValueError, match=r"n \(number of tasks\) must be an integer in \[1, "):
         task_generator.generate(0)
     with pytest.raises(ValueError, match=r"low <= high, got \(0.5, 0.2\)"):
         task_generator.generate(1, length=(0.5, 0.2))
@@ -376,6 +376,8 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
         ("dup.csv", "q1,q2,q3,q4,q5,q6,q7,dx,dy,dx\n", r"names \['dx'\] more than once"),
         ("extra.csv", "q1,q2,q3,q4,q5,q6,q7,dx,dy,dz\n" + "0," * 10 + "9\n",
          r"row 2: more values than the header's columns, \['9'\]"),
+        ("short.csv", "q1,q2,q3,q4,q5,q6,q7,dx,dy,dz,dt\n" + "0," * 9 + "0\n",  # dt left out
+         r"row 2: fewer values than the header's columns; no value for \['dt'\]"),
     ]:  # fmt: skip
         path = tmp_path / name
         path.write_bytes(content if isinstance(content, bytes) else content.encode())

@@ -300,3 +300,5 @@ def test_a_csv_rate_below_one_sample_per_motion_is_refused(tmp_path: Path) -> No
     with pytest.raises(ValueError, match=r"at least two samples over the .* motion"):
         traj.to_csv(tmp_path / "run.csv", rate=1e-6)
     assert len(traj.resample(1.0 / duration)["t"]) == 2  # the start and the end
+    with pytest.raises(ValueError, match=r"at most 1e\+07 samples"):  # 1e9 Hz filled the memory
+        traj.resample(2e7 / duration)

@@ -67,6 +67,18 @@ def prepare_out(path: str | Path) -> Path:
     return out
 
 
+def number_tag(value: float) -> str:
+    """A number as a file-name tag that tells any two different values apart: a whole number
+    without a decimal point ("10"), otherwise the shortest text that reads back as the same
+    float ("0.1", "0.1000001", "1e-20", "1e20"); -0 is "0"."""
+    x = float(value)
+    if x == 0.0:
+        return "0"
+    if x.is_integer() and abs(x) < 1e15:
+        return str(int(x))
+    return repr(x).replace("e+", "e")
+
+
 def safe_name(text: str) -> str:
     """``text`` as a file name: runs of other characters than ``A-Za-z0-9_.-`` become ``-``."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "-", str(text)).strip("-") or "problem"

@@ -4,6 +4,7 @@ zetas, with figures, ``report.md``, ``metrics.json`` and the tables printed."""
 from __future__ import annotations
 
 import argparse
+import shlex
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -15,7 +16,15 @@ import numpy as np
 
 from ocp_slosh.report import fmt, markdown_table, metrics_table, write_json, write_markdown
 
-from .common import comma_items, one_line, prepare_out, progress, safe_name, scalar_info
+from .common import (
+    comma_items,
+    number_tag,
+    one_line,
+    prepare_out,
+    progress,
+    safe_name,
+    scalar_info,
+)
 from .runs import (
     check_offline_set,
     iterations_text,
@@ -32,7 +41,7 @@ from .runs import (
 
 
 def _label(kind: str, zeta: float, suffix: str = "") -> str:
-    return f"{kind} ζ={zeta:g}{suffix}"
+    return f"{kind} ζ={number_tag(zeta)}{suffix}"
 
 
 def _step_times_ms(traj: Any) -> np.ndarray:
@@ -89,7 +98,7 @@ def gap_table(
 
     unconverged = unconverged or {}
     zs = [z for z in zetas if z in offline]
-    heads = [f"ζ={z:g}" + (" †" if z in unconverged else "") for z in zs]
+    heads = [f"ζ={number_tag(z)}" + (" †" if z in unconverged else "") for z in zs]
     rows = []
     for attr, label, f in Metrics.FIELDS:
         signed = f.replace("{:", "{:+")
@@ -99,7 +108,7 @@ def gap_table(
         )
     table = markdown_table([head, *heads], rows)
     if unconverged:
-        which = ", ".join(f"ζ={z:g}: {status}" for z, status in unconverged.items())
+        which = ", ".join(f"ζ={number_tag(z)}: {status}" for z, status in unconverged.items())
         table += (
             f"\n\n† the offline plan did not succeed ({which}); the column compares its result."
         )
@@ -248,13 +257,16 @@ def _report_head(args: argparse.Namespace, problem: Any, elapsed: float) -> list
 
     import ocp_slosh as osl
 
-    zetas = ",".join(f"{z:g}" for z in args.zetas)
-    cmd = f"ocp-slosh compare --problem {args.problem} --zetas {zetas}"
-    if getattr(args, "steps", None) is not None:
-        cmd += f" --steps {args.steps}"
-    methods = compare_methods(args)
-    if methods != ["greedy", "offline"]:
-        cmd += f" --methods {','.join(methods)}"
+    if getattr(args, "argv", None) is not None:  # the command line as it was given
+        cmd = shlex.join(["ocp-slosh", *args.argv])
+    else:  # called without the command line: the options that define the comparison
+        zetas = ",".join(number_tag(z) for z in args.zetas)
+        cmd = f"ocp-slosh compare --problem {args.problem} --zetas {zetas}"
+        if getattr(args, "steps", None) is not None:
+            cmd += f" --steps {args.steps}"
+        methods = compare_methods(args)
+        if methods != ["greedy", "offline"]:
+            cmd += f" --methods {','.join(methods)}"
     return [
         f"# Online vs offline, problem {problem.name}",
         "",

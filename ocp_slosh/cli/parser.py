@@ -16,7 +16,7 @@ from .plan import cmd_plan
 from .problems import cmd_problems
 from .receding import cmd_receding
 from .sweep import add_sweep_commands
-from .track import cmd_track
+from .track import TRACK_GAIN, cmd_track
 
 TILT_CHOICES = ("quasi-static", "none", "dynamic")
 DEFAULT_ZETAS = "0,0.1,0.3,0.5"
@@ -451,7 +451,7 @@ def _add_track_command(sub: _Subparsers) -> None:
     p.add_argument(
         "--gain",
         type=nonnegative_float,
-        default=5.0,
+        default=TRACK_GAIN,
         metavar="1/S",
         help="position feedback gain of the replay [1/s] (0: feed-forward only; default: 5)",
     )
@@ -563,4 +563,5 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help()
         return 2
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # the command as given (reports)
     return run_command(args)

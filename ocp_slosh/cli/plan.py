@@ -27,6 +27,7 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
     trajectory; "auto": the online run up to DEFAULT_COARSE_N steps, "coarse" beyond (as the
     stage-wise planner's own default)."""
     from ocp_slosh.trajectory import Trajectory
+    from ocp_slosh.validation import not_a_file
 
     choice = args.warm_start
     if choice == "none":
@@ -50,7 +51,7 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
     if not Path(choice).is_file():
         raise ValueError(
             f"--warm-start must be auto, online, none, coarse or a saved trajectory (.npz), "
-            f"got {choice!r} (no such file)"
+            f"got {choice!r} (it {not_a_file(choice)})"
         )
     traj = Trajectory.load(args.warm_start)
     try:
@@ -69,9 +70,10 @@ def cmd_plan(args: argparse.Namespace) -> int:
     solve = partial(run_offline, problem, args.zeta, warm_start=warm, **offline_options(args))
     traj = run_and_write("plan", "plan (offline NLP)", problem, out, args, solve)
     if offline_failed(traj):
+        solver = traj.info.get("solver_status")
         print(
             f"{PROG} plan: error: the offline plan did not succeed (status "
-            f"{traj.info.get('status')!r}); its result was written",
+            f"{traj.info.get('status')!r}, solver status {solver!r}); its result was written",
             file=sys.stderr,
         )
         return 1

@@ -13,7 +13,15 @@ from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.report import write_json
 from ocp_slosh.trajectory import check_sample_rate
 
-from .common import check_solver, one_line, prepare_out, reported_warnings, safe_name, scalar_info
+from .common import (
+    check_solver,
+    number_tag,
+    one_line,
+    prepare_out,
+    reported_warnings,
+    safe_name,
+    scalar_info,
+)
 
 
 def load_problem(spec: str) -> Any:
@@ -160,18 +168,24 @@ def offline_failed(traj: Any) -> bool:
 def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> str:
     """The file stem of one run: kind, problem, zeta and the options that differ from the
     defaults, e.g. ``plan_A_zeta0.1_nomanip``, ``plan_A_zeta0.3_N1000_amax10``."""
-    tags = [kind, safe_name(problem.name), f"zeta{zeta:g}"]
+    tags = [kind, problem_tag(problem, args), f"zeta{number_tag(zeta)}"]
     if getattr(args, "steps", None) is not None:
         tags.append(f"N{args.steps}")
     if getattr(args, "joint_acceleration_limit", None) is not None:
-        tags.append(f"amax{args.joint_acceleration_limit:g}")
+        tags.append(f"amax{number_tag(args.joint_acceleration_limit)}")
     if kind == "mpc":  # the MPC options given, so that two configurations do not overwrite
         tags += mpc_tags(args)
-    if kind in ("mpc", "receding"):  # the QP plugin and the gradient, when not the defaults
-        if getattr(args, "solver", "daqp") != "daqp":
-            tags.append(safe_name(args.solver))
-        if getattr(args, "gradient", "ad") != "ad":
-            tags.append(f"gradient-{safe_name(args.gradient)}")
+    # the QP plugin and the gradient (of the greedy run that starts a plan), when not the
+    # defaults; the plan's backend and warm start
+    if getattr(args, "solver", "daqp") != "daqp":
+        tags.append(safe_name(args.solver))
+    if getattr(args, "gradient", "ad") != "ad":
+        tags.append(f"gradient-{safe_name(args.gradient)}")
+    if kind == "plan" and getattr(args, "backend", "auto") != "auto":
+        tags.append(f"backend-{args.backend}")
+    warm = getattr(args, "warm_start", "auto") if kind == "plan" else "auto"
+    if warm != "auto":
+        tags.append(f"warm-{safe_name(Path(warm).stem if warm.endswith('.npz') else warm)}")
     if getattr(args, "tilt", "quasi-static") != "quasi-static":
         tags.append(f"tilt-{args.tilt}")
     if getattr(args, "no_manipulability", False):
@@ -180,7 +194,22 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
         tags.append("freeyaw")
     if getattr(args, "slosh_model", False):
         tags.append("slosh")
+    if getattr(args, "csv_rate", None) is not None:
+        tags.append(f"csv{number_tag(args.csv_rate)}Hz")
     return "_".join(tags + closed_loop_tags(args))
+
+
+def problem_tag(problem: Any, args: argparse.Namespace) -> str:
+    """The problem's name as a file-name tag; a problem read from a file under a built-in
+    problem's name (a modified copy of A, say) gets the file's name too, so that its runs do
+    not overwrite the built-in problem's."""
+    from ocp_slosh.problems import BUILTIN  # noqa: PLC0415 - the CLI loads problems lazily
+
+    spec = str(getattr(args, "problem", "") or "")
+    name = safe_name(problem.name)
+    if problem.name.upper() in BUILTIN and spec.upper() not in BUILTIN:
+        name = f"{name}-{safe_name(Path(spec).stem)}"
+    return name
 
 
 def mpc_tags(args: argparse.Namespace) -> list[str]:
@@ -192,7 +221,7 @@ def mpc_tags(args: argparse.Namespace) -> list[str]:
         if value is True:
             tags.append(name)
         elif value is not None and value is not False:
-            text = f"{value:g}" if isinstance(value, float) else str(value)
+            text = number_tag(value) if isinstance(value, float) else str(value)
             tags.append(safe_name(f"{name}{text}"))
     if getattr(args, "mpc_slosh_model", False):
         tags.append("mpcslosh")
@@ -207,7 +236,7 @@ def closed_loop_tags(args: argparse.Namespace) -> list[str]:
     if "plant_options" in loop:
         tags.append(loop["plant_options"]["reference"])
     if "noise" in loop:
-        tags.append(f"noise{loop['noise']:g}")
+        tags.append(f"noise{number_tag(loop['noise'])}")
     if "latency" in loop:
         tags.append(f"lat{loop['latency']}")
     if "seed" in loop and "noise" in loop:

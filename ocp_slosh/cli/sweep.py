@@ -7,6 +7,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from ocp_slosh.validation import not_a_file
+
 from .common import comma_items, progress, reported_warnings
 
 _Subparsers = Any  # argparse's _SubParsersAction (private)
@@ -152,7 +154,9 @@ def cmd_sweep_report(args: argparse.Namespace) -> int:
 
     store = Path(args.store)
     if not store.is_file():
-        raise ValueError(f"store {str(store)!r} does not exist (expected a sweep's SQLite file)")
+        raise ValueError(
+            f"store {str(store)!r} {not_a_file(store)} (expected a sweep's SQLite file)"
+        )
     out = prepare_out(args.out or store.with_name(f"{store.stem}_report"))
     files = write_report(store, out)
     print(f"wrote {', '.join(str(f) for f in files)}")

@@ -7,8 +7,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from .common import prepare_out, reported_warnings, safe_name
+from .common import number_tag, prepare_out, reported_warnings, safe_name
 from .runs import closed_loop_options, closed_loop_tags, problem_from_args, run_and_write
+
+#: the replay's default position gain [1/s] (PlanReplay's), left out of the file name
+TRACK_GAIN = 5.0
 
 
 def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any]) -> Any:
@@ -36,7 +39,10 @@ def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any
 def cmd_track(args: argparse.Namespace) -> int:
     """Replay ``args.plan`` on ``--plant`` and write its files into ``--out``."""
     out, problem = prepare_out(args.out), problem_from_args(args)
-    stem = "_".join(["track", safe_name(Path(args.plan).stem), *closed_loop_tags(args)])
+    tags = ["track", safe_name(Path(args.plan).stem)]  # (--steps must be the plan's own)
+    if args.gain != TRACK_GAIN:
+        tags.append(f"gain{number_tag(args.gain)}")
+    stem = "_".join([*tags, *closed_loop_tags(args)])
     loop = closed_loop_options(args)
     title = f"track {Path(args.plan).name}"
 

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from ocp_slosh.jsonutil import to_json_data
+from ocp_slosh.validation import not_a_file
 
 from .deps import require
 from .methods import ERROR_PREFIX
@@ -207,7 +208,7 @@ def read(path: str | Path) -> pd.DataFrame:
     pd = require("pandas", "ocp_slosh.sweep.read")
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"store {str(path)!r} does not exist (expected a sweep's SQLite file)")
+        raise ValueError(f"store {str(path)!r} {not_a_file(path)} (expected a sweep's SQLite file)")
     try:
         with contextlib.closing(connect(path, readonly=True)) as db:
             records = pd.read_sql("SELECT * FROM records ORDER BY task, method, zeta", db)
