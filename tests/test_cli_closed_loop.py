@@ -68,7 +68,8 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
     assert main([*argv, "--horizon", "6", "--out", str(cmp_dir)]) == 0
     printed = capsys.readouterr().out
     report = (cmp_dir / "report.md").read_text()
-    assert "--methods greedy,mpc" in report and "MPC minus online" in printed
+    # the command as it was given, with the MPC's options (it used to leave them out)
+    assert "--methods mpc,greedy --horizon 6" in report and "MPC minus online" in printed
     head = next(line for line in report.splitlines() if line.startswith("| ζ [m] |"))
     row = next(line for line in report.splitlines() if line.startswith("| 0.3 |"))
     cells = dict(zip(head.strip("|").split("|"), row.strip("|").split("|"), strict=True))
