@@ -274,7 +274,11 @@ def _pivot_motion(
     rotvec, turn = _log_so3(R[1:] @ np.swapaxes(R[:-1], 1, 2))  # (N, 3), world
     if np.any(turn > 3.0):
         k = int(np.argmax(turn))
-        raise ValueError(f"R turns by more than 3 rad between samples {k} and {k + 1}: resample")
+        raise ValueError(
+            f"R turns by {float(turn[k]):.3g} rad between samples {k} and {k + 1} (t = "
+            f"{float(t[k]):.3g} and {float(t[k + 1]):.3g} s); the liquid model needs turns below "
+            "3 rad per sample: resample the trajectory, or plan it on more steps"
+        )
     return t_ext, acc_p, rotvec / dt[:, None]
 
 

@@ -562,3 +562,16 @@ def test_file_stems_tell_configurations_apart(tmp_path: Path) -> None:
     assert len(set(stems)) == len(stems), stems
     assert stem("plan", "--zeta", "-0") == stem("plan", "--zeta", "0")
     assert "A-slow_a" in stems[4] and "zeta0.1000001" in stems[1]
+
+
+def test_runs_that_cannot_be_done_say_why_in_one_line(tmp_path: Path, capsys) -> None:
+    """``--online-only`` with only the offline method left nothing to run and failed later
+    with "no trajectories to plot"; a run on 3 steps of 0.67 s turns the glass by more than
+    the liquid model can follow between two samples, and the error now says so and what helps."""
+    out = ["--out", str(tmp_path)]
+    assert main(["compare", "--methods", "offline", "--online-only", "--steps", "20", *out]) != 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--online-only leaves none of --methods offline" in err
+    assert main(["receding", "--steps", "3", *out]) != 0
+    err = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "rad between samples" in err and "plan it on more steps" in err

@@ -160,7 +160,13 @@ def compare_methods(args: argparse.Namespace) -> list[str]:
     """The methods of ``--methods`` (default greedy and offline) without offline under
     ``--online-only``."""
     methods = list(getattr(args, "methods", None) or ["greedy", "offline"])
-    return [m for m in methods if not (m == "offline" and args.online_only)]
+    kept = [m for m in methods if not (m == "offline" and args.online_only)]
+    if not kept:
+        raise ValueError(
+            f"--online-only leaves none of --methods {','.join(methods)} to run "
+            "(it skips the offline plan)"
+        )
+    return kept
 
 
 def check_before_running(args: argparse.Namespace, problem: Any) -> None:
