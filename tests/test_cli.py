@@ -346,10 +346,11 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["receding", "--problem", str(binary), *out],
         ["compare", "--zetas", "0.1,,0.3", *out],  # a typo, not two zetas (it was dropped)
         ["receding", "--csv-rate", "1e-6", *out],  # one CSV row for the motion, after the run
+        ["receding", "--out", ""],  # it wrote into the current folder
     ]
 
 
-@pytest.mark.parametrize("case", range(25))
+@pytest.mark.parametrize("case", range(26))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
@@ -374,6 +375,7 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         21: r"--warm-start must be auto, online, none, coarse or a saved trajectory .*'bogus'",
         22: r"binary.toml' is not UTF-8 text \(a TOML file is expected\): byte 0xff",
         23: r"zetas \[m\] without empty items, got '0.1,,0.3'",
+        25: r"--out '': expected a folder name",
     }
     usage_errors = {23}  # argparse's: exit 2, the project's own input errors exit 1
     for case, pattern in expected.items():
@@ -562,6 +564,24 @@ def test_file_stems_tell_configurations_apart(tmp_path: Path) -> None:
     assert len(set(stems)) == len(stems), stems
     assert stem("plan", "--zeta", "-0") == stem("plan", "--zeta", "0")
     assert "A-slow_a" in stems[4] and "zeta0.1000001" in stems[1]
+
+
+def test_options_of_a_method_not_run_are_refused(tmp_path: Path, capsys) -> None:
+    """An MPC option without the MPC in --methods, or an offline option with --online-only,
+    was ignored without a word: the run went on without it. Now one line names the option
+    and the methods that run, before any run (the out folder stays without runs)."""
+    out = tmp_path / "o"
+    cases = {
+        ("--online-only", "--horizon", "12"): "--horizon 12 is an option of the MPC",
+        ("--methods", "greedy,offline", "--terminal"): "--terminal is an option of the MPC",
+        ("--online-only", "--slosh-model"): "--slosh-model is an option of the offline plan",
+        ("--methods", "greedy", "--backend", "horizon"): "--backend horizon is an option",
+    }
+    for flags, expected in cases.items():
+        assert main(["compare", "--zetas", "0.3", "--steps", "20", "--out", str(out), *flags]) != 0
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and expected in err, (flags, err)
+        assert not (out / "runs").exists()
 
 
 def test_runs_that_cannot_be_done_say_why_in_one_line(tmp_path: Path, capsys) -> None:

@@ -54,7 +54,10 @@ def check_solver(name: str) -> str:
 
 
 def prepare_out(path: str | Path) -> Path:
-    """Create the output folder and check that it is writable (OSError with a clear text)."""
+    """Create the output folder and check that it is writable (OSError with a clear text); an
+    empty name is a ValueError (it would write into the current folder unasked)."""
+    if not str(path).strip():
+        raise ValueError(f"--out {str(path)!r}: expected a folder name (--out . for this folder)")
     out = Path(path)
     try:
         out.mkdir(parents=True, exist_ok=True)

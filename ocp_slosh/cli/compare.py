@@ -26,6 +26,7 @@ from .common import (
     scalar_info,
 )
 from .runs import (
+    MPC_NAMED,
     check_offline_set,
     iterations_text,
     mpc_options,
@@ -169,6 +170,38 @@ def compare_methods(args: argparse.Namespace) -> list[str]:
     return kept
 
 
+def _given(args: argparse.Namespace, names: tuple[str, ...]) -> list[str]:
+    """The options among ``names`` given on the command line, as typed (``--horizon 50``)."""
+    given = []
+    for name in names:
+        value = getattr(args, name, None)
+        if value is None or value is False:
+            continue
+        flag = "--" + name.replace("_", "-")
+        given.append(flag if value is True else f"{flag} {value}")
+    return given
+
+
+def check_options_used(args: argparse.Namespace, methods: list[str]) -> None:
+    """An option of a method that the comparison does not run would be ignored without a word
+    (``--horizon 50`` without ``mpc`` in ``--methods``, ``--slosh-model`` with
+    ``--online-only``): a ValueError naming the option and the methods that do run."""
+    which = f"--methods {','.join(methods)}" + (" after --online-only" if args.online_only else "")
+    mpc_given = _given(args, MPC_NAMED)
+    if mpc_given and "mpc" not in methods:
+        raise ValueError(
+            f"{mpc_given[0]} is an option of the MPC, which {which} does not run "
+            "(add mpc to --methods)"
+        )
+    offline_given = _given(args, ("slosh_model",))
+    if getattr(args, "backend", "auto") != "auto":
+        offline_given.append(f"--backend {args.backend}")
+    if offline_given and "offline" not in methods:
+        raise ValueError(
+            f"{offline_given[0]} is an option of the offline plan, which {which} does not run"
+        )
+
+
 def check_before_running(args: argparse.Namespace, problem: Any) -> None:
     """The bad inputs a comparison of ``problem`` would meet only after some of its runs,
     found before the first: the MPC's options and window (``--methods mpc``), and the offline
@@ -176,6 +209,7 @@ def check_before_running(args: argparse.Namespace, problem: Any) -> None:
     from ocp_slosh.solvers.mpc import check_horizon
 
     methods = compare_methods(args)
+    check_options_used(args, methods)
     if "mpc" in methods:
         check_horizon(mpc_options(args).get("horizon", "to_end"), problem.N)
     if "offline" in methods:
