@@ -567,21 +567,33 @@ def test_file_stems_tell_configurations_apart(tmp_path: Path) -> None:
 
 
 def test_options_of_a_method_not_run_are_refused(tmp_path: Path, capsys) -> None:
-    """An MPC option without the MPC in --methods, or an offline option with --online-only,
-    was ignored without a word: the run went on without it. Now one line names the option
-    and the methods that run, before any run (the out folder stays without runs)."""
+    """An MPC option without the MPC in --methods, an offline option with --online-only, or the
+    receding QP's plugin where no receding QP runs, was ignored without a word: the run went on
+    without it. Now one line names the option and what runs, before any run (no run files)."""
     out = tmp_path / "o"
     cases = {
         ("--online-only", "--horizon", "12"): "--horizon 12 is an option of the MPC",
         ("--methods", "greedy,offline", "--terminal"): "--terminal is an option of the MPC",
         ("--online-only", "--slosh-model"): "--slosh-model is an option of the offline plan",
         ("--methods", "greedy", "--backend", "horizon"): "--backend horizon is an option",
+        ("--methods", "offline", "--solver", "osqp"): "--solver osqp is an option of the greedy",
+        ("--methods", "mpc,offline", "--gradient", "fd"): "--gradient fd is an option of the",
     }
     for flags, expected in cases.items():
         assert main(["compare", "--zetas", "0.3", "--steps", "20", "--out", str(out), *flags]) != 0
         err = capsys.readouterr().err.strip()
         assert len(err.splitlines()) == 1 and expected in err, (flags, err)
         assert not (out / "runs").exists()
+    # plan: the receding QP's options only shape the online start
+    plans = {
+        ("--warm-start", "none", "--solver", "osqp"): "which --warm-start none does not run",
+        ("--steps", "400", "--gradient", "fd"): "which --warm-start auto (coarse here) does not",
+    }
+    for flags, expected in plans.items():
+        assert main(["plan", "--out", str(out), *flags]) == 1
+        err = capsys.readouterr().err.strip()
+        assert len(err.splitlines()) == 1 and expected in err, (flags, err)
+    assert not any(out.glob("plan_*"))
 
 
 def test_runs_that_cannot_be_done_say_why_in_one_line(tmp_path: Path, capsys) -> None:

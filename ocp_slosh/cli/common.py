@@ -15,6 +15,18 @@ from typing import Any
 import numpy as np
 
 PROG = "ocp-slosh"
+#: the receding QP's options on the command line and their defaults (--solver, --gradient)
+ROLLOUT_DEFAULTS = {"solver": "daqp", "gradient": "ad"}
+
+
+def rollout_options_given(args: Any, names: tuple[str, ...] = ("solver", "gradient")) -> list[str]:
+    """The receding QP's options among ``names`` that differ from their defaults, as typed
+    (``["--solver osqp"]``): an error to name when the command runs no receding QP."""
+    return [
+        f"--{name} {getattr(args, name)}"
+        for name in names
+        if getattr(args, name, ROLLOUT_DEFAULTS[name]) != ROLLOUT_DEFAULTS[name]
+    ]
 
 
 def one_line(text: object) -> str:

@@ -22,6 +22,7 @@ from .common import (
     one_line,
     prepare_out,
     progress,
+    rollout_options_given,
     safe_name,
     scalar_info,
 )
@@ -193,6 +194,12 @@ def check_options_used(args: argparse.Namespace, methods: list[str]) -> None:
             f"{mpc_given[0]} is an option of the MPC, which {which} does not run "
             "(add mpc to --methods)"
         )
+    rollout = {"solver": "the greedy step and the MPC", "gradient": "the greedy step"}
+    for name, users in rollout.items():
+        ignored = rollout_options_given(args, (name,))
+        runs_it = "greedy" in methods or (name == "solver" and "mpc" in methods)
+        if ignored and not runs_it:
+            raise ValueError(f"{ignored[0]} is an option of {users}, which {which} does not run")
     offline_given = _given(args, ("slosh_model",))
     if getattr(args, "backend", "auto") != "auto":
         offline_given.append(f"--backend {args.backend}")

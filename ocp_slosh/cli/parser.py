@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from .bench import cmd_bench
-from .common import PROG, comma_items, one_line
+from .common import PROG, ROLLOUT_DEFAULTS, comma_items, one_line
 from .compare import cmd_compare_problems
 from .mpc import cmd_mpc
 from .plan import cmd_plan
@@ -164,7 +164,7 @@ def _add_zeta(p: argparse.ArgumentParser) -> None:
 def _add_solver(p: argparse.ArgumentParser, of: str = "the receding QP") -> None:
     p.add_argument(
         "--solver",
-        default="daqp",
+        default=ROLLOUT_DEFAULTS["solver"],
         metavar="PLUGIN",
         help=f"CasADi QP plugin of {of}: daqp, qpoases, osqp, proxqp, qrqp (default: daqp)",
     )
@@ -174,7 +174,7 @@ def _add_run_options(p: argparse.ArgumentParser, offline: bool) -> None:
     p.add_argument(
         "--gradient",
         choices=("ad", "fd"),
-        default="ad",
+        default=ROLLOUT_DEFAULTS["gradient"],
         help="manipulability gradient of the receding QP: exact (ad) or finite "
         "differences (fd, the paper's eq. 9) (default: ad)",
     )

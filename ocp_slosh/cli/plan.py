@@ -9,7 +9,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from .common import PROG, progress
+from .common import PROG, progress, rollout_options_given
 from .runs import (
     check_offline_set,
     offline_failed,
@@ -30,12 +30,19 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
     from ocp_slosh.validation import not_a_file
 
     choice = args.warm_start
-    if choice == "none":
-        return None
     if choice == "auto":  # the stage-wise planner's default start
         from ocp_slosh.solvers.stagewise import default_start
 
         choice = default_start(problem.N)
+    ignored = rollout_options_given(args)
+    if ignored and choice != "online":
+        start = args.warm_start + (f" ({choice} here)" if choice != args.warm_start else "")
+        raise ValueError(
+            f"{ignored[0]} is an option of the online receding QP, which --warm-start {start} "
+            "does not run (--warm-start online plans from its rollout)"
+        )
+    if choice == "none":
+        return None
     if choice == "coarse":  # the same NLP on a coarse grid first (long horizons)
         return "coarse"
     if choice == "online":
