@@ -77,6 +77,25 @@ def test_every_command_has_help(command, capsys) -> None:
             assert flag in out
 
 
+def test_one_plan_tracked_on_two_problems_writes_two_runs(tmp_path, capsys) -> None:
+    """``track`` named its files after the plan alone: the same plan replayed on A and on a
+    modified copy of A (or compare's ``runs/offline-zeta0.3`` of two problems) overwrote one
+    run with the other. The stem now adds the problem's tag where the plan's stem lacks it."""
+    out = ["--out", str(tmp_path)]
+    assert main(["receding", "--steps", "20", *out]) == 0
+    plan = str(tmp_path / "receding_A_zeta0.3_N20.npz")
+    copy = tmp_path / "a_copy.toml"
+    copy.write_text((Path(osl.problems.__file__).parent / "scenario_a.toml").read_text())
+    assert main(["track", plan, "--steps", "20", *out]) == 0
+    assert main(["track", plan, "--steps", "20", "--problem", str(copy), *out]) == 0
+    capsys.readouterr()
+    tracked = sorted(p.name for p in tmp_path.glob("track_*.npz"))
+    assert tracked == [
+        "track_receding_A_zeta0.3_N20.npz",
+        "track_receding_A_zeta0.3_N20_A-a_copy.npz",
+    ]
+
+
 def test_receding_writes_trajectory_metrics_and_figure(tmp_path, capfd) -> None:
     out_dir = tmp_path / "out"
     assert main(["receding", "--problem", "A", "--zeta", "0.3", "--out", str(out_dir)]) == 0
@@ -306,15 +325,17 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
     corrupt.write_bytes(b"PK\x03\x04 truncated")
     short_toml = tmp_path / "short.toml"  # coarse_toml on a 40 ms grid: 50 steps
     short_toml.write_text(coarse_toml.read_text().replace("dt = 0.02", "dt = 0.04"))
-    other = tmp_path / "other.npz"
+    other = tmp_path / "other.npz"  # 1 s on 10 steps
+    coarser = tmp_path / "coarser.npz"  # A's 2 s on 10 steps
     n = 11
-    Trajectory(
-        0.1 * np.arange(n),
-        np.zeros((n, 7)),
-        np.zeros((n - 1, 7)),
-        np.zeros((n, 3)),
-        np.tile(np.eye(3), (n, 1, 1)),
-    ).save(other)
+    for path, dt in ((other, 0.1), (coarser, 0.2)):
+        Trajectory(
+            dt * np.arange(n),
+            np.zeros((n, 7)),
+            np.zeros((n - 1, 7)),
+            np.zeros((n, 3)),
+            np.tile(np.eye(3), (n, 1, 1)),
+        ).save(path)
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b"\xff\xfe")
     out = ["--out", str(tmp_path / "o")]
@@ -347,10 +368,13 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["compare", "--zetas", "0.1,,0.3", *out],  # a typo, not two zetas (it was dropped)
         ["receding", "--csv-rate", "1e-6", *out],  # one CSV row for the motion, after the run
         ["receding", "--out", ""],  # it wrote into the current folder
+        ["receding", "--seed", "3", *out],  # without --noise the seed seeds nothing
+        ["plan", "--warm-start", str(coarser), *out],  # the fix is --steps 10
+        ["compare", "--problem", "A,B,A", *out],  # A ran twice into one sub-folder
     ]
 
 
-@pytest.mark.parametrize("case", range(26))
+@pytest.mark.parametrize("case", range(29))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
@@ -376,6 +400,9 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         22: r"binary.toml' is not UTF-8 text \(a TOML file is expected\): byte 0xff",
         23: r"zetas \[m\] without empty items, got '0.1,,0.3'",
         25: r"--out '': expected a folder name",
+        26: r"--seed 3 seeds the measurement noise, but --noise is 0",
+        27: r"--warm-start .*coarser.npz.*11 samples.*\(a plan on 10 steps: --steps 10\)",
+        28: r"--problem A,B,A names A twice",
     }
     usage_errors = {23}  # argparse's: exit 2, the project's own input errors exit 1
     for case, pattern in expected.items():

@@ -29,6 +29,17 @@ def rollout_options_given(args: Any, names: tuple[str, ...] = ("solver", "gradie
     ]
 
 
+def steps_hint(traj: Any, problem: Any) -> str:
+    """`` (a plan on 100 steps: --steps 100)`` when the saved trajectory ``traj`` spans the
+    problem's duration on another number of steps (the fix for a plan that does not fit);
+    otherwise ''."""
+    steps = len(traj.t) - 1
+    same_duration = abs(float(traj.t[-1] - traj.t[0]) - problem.t_f) < 1e-9
+    if steps == problem.N or not same_duration:
+        return ""
+    return f" (a plan on {steps} steps: --steps {steps})"
+
+
 def one_line(text: object) -> str:
     """``text`` with its white space (newlines too) folded to single spaces."""
     return " ".join(str(text).split())

@@ -408,6 +408,13 @@ def cmd_compare_problems(args: argparse.Namespace) -> int:
     names = comma_items(args.problem, "problems (--problem)")
     if len(names) <= 1:
         return cmd_compare(args)
+    folders = [safe_name(name) for name in names]
+    twice = next((n for n, f in zip(names, folders, strict=True) if folders.count(f) > 1), None)
+    if twice is not None:
+        raise ValueError(
+            f"--problem {args.problem} names {twice} twice (one comparison per problem, each "
+            "in its own sub-folder of --out)"
+        )
     subs = [
         argparse.Namespace(
             **{**vars(args), "problem": name, "out": str(Path(args.out) / safe_name(name))}

@@ -9,7 +9,7 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from .common import PROG, progress, rollout_options_given
+from .common import PROG, progress, rollout_options_given, steps_hint
 from .runs import (
     check_offline_set,
     offline_failed,
@@ -64,7 +64,8 @@ def _warm_start(args: argparse.Namespace, problem: Any) -> Any:
     try:
         traj.check_matches(problem)
     except ValueError as err:
-        raise ValueError(f"--warm-start {args.warm_start!r}: {err}") from None
+        hint = steps_hint(traj, problem)
+        raise ValueError(f"--warm-start {args.warm_start!r}: {err}{hint}") from None
     return traj
 
 

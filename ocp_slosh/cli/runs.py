@@ -64,6 +64,11 @@ def closed_loop_options(args: argparse.Namespace) -> dict[str, Any]:
     for name in ("plant", "noise", "latency", "seed"):
         if getattr(args, name, None) not in (None, "ideal", 0, 0.0):
             opts[name] = getattr(args, name)
+    if "seed" in opts and "noise" not in opts:
+        raise ValueError(
+            f"--seed {opts['seed']} seeds the measurement noise, but --noise is 0 (nothing to "
+            "seed: give --noise RAD)"
+        )
     drive = getattr(args, "drive", None)
     if drive is not None:
         if opts.get("plant") != "mujoco":

@@ -7,8 +7,14 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-from .common import number_tag, prepare_out, reported_warnings, safe_name
-from .runs import closed_loop_options, closed_loop_tags, problem_from_args, run_and_write
+from .common import number_tag, prepare_out, reported_warnings, safe_name, steps_hint
+from .runs import (
+    closed_loop_options,
+    closed_loop_tags,
+    problem_from_args,
+    problem_tag,
+    run_and_write,
+)
 
 #: the replay's default position gain [1/s] (PlanReplay's), left out of the file name
 TRACK_GAIN = 5.0
@@ -25,10 +31,7 @@ def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any
     try:
         controller = PlanReplay(problem, plan, gain=gain)
     except ValueError as err:
-        steps = len(plan.t) - 1
-        same_duration = abs(float(plan.t[-1] - plan.t[0]) - problem.t_f) < 1e-9
-        fits = steps != problem.N and same_duration
-        hint = f" (a plan on {steps} steps: --steps {steps})" if fits else ""
+        hint = steps_hint(plan, problem)
         raise ValueError(
             f"plan {str(plan_file)!r} does not fit problem {problem.name}: {err}{hint}"
         ) from None
@@ -36,10 +39,26 @@ def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any
         return controller.run(**closed_loop)
 
 
+def track_name(plan_stem: str, problem: Any, args: argparse.Namespace) -> list[str]:
+    """The plan's stem, then the problem's tag and ``--steps`` where the stem does not already
+    name them: a plan replayed on two problems (``runs/offline-zeta0.3`` of ``compare
+    --problem A,B``, or one plan on A and on a modified A) would write the same files."""
+    stem = safe_name(plan_stem)
+    tokens = set(stem.split("_"))
+    tags = [stem]
+    problem_name = problem_tag(problem, args)
+    if problem_name not in tokens:
+        tags.append(problem_name)
+    steps = getattr(args, "steps", None)
+    if steps is not None and f"N{steps}" not in tokens:
+        tags.append(f"N{steps}")
+    return tags
+
+
 def cmd_track(args: argparse.Namespace) -> int:
     """Replay ``args.plan`` on ``--plant`` and write its files into ``--out``."""
     out, problem = prepare_out(args.out), problem_from_args(args)
-    tags = ["track", safe_name(Path(args.plan).stem)]  # (--steps must be the plan's own)
+    tags = ["track", *track_name(Path(args.plan).stem, problem, args)]
     if args.gain != TRACK_GAIN:
         tags.append(f"gain{number_tag(args.gain)}")
     stem = "_".join([*tags, *closed_loop_tags(args)])
