@@ -14,6 +14,11 @@ A at zeta = 0.3 (and B at 0.1), from the coarse start that the default uses beyo
   whether a step shorter than 1 was cut by the fraction to the boundary (ls = 1: the first
   trial, at the largest step that keeps the variables and slacks inside, was accepted) or by
   the filter's backtracking (ls > 1).
+* ``split``: the two halves of the QP probe apart, each solved by Ipopt with the fine solve's
+  near-start options from the coarse start: the rows linearized at x* with the exact
+  objective ("linear rows"), and the exact rows with the objective's quadratic model at x*
+  (its own Hessian there, no rows' curvature in it: "quadratic objective"). Whichever keeps
+  the NLP's growth holds the curvature that causes it.
 * ``sqp``: an SQP outer loop on the NLP (the exact Lagrangian Hessian at the multipliers of
   the last accepted QP, from zero (the objective's Hessian) or, with ``--sqp-multipliers
   solution``, from Ipopt's multipliers at x*; each QP solved by Ipopt within an infinity-norm
@@ -25,6 +30,7 @@ A at zeta = 0.3 (and B at 0.1), from the coarse start that the default uses beyo
 
     python benchmarks/linearized_qp.py --out benchmarks/results/linearized_qp_session23
     python benchmarks/linearized_qp.py --parts qp --tasks A --N 1000,2000 --out ''
+    python benchmarks/linearized_qp.py --parts split --out benchmarks/results/linearized_qp_split
 """
 
 from __future__ import annotations
@@ -126,6 +132,81 @@ def qp_probe(name: str, N: int) -> dict[str, Any]:
             "iterations": stats["iter_count"],
             "wall": time.perf_counter() - tic,
             "max_dx": float(np.abs(np.asarray(r["x"])).max()),
+        }
+    return row
+
+
+def _ipopt_functions(x: Any, f: Any, grad: Any, g: Any, jac: Any, hess: Any) -> dict[str, Any]:
+    """Ipopt's derivative options (as StagewiseNLP gives them) from expressions in x; ``hess``
+    is a function of (lam_f, lam_g) giving the upper triangle of the Lagrangian's Hessian."""
+    p = ca.MX.sym("p", 0)
+    lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", g.size1())
+    return {
+        "grad_f": ca.Function("grad_f", [x, p], [f, grad], ["x", "p"], ["f", "grad_f_x"]),
+        "jac_g": ca.Function("jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"]),
+        "hess_lag": ca.Function(
+            "hess_lag",
+            [x, p, lam_f, lam_g],
+            [hess(lam_f, lam_g)],
+            ["x", "p", "lam_f", "lam_g"],
+            ["triu_hess_gamma_x_x"],
+        ),
+    }
+
+
+def split_probe(name: str, N: int) -> dict[str, Any]:
+    """Iterations of the NLP, of the NLP with its rows linearized at x* (the exact objective),
+    and of the NLP with the objective's quadratic model at x* (the exact rows), each from the
+    coarse start with the fine solve's near-start options."""
+    problem = task_problem(name).with_steps(N)
+    planner = StagewiseNLP(problem, case_zeta(name), solver="ipopt")
+    planner.solve("coarse", warn=False)  # compiles and builds the near-start solver
+    sol, status = solve_with_multipliers(planner, "coarse")
+    row: dict[str, Any] = {"task": name, "N": N, "nlp_status": status}
+    row["nlp_iterations"] = planner._near_solver().stats()["iter_count"]
+    d, xs = planner.derivatives, sol["x"]
+    n_g = len(planner._lbg)
+    no_rows = ca.DM.zeros(n_g)
+    f_star, grad_star = (np.asarray(v).ravel() for v in d["grad_f"](xs, []))
+    g_star, jac_star = d["jac_g"](xs, [])
+    hess_f = ca.DM(d["hess_lag"](xs, [], 1.0, no_rows))  # upper triangle, the objective's
+    hess_f_full = ca.triu(hess_f) + ca.triu(hess_f, False).T
+    x = ca.MX.sym("x", len(xs))
+    dx = x - ca.DM(xs)
+    f, grad = d["grad_f"](x, [])
+    g_lin = ca.DM(g_star) + ca.mtimes(ca.DM(jac_star), dx)
+    f_quad = float(f_star[0]) + ca.dot(ca.DM(grad_star), dx) + 0.5 * ca.bilin(hess_f_full, dx, dx)
+    g, jac = d["jac_g"](x, [])
+    variants = {
+        "linear_rows": (
+            {"x": x, "f": f, "g": g_lin},
+            _ipopt_functions(
+                x, f, grad, g_lin, ca.DM(jac_star),
+                lambda lam_f, lam_g: lam_f * d["hess_lag"](x, [], 1.0, no_rows),
+            ),
+        ),
+        "quadratic_objective": (
+            {"x": x, "f": f_quad, "g": g},
+            _ipopt_functions(
+                x, f_quad, ca.DM(grad_star) + ca.mtimes(hess_f_full, dx), g, jac,
+                lambda lam_f, lam_g: lam_f * hess_f + d["hess_lag"](x, [], 0.0, lam_g),
+            ),
+        ),
+    }  # fmt: skip
+    nlp, options = planner._ipopt_problem
+    ipopt = {**options["ipopt"], **near_start_options(N, planner.tol)}
+    start = coarse_start(planner)
+    for label, (problem_dict, functions) in variants.items():
+        solver = ca.nlpsol(label, "ipopt", problem_dict, {**options, **functions, "ipopt": ipopt})
+        tic = time.perf_counter()
+        r = solver(x0=start, lbx=planner._lbx, ubx=planner._ubx, lbg=planner._lbg, ubg=planner._ubg)
+        stats = solver.stats()
+        row[label] = {
+            "status": stats["return_status"],
+            "iterations": stats["iter_count"],
+            "wall": time.perf_counter() - tic,
+            "objective_gap": float(r["f"]) - float(f_star[0]),  # f = -J: > 0 is a lower J
+            "max_dx": float(np.abs(np.asarray(r["x"]).ravel() - xs).max()),
         }
     return row
 
@@ -239,6 +320,21 @@ def report(res: dict[str, Any]) -> str:
             for r in res["qp"]
         ]  # fmt: skip
         lines.append(markdown_table(heads, rows))
+    if res.get("split"):
+        lines += ["", "## The rows' curvature and the objective's apart, from the coarse start", ""]
+        lines += ["f - f*: the variant's optimum against the NLP's (f = -J); max |dx| from x*.", ""]
+        heads = ["task", "N", "NLP it", "linear rows: status, it, f - f*, max |dx|"]
+        heads += ["quadratic objective: status, it, f - f*, max |dx|"]
+
+        def split_cell(r: dict[str, Any]) -> str:
+            return f"{r['status']}, {r['iterations']}, {r['objective_gap']:.1e}, {r['max_dx']:.1e}"
+
+        rows = [
+            [r["task"], str(r["N"]), str(r["nlp_iterations"]), split_cell(r["linear_rows"]),
+             split_cell(r["quadratic_objective"])]
+            for r in res["split"]
+        ]  # fmt: skip
+        lines.append(markdown_table(heads, rows))
     if res.get("steps"):
         lines += ["", "## The NLP's step lengths (the default fine solve, Ipopt's journal)", ""]
         heads = [
@@ -292,6 +388,12 @@ def main(argv: list[str] | None = None) -> None:
                 for N in args.N:
                     res["qp"].append(qp_probe(name, N))
                     print(res["qp"][-1], file=sys.stderr, flush=True)
+        if "split" in args.parts:
+            res["split"] = []
+            for name in args.tasks:
+                for N in args.N:
+                    res["split"].append(split_probe(name, N))
+                    print(res["split"][-1], file=sys.stderr, flush=True)
         if "sqp" in args.parts:
             res["sqp"] = [
                 sqp_probe(
