@@ -382,18 +382,13 @@ def main(argv: list[str] | None = None) -> None:
     res = new_results(argv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        if "qp" in args.parts:
-            res["qp"] = []
-            for name in args.tasks:
-                for N in args.N:
-                    res["qp"].append(qp_probe(name, N))
-                    print(res["qp"][-1], file=sys.stderr, flush=True)
-        if "split" in args.parts:
-            res["split"] = []
-            for name in args.tasks:
-                for N in args.N:
-                    res["split"].append(split_probe(name, N))
-                    print(res["split"][-1], file=sys.stderr, flush=True)
+        for part, probe in (("qp", qp_probe), ("split", split_probe)):
+            if part in args.parts:
+                res[part] = []
+                for name in args.tasks:
+                    for N in args.N:
+                        res[part].append(probe(name, N))
+                        print(res[part][-1], file=sys.stderr, flush=True)
         if "sqp" in args.parts:
             res["sqp"] = [
                 sqp_probe(
