@@ -33,6 +33,7 @@ run, reported beside the step times.
 
 from __future__ import annotations
 
+import inspect
 import time
 from functools import partial
 from typing import Any
@@ -89,6 +90,10 @@ def check_horizon(horizon: object, N: int) -> int | str:
             f"got {steps}"
         )
     return steps
+
+
+#: the constructor's options that only shape the build, not what MPC.check looks at
+_BUILD_ONLY = ("self", "solver_options", "compiled")
 
 
 class MPC:
@@ -212,6 +217,62 @@ class MPC:
         reference_options: dict[str, Any] | None = None,
         history: str = "commanded",
     ) -> None:
+        shapes = self._configure(
+            problem, zeta, horizon, fine, block, mode, iterations, rho, solver, budget, init,
+            warmup, measurement_gain, command_lag, slosh_model, slosh_bound_deg,
+            residual_bound_deg, terminal, reference_options, history,
+        )  # fmt: skip
+        self._tables()
+        tic = time.perf_counter()
+        opts = plugin_options(solver, solver_options)
+        self.windows = [
+            build_window(
+                problem, self.constraints, Schedule.make(*shape), self.rho, solver, opts,
+                self.iterations, compiled, slosh_model,
+            )
+            for shape in shapes
+        ]  # fmt: skip
+        self.compiled = all(w.compiled for w in self.windows)
+        self.build_time = time.perf_counter() - tic
+        self.last_reset_time = 0.0
+        self.reset()
+
+    @classmethod
+    def check(cls, problem: Problem, zeta: float = 0.0, **options: Any) -> None:
+        """Raise the error that ``MPC(problem, zeta, **options)`` would raise for its options
+        (ValueError, or NotImplementedError for a combination it does not support), without
+        building its windows: cheap, so a caller can check before other work starts."""
+        check_options(cls, options, "MPC")
+        bound = inspect.signature(cls.__init__).bind(None, problem, zeta, **options)
+        bound.apply_defaults()
+        given = {k: v for k, v in bound.arguments.items() if k not in _BUILD_ONLY}
+        cls.__new__(cls)._configure(**given)
+
+    def _configure(
+        self,
+        problem: Problem,
+        zeta: float,
+        horizon: int | str,
+        fine: int,
+        block: int,
+        mode: str,
+        iterations: int | None,
+        rho: float,
+        solver: str,
+        budget: float | None,
+        init: str,
+        warmup: int,
+        measurement_gain: float,
+        command_lag: float,
+        slosh_model: bool,
+        slosh_bound_deg: float,
+        residual_bound_deg: float,
+        terminal: bool,
+        reference_options: dict[str, Any] | None,
+        history: str,
+    ) -> list[tuple[int, int, int]]:
+        """Check the options and keep them (the cheap part of the constructor): the shapes
+        (length, fine, block) of the windows to build."""
         one_of("mode", mode, MODES)
         one_of("init", init, INITS)
         one_of("history", history, HISTORIES)
@@ -290,27 +351,13 @@ class MPC:
         self._cached_reference: tuple[np.ndarray, float] | None = None
         self._qp_functions: dict[int, ca.Function] = {}  # last_qp()'s, by window length
         self.horizon = horizon
-        shapes = ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
         self._safe = partial(problem.robot.safe_command, dt=problem.dt)  # the joint box
         self._vmax, self._lower, self._upper = (
             problem.robot.velocity_limit,
             problem.robot.lower,
             problem.robot.upper,
         )
-        self._tables()
-        tic = time.perf_counter()
-        opts = plugin_options(solver, solver_options)
-        self.windows = [
-            build_window(
-                problem, self.constraints, Schedule.make(*shape), self.rho, solver, opts,
-                self.iterations, compiled, slosh_model,
-            )
-            for shape in shapes
-        ]  # fmt: skip
-        self.compiled = all(w.compiled for w in self.windows)
-        self.build_time = time.perf_counter() - tic
-        self.last_reset_time = 0.0
-        self.reset()
+        return ladder(problem.N, fine, block) if horizon == "to_end" else [(horizon, fine, block)]
 
     @property
     def command_lag(self) -> float:

@@ -439,3 +439,30 @@ def test_with_family_6_the_windows_meet_b_s_exact_set_and_recover_the_gap():
     assert high - low > 0.1
     assert m.objective >= low + 0.8 * (high - low)
     assert m.arrival_error_mm <= 1.0
+
+
+def test_check_raises_what_the_constructor_raises(problem) -> None:
+    """``MPC.check`` (the CLI's check before any run) runs the constructor's own checks without
+    the build: every bad combination raises there the error that ``MPC(...)`` raises, and a
+    good one passes both."""
+    bad = [
+        {"iterations": 3},
+        {"terminal": True},
+        {"warmup": 2000},
+        {"horizon": problem.N + 1},
+        {"rho": -1.0},
+        {"mode": "sometimes"},
+        {"measurement_gain": 2.0},
+        {"reference_options": {"slosh_model": True}},
+        {"slosh_model": True},
+    ]
+    for options in bad:
+        with pytest.raises((ValueError, NotImplementedError)) as built:
+            MPC(problem, 0.3, **options)
+        with pytest.raises(built.type) as checked:
+            MPC.check(problem, 0.3, **options)
+        assert str(checked.value) == str(built.value), options
+    with pytest.raises(ValueError, match=r"unknown option\(s\) \['no_such_option'\]"):
+        MPC.check(problem, 0.3, no_such_option=1)  # the constructor: Python's TypeError
+    MPC.check(problem, 0.3, horizon=10, init="greedy", terminal=True, rho=1000.0)
+    MPC(problem, 0.3, horizon=10, init="greedy", terminal=True, rho=1000.0)

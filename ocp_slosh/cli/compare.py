@@ -211,14 +211,16 @@ def check_options_used(args: argparse.Namespace, methods: list[str]) -> None:
 
 def check_before_running(args: argparse.Namespace, problem: Any) -> None:
     """The bad inputs a comparison of ``problem`` would meet only after some of its runs,
-    found before the first: the MPC's options and window (``--methods mpc``), and the offline
-    set's own checks (``--tilt dynamic`` is an online law)."""
-    from ocp_slosh.solvers.mpc import check_horizon
+    found before the first: the MPC's options (``MPC.check``, with ``--methods mpc``), and the
+    offline set's own checks (``--tilt dynamic`` is an online law)."""
+    from ocp_slosh.solvers.mpc import MPC
+    from ocp_slosh.solvers.receding import split_run_options
 
     methods = compare_methods(args)
     check_options_used(args, methods)
-    if "mpc" in methods:
-        check_horizon(mpc_options(args).get("horizon", "to_end"), problem.N)
+    if "mpc" in methods:  # the MPC's own checks (window, mode, init, ...) without its build
+        own, _ = split_run_options(MPC, mpc_options(args), "run_mpc")
+        MPC.check(problem, args.zetas[0], **own)
     if "offline" in methods:
         check_offline_set(args, problem, args.zetas[0])
 
