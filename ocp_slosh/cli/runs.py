@@ -14,6 +14,7 @@ from ocp_slosh.report import write_json
 from ocp_slosh.trajectory import check_sample_rate
 
 from .common import (
+    ROLLOUT_DEFAULTS,
     check_solver,
     number_tag,
     one_line,
@@ -182,9 +183,9 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
         tags += mpc_tags(args)
     # the QP plugin and the gradient (of the greedy run that starts a plan), when not the
     # defaults; the plan's backend and warm start
-    if getattr(args, "solver", "daqp") != "daqp":
+    if getattr(args, "solver", ROLLOUT_DEFAULTS["solver"]) != ROLLOUT_DEFAULTS["solver"]:
         tags.append(safe_name(args.solver))
-    if getattr(args, "gradient", "ad") != "ad":
+    if getattr(args, "gradient", ROLLOUT_DEFAULTS["gradient"]) != ROLLOUT_DEFAULTS["gradient"]:
         tags.append(f"gradient-{safe_name(args.gradient)}")
     if kind == "plan" and getattr(args, "backend", "auto") != "auto":
         tags.append(f"backend-{args.backend}")
