@@ -104,16 +104,24 @@ def qp_solver(planner: StagewiseNLP, qp: dict[str, Any], extra: dict[str, Any]) 
     return ca.nlpsol("local_qp", "ipopt", qp["nlp"], {"ipopt": ipopt, "print_time": False})
 
 
-def qp_probe(name: str, N: int) -> dict[str, Any]:
-    """Iterations of the NLP and of its QP at the solution, from the coarse start."""
+def solved_nlp(name: str, N: int) -> tuple[StagewiseNLP, dict[str, Any], dict[str, Any]]:
+    """The default fine solve of task ``name`` on N steps from the coarse start (after a
+    first solve that compiles and builds the near-start solver): the planner, Ipopt's solution
+    with its multipliers, and the result row (task, N, the NLP's status, iterations, wall time)."""
     problem = task_problem(name).with_steps(N)
     planner = StagewiseNLP(problem, case_zeta(name), solver="ipopt")
-    planner.solve("coarse", warn=False)  # compiles and builds the near-start solver
+    planner.solve("coarse", warn=False)
     tic = time.perf_counter()
     sol, status = solve_with_multipliers(planner, "coarse")
     row: dict[str, Any] = {"task": name, "N": N, "nlp_status": status}
     row["nlp_iterations"] = planner._near_solver().stats()["iter_count"]
     row["nlp_wall"] = time.perf_counter() - tic
+    return planner, sol, row
+
+
+def qp_probe(name: str, N: int) -> dict[str, Any]:
+    """Iterations of the NLP and of its QP at the solution, from the coarse start."""
+    planner, sol, row = solved_nlp(name, N)
     x, start = sol["x"], coarse_start(planner)
     qp = local_qp(planner, x, sol["lam_g"])
     for label, extra in (("plain", {}), ("near", near_start_options(N, planner.tol))):
@@ -158,12 +166,7 @@ def split_probe(name: str, N: int) -> dict[str, Any]:
     """Iterations of the NLP, of the NLP with its rows linearized at x* (the exact objective),
     and of the NLP with the objective's quadratic model at x* (the exact rows), each from the
     coarse start with the fine solve's near-start options."""
-    problem = task_problem(name).with_steps(N)
-    planner = StagewiseNLP(problem, case_zeta(name), solver="ipopt")
-    planner.solve("coarse", warn=False)  # compiles and builds the near-start solver
-    sol, status = solve_with_multipliers(planner, "coarse")
-    row: dict[str, Any] = {"task": name, "N": N, "nlp_status": status}
-    row["nlp_iterations"] = planner._near_solver().stats()["iter_count"]
+    planner, sol, row = solved_nlp(name, N)
     d, xs = planner.derivatives, sol["x"]
     n_g = len(planner._lbg)
     no_rows = ca.DM.zeros(n_g)
