@@ -42,6 +42,7 @@ import signal
 import subprocess
 import sys
 import tempfile
+import time
 from pathlib import Path
 
 import casadi as ca
@@ -51,6 +52,7 @@ __all__ = [
     "DEFAULT_FLAGS",
     "CodegenUnsupportedError",
     "cache_directory",
+    "compile_seconds",
     "codegen_supported",
     "compile_function",
     "compile_library",
@@ -59,6 +61,17 @@ __all__ = [
 ]
 
 log = logging.getLogger(__name__)
+
+#: wall time [s] this process has spent running the C compiler (cache misses only)
+_compile_seconds = [0.0]
+
+
+def compile_seconds() -> float:
+    """Wall time [s] this process has spent in the C compiler so far: zero while every
+    library came from the cache. A caller that times a run reads it before and after, so that
+    a first run's one-off compile is not taken for the run's own cost."""
+    return _compile_seconds[0]
+
 
 #: conic plugins whose QP CasADi 3.8 generates C code for, with the libraries that code calls
 CODEGEN_PLUGINS: dict[str, tuple[str, ...]] = {
@@ -410,6 +423,25 @@ def _compile(
     tmp_lib = folder / f".{name}.{os.getpid()}{suffix}"
     cmd = [cc, *flags, str(c_path), "-o", str(tmp_lib), *link]
     log.info("compile_function: %s", " ".join(cmd))
+    tic = time.perf_counter()
+    try:
+        lib_path = folder / f"{name}{suffix}"
+        return _run_compiler(cmd, cc, c_path, tmp_lib, lib_path, timeout, fallback)
+    finally:
+        _compile_seconds[0] += time.perf_counter() - tic
+
+
+def _run_compiler(
+    cmd: list[str],
+    cc: str,
+    c_path: Path,
+    tmp_lib: Path,
+    lib_path: Path,
+    timeout: float,
+    fallback: str,
+) -> bool:
+    """Run the compiler command ``cmd`` (writing ``tmp_lib``) and move its library to
+    ``lib_path``; False (with a warning) on failure or after ``timeout`` seconds."""
     try:
         # its own process group: on a timeout the driver's children (cc1, as, ld) are
         # stopped too; subprocess.run would kill only the driver and leave cc1 running
@@ -435,5 +467,5 @@ def _compile(
         tail = "\n".join((stderr or stdout).strip().splitlines()[-15:])
         _fail(f"{Path(cc).name} failed on {c_path} (exit {proc.returncode}):\n{tail}", fallback)
         return False
-    os.replace(tmp_lib, folder / f"{name}{suffix}")
+    os.replace(tmp_lib, lib_path)
     return True

@@ -257,3 +257,29 @@ def test_compiler_timeout_stops_its_children(tmp_path, caplog):
             break
         time.sleep(0.02)
     assert not _process_alive(child)
+
+
+@needs_compiler
+def test_compile_seconds_count_the_compiler_only_on_a_cache_miss(tmp_path):
+    """A first compile adds the compiler's wall time and leaves a library in the cache; the
+    same Function again loads that library and adds nothing (the CLI's compile note)."""
+    f = _nonlinear_function()
+    before = codegen.compile_seconds()
+    assert compile_function(f, cache_dir=tmp_path) is not None
+    after_miss = codegen.compile_seconds()
+    libraries = sorted(p.name for p in tmp_path.rglob("*.so")) + sorted(
+        p.name for p in tmp_path.rglob("*.dylib")
+    )
+    assert after_miss > before and len(libraries) == 1
+    assert compile_function(f, cache_dir=tmp_path) is not None
+    assert codegen.compile_seconds() == after_miss
+
+
+def test_stopwatch_names_the_compile_time_of_its_own_run(monkeypatch):
+    from ocp_slosh.cli.common import Stopwatch
+
+    monkeypatch.setattr(codegen, "_compile_seconds", [100.0])
+    watch = Stopwatch()
+    assert watch.compile_note() == ""  # compiles before the run are not its own
+    codegen._compile_seconds[0] += 12.34
+    assert watch.compile_note().startswith("12.3 s of it compiling C code")

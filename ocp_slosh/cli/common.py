@@ -7,6 +7,7 @@ import contextlib
 import os
 import re
 import sys
+import time
 import warnings
 from collections.abc import Iterator
 from pathlib import Path
@@ -57,6 +58,30 @@ def comma_items(text: str, what: str) -> list[str]:
 def progress(message: str) -> None:
     """Print a progress line on stderr (stdout holds the results)."""
     print(message, file=sys.stderr, flush=True)
+
+
+class Stopwatch:
+    """Wall time of a run [s], and how much of it went to compiling C code (the first run at a
+    new grid compiles the stage functions once; later runs load them from the cache), so that
+    a one-off compile is not read as the method's own cost."""
+
+    def __init__(self) -> None:
+        from ocp_slosh.solvers.codegen import compile_seconds
+
+        self._compiled = compile_seconds
+        self.tic, self.compiled_at_start = time.perf_counter(), compile_seconds()
+
+    def elapsed(self) -> float:
+        """Seconds since the stopwatch started."""
+        return time.perf_counter() - self.tic
+
+    def compile_note(self) -> str:
+        """``12.3 s of it compiling C code, once: cached for later runs`` when the run
+        compiled more than 0.1 s, else ''."""
+        spent = self._compiled() - self.compiled_at_start
+        if spent <= 0.1:
+            return ""
+        return f"{spent:.1f} s of it compiling C code, once: cached for later runs"
 
 
 def qp_plugins() -> list[str]:

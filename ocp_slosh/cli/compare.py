@@ -17,6 +17,7 @@ import numpy as np
 from ocp_slosh.report import fmt, markdown_table, metrics_table, write_json, write_markdown
 
 from .common import (
+    Stopwatch,
     comma_items,
     number_tag,
     one_line,
@@ -139,7 +140,7 @@ class Runs:
         """Run ``solve()``, evaluate and save its trajectory, report it; (trajectory, metrics)."""
         from ocp_slosh.metrics import evaluate
 
-        tic = time.perf_counter()
+        watch = Stopwatch()
         traj = solve()
         self.count += 1
         m = evaluate(traj, self.problem)
@@ -149,11 +150,12 @@ class Runs:
         detail = f"status {info.get('status', '?')}"
         if "iterations" in info:
             detail += f", {iterations_text(info)}"
-        now = time.perf_counter()
+        note = watch.compile_note()
         progress(
             f"[{self.count}/{self.total}] {label}: {detail}, mean m/m_max "
             f"{m.mean_manipulability:.3f}, max slosh {m.max_slosh_deg:.2f} deg, "
-            f"{now - tic:.2f} s (elapsed {now - self.start:.1f} s)"
+            f"{watch.elapsed():.2f} s ({note + '; ' if note else ''}"
+            f"elapsed {time.perf_counter() - self.start:.1f} s)"
         )
         return traj, m
 

@@ -4,7 +4,6 @@ the parsed arguments, the run itself (solver output silenced), its files and its
 from __future__ import annotations
 
 import argparse
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -15,6 +14,7 @@ from ocp_slosh.trajectory import check_sample_rate
 
 from .common import (
     ROLLOUT_DEFAULTS,
+    Stopwatch,
     check_solver,
     number_tag,
     one_line,
@@ -339,12 +339,12 @@ def run_and_write(
 ) -> Any:
     """Time ``solve()``, write its trajectory's files (:func:`write_run`; ``stem``: their name,
     by default :func:`run_stem`), print the summary and return the trajectory."""
-    tic = time.perf_counter()
+    watch = Stopwatch()
     traj = solve()
-    elapsed = time.perf_counter() - tic
+    elapsed = watch.elapsed()
     stem = stem or run_stem(kind, problem, float(traj.info.get("zeta", args.zeta)), args)
     files = write_run(traj, problem, out, stem, kind, args)
-    print_run_summary(title, problem, traj, files["metrics"], elapsed, files)
+    print_run_summary(title, problem, traj, files["metrics"], elapsed, files, watch.compile_note())
     return traj
 
 
@@ -358,9 +358,16 @@ def iterations_text(info: dict[str, Any]) -> str:
 
 
 def print_run_summary(
-    kind: str, problem: Any, traj: Any, metrics: Any, elapsed: float, files: dict[str, Any]
+    kind: str,
+    problem: Any,
+    traj: Any,
+    metrics: Any,
+    elapsed: float,
+    files: dict[str, Any],
+    compile_note: str = "",
 ) -> None:
-    """Print the status, compute time and main metrics of one run and the files written."""
+    """Print the status, compute time and main metrics of one run and the files written;
+    ``compile_note``: how much of ``elapsed`` [s] went to compiling (:class:`Stopwatch`)."""
     info = traj.info
     head = (
         f"{kind}: problem {problem.name}, zeta {float(info.get('zeta', 0.0)):g} m, "
@@ -368,7 +375,8 @@ def print_run_summary(
     )
     if "solver" in info:
         head += f", solver {info['solver']}"
-    print(f"{head}, {problem.N} steps, {elapsed:.2f} s")
+    timing = f"{elapsed:.2f} s" + (f" ({compile_note})" if compile_note else "")
+    print(f"{head}, {problem.N} steps, {timing}")
     status = f"  status: {info.get('status', '?')}"
     message = info.get("status_message") or info.get("message")
     if message:
