@@ -94,7 +94,8 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
         (["track", "PLAN", "--plant", "gazebo"], r"invalid choice: 'gazebo'"),
         (["track", "PLAN", "--gain", "-1"], r"--gain: expected a non-negative number"),
         (["mpc", "--horizon", "0"], r"--horizon: expected a whole number of steps >= 2 or 'to_end"),
-        (["mpc", "--terminal"], r"terminal=True needs a reference plan.*init='rest'"),
+        (["mpc", "--terminal"], r"--terminal needs a reference plan.*got --init rest"),
+        (["mpc", "--warmup", "5000"], r"^ocp-slosh mpc: error: --warmup must be a whole number"),
         (["mpc", "--reference", "slosh-aware"], r"--reference slosh-aware needs --init offline"),
         (["compare", "--methods", "greedy,nmpc"], r"methods of greedy,mpc,offline.*nmpc"),
     ],
@@ -105,6 +106,30 @@ def test_bad_closed_loop_input_is_one_line(argv, pattern, saved_plan, tmp_path, 
     err = capsys.readouterr().err
     lines = [line for line in err.splitlines() if line.strip()]
     assert len(lines) == 1 and "Traceback" not in err and re.search(pattern, lines[0]), err
+
+
+def test_mpc_errors_read_in_flag_words() -> None:
+    """The MPC's API errors as the command line says them; words that merely contain a
+    keyword (``horizon``, ``init``) and values that are not keywords stay as they are."""
+    from ocp_slosh.cli.runs import in_flag_words  # noqa: PLC0415
+
+    cases = {
+        "iterations=3 is the QP count per step of mode='iterations', got mode='rti'": (
+            "--iterations 3 is the QP count per step of --mode iterations, got --mode rti"
+        ),
+        "terminal=True needs a plan, got init='rest'": "--terminal needs a plan, got --init rest",
+        "warmup must be a whole number in [0, 1000], got 5000": (
+            "--warmup must be a whole number in [0, 1000], got 5000"
+        ),
+        "slosh_model=True needs horizon='to_end' windows; measured on A zeta=0.3": (
+            "--slosh-model needs --horizon to_end windows; measured on A zeta=0.3"
+        ),
+        "command_lag must be in [0, 5], got 9.0": "--command-lag must be in [0, 5], got 9.0",
+        "the whole-number horizon and its init plan": "the whole-number horizon and its init plan",
+        "reference_init=2, my_mode=3": "reference_init=2, my_mode=3",
+    }
+    for message, expected in cases.items():
+        assert in_flag_words(message) == expected, message
 
 
 def test_mpc_options_of_the_real_time_configuration() -> None:

@@ -29,6 +29,7 @@ from .common import (
 )
 from .runs import (
     MPC_NAMED,
+    check_mpc,
     check_offline_set,
     iterations_text,
     mpc_options,
@@ -215,14 +216,10 @@ def check_before_running(args: argparse.Namespace, problem: Any) -> None:
     """The bad inputs a comparison of ``problem`` would meet only after some of its runs,
     found before the first: the MPC's options (``MPC.check``, with ``--methods mpc``), and the
     offline set's own checks (``--tilt dynamic`` is an online law)."""
-    from ocp_slosh.solvers.mpc import MPC
-    from ocp_slosh.solvers.receding import split_run_options
-
     methods = compare_methods(args)
     check_options_used(args, methods)
     if "mpc" in methods:  # the MPC's own checks (window, mode, init, ...) without its build
-        own, _ = split_run_options(MPC, mpc_options(args), "run_mpc")
-        MPC.check(problem, args.zetas[0], **own)
+        check_mpc(problem, args.zetas[0], args)
     if "offline" in methods:
         check_offline_set(args, problem, args.zetas[0])
 

@@ -4,6 +4,7 @@ the parsed arguments, the run itself (solver output silenced), its files and its
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -118,6 +119,38 @@ def mpc_options(args: argparse.Namespace) -> dict[str, Any]:
     if lag:
         opts["command_lag"] = float(lag)
     return {**opts, **loop}
+
+
+#: the MPC's keyword options and the flags that set them, for its errors in the CLI's words
+MPC_FLAGS = {name: f"--{name.replace('_', '-')}" for name in (*MPC_KEYWORDS, "command_lag")}
+MPC_FLAGS["slosh_model"] = "--slosh-model"
+
+
+def in_flag_words(message: str, flags: dict[str, str] = MPC_FLAGS) -> str:
+    """An API error ``message`` in the command line's words: ``iterations=3`` reads
+    ``--iterations 3``, ``mode='rti'`` ``--mode rti``, ``terminal=True`` ``--terminal``, and a
+    message that opens with a keyword (``warmup must be ...``) opens with its flag."""
+    for name, flag in flags.items():
+        message = re.sub(
+            rf"(?<![\w.-]){name}=(True|'([^']*)'|([^\s,:;)]+))",
+            lambda m, flag=flag: flag if m[1] == "True" else f"{flag} {m[2] or m[3] or m[1]}",
+            message,
+        )
+        message = re.sub(rf"^{name}(?= must| is | needs)", flag, message)
+    return message
+
+
+def check_mpc(problem: Any, zeta: float, args: argparse.Namespace) -> None:
+    """The MPC's own checks of the options given (window, mode, init, ...; ``MPC.check``,
+    without the build), its errors in flag words (:func:`in_flag_words`)."""
+    from ocp_slosh.solvers.mpc import MPC  # noqa: PLC0415 - the solver, at run time
+    from ocp_slosh.solvers.receding import split_run_options  # noqa: PLC0415
+
+    own, _ = split_run_options(MPC, mpc_options(args), "run_mpc")
+    try:
+        MPC.check(problem, zeta, **own)
+    except (ValueError, NotImplementedError) as err:
+        raise type(err)(in_flag_words(str(err))) from None
 
 
 def offline_options(args: argparse.Namespace) -> dict[str, Any]:
