@@ -62,6 +62,9 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+#: how the log record that announces a compile begins (the CLI shows it at a terminal)
+COMPILING = "compiling "
+
 #: wall time [s] this process has spent running the C compiler (cache misses only)
 _compile_seconds = [0.0]
 
@@ -422,6 +425,8 @@ def _compile(
     os.replace(tmp_c, c_path)
     tmp_lib = folder / f".{name}.{os.getpid()}{suffix}"
     cmd = [cc, *flags, str(c_path), "-o", str(tmp_lib), *link]
+    base, size = name.rsplit("_", 1)[0], len(source) / 1e6
+    log.info(COMPILING + "%s (%.1f MB of C)", base, size, extra={"cache_folder": str(folder)})
     log.info("compile_function: %s", " ".join(cmd))
     tic = time.perf_counter()
     try:

@@ -426,7 +426,13 @@ def test_bad_input_is_found_before_any_run(tmp_path, monkeypatch, capsys) -> Non
     cases = {
         ("compare", "--problem", "A,C", "--zetas", "0.3", "--online-only"): "unknown problem 'C'",
         ("compare", "--methods", "greedy,mpc", "--horizon", "1000"): "--horizon must be at most",
-        ("compare", "--methods", "greedy,mpc", "--iterations", "3"): "--iterations 3 is the QP count per step of --mode iterations",
+        (
+            "compare",
+            "--methods",
+            "greedy,mpc",
+            "--iterations",
+            "3",
+        ): "--iterations 3 is the QP count per step of --mode iterations",
         ("compare", "--methods", "greedy,mpc", "--terminal"): "--terminal needs a reference",
         ("compare", "--problem", "A,B", "--tilt", "dynamic"): "'dynamic' is an online option",
         ("plan", "--tilt", "dynamic"): "'dynamic' is an online option",

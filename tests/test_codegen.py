@@ -283,3 +283,22 @@ def test_stopwatch_names_the_compile_time_of_its_own_run(monkeypatch):
     assert watch.compile_note() == ""  # compiles before the run are not its own
     codegen._compile_seconds[0] += 12.34
     assert watch.compile_note().startswith("12.3 s of it compiling C code")
+
+
+@needs_compiler
+def test_compile_notices_announce_a_compile_and_only_a_compile(tmp_path, capsys):
+    """At a terminal the CLI says when a compile starts (the first names the cache); a load
+    from the cache, and any run without the notices, print nothing."""
+    from ocp_slosh.cli.common import compile_notices
+
+    f = _nonlinear_function()
+    with compile_notices(enabled=True):
+        assert compile_function(f, cache_dir=tmp_path / "a") is not None
+        assert compile_function(f, cache_dir=tmp_path / "a") is not None  # a cache hit
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("compiling nonlinear (")
+    assert str(tmp_path / "a") in lines[0]
+    with compile_notices(enabled=False):
+        assert compile_function(f, cache_dir=tmp_path / "b") is not None
+    assert capsys.readouterr().err == ""
+    assert len(list((tmp_path / "b").rglob("nonlinear_*.c"))) == 1  # it did compile

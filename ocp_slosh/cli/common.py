@@ -4,6 +4,7 @@ Python warnings turned into stderr lines."""
 from __future__ import annotations
 
 import contextlib
+import logging
 import os
 import re
 import sys
@@ -82,6 +83,51 @@ class Stopwatch:
         if spent <= 0.1:
             return ""
         return f"{spent:.1f} s of it compiling C code, once: cached for later runs"
+
+
+class _CompileNotices(logging.StreamHandler):
+    """The compiler cache's log on stderr: its "compiling ..." notices and its warnings."""
+
+    def __init__(self) -> None:
+        super().__init__(sys.stderr)
+        self.setLevel(logging.INFO)
+        self.setFormatter(logging.Formatter("%(message)s"))
+        self.told_cache = False
+
+    def format(self, record: logging.LogRecord) -> str:
+        text = super().format(record)
+        folder = getattr(record, "cache_folder", None)
+        if folder and not self.told_cache:  # the first notice says why and where, once
+            self.told_cache = True
+            text += f": once, later runs load it from {folder}"
+        return text
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        from ocp_slosh.solvers.codegen import COMPILING  # noqa: PLC0415
+
+        return record.levelno >= logging.WARNING or str(record.msg).startswith(COMPILING)
+
+
+@contextlib.contextmanager
+def compile_notices(enabled: bool | None = None) -> Iterator[None]:
+    """Inside the block a C compile (20-60 s the first time at a new grid) is announced by
+    one stderr line as it starts, so that a first run does not look hung. ``enabled``: by
+    default only when stderr is a terminal (piped and captured output stays as it was)."""
+    if enabled is None:
+        enabled = sys.stderr.isatty()
+    if not enabled:
+        yield
+        return
+    from ocp_slosh.solvers.codegen import log as logger  # noqa: PLC0415
+
+    handler, level = _CompileNotices(), logger.level
+    logger.addHandler(handler)
+    logger.setLevel(logging.INFO)
+    try:
+        yield
+    finally:
+        logger.removeHandler(handler)
+        logger.setLevel(level)
 
 
 def qp_plugins() -> list[str]:

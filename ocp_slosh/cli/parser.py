@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from .bench import cmd_bench
-from .common import PROG, ROLLOUT_DEFAULTS, comma_items, one_line
+from .common import PROG, ROLLOUT_DEFAULTS, comma_items, compile_notices, one_line
 from .compare import cmd_compare_problems
 from .mpc import cmd_mpc
 from .plan import cmd_plan
@@ -532,7 +532,8 @@ def run_command(args: argparse.Namespace) -> int:
     """Run the parsed command; any error is one line on stderr and exit code 1 (130 on
     Ctrl-C), never a traceback."""
     try:
-        return int(args.func(args) or 0)
+        with compile_notices():
+            return int(args.func(args) or 0)
     except NotImplementedError as err:
         print(f"{PROG} {args.command}: error: not available: {one_line(err)}", file=sys.stderr)
     except (ValueError, OSError) as err:
