@@ -467,6 +467,11 @@ def _run_compiler(
         tmp_lib.unlink(missing_ok=True)
         _fail(f"{Path(cc).name} did not finish {c_path} in {timeout:g} s (stopped)", fallback)
         return False
+    except BaseException:  # Ctrl-C (or any error) while waiting: the compiler's own session
+        # does not get the terminal's SIGINT, so stop it here rather than leave it running
+        _stop_group(proc)
+        tmp_lib.unlink(missing_ok=True)
+        raise
     if proc.returncode != 0:
         tmp_lib.unlink(missing_ok=True)
         tail = "\n".join((stderr or stdout).strip().splitlines()[-15:])

@@ -259,6 +259,37 @@ def test_compiler_timeout_stops_its_children(tmp_path, caplog):
     assert not _process_alive(child)
 
 
+@pytest.mark.skipif(not hasattr(os, "killpg") or not os.path.isdir("/proc"), reason="POSIX /proc")
+def test_an_interrupt_while_compiling_stops_the_compiler(tmp_path, monkeypatch):
+    """Ctrl-C while the compiler runs stops it and its children (its own session does not get
+    the terminal's SIGINT) and leaves no half-written library; the interrupt goes on up."""
+    pid_file = tmp_path / "child.pid"
+    fake = tmp_path / "slowcc"
+    fake.write_text(f"#!/bin/sh\nsleep 120 &\necho $! > {pid_file}\nwait\n")
+    fake.chmod(0o755)
+
+    class InterruptedPopen(subprocess.Popen):
+        def communicate(self, input=None, timeout=None):  # noqa: A002 - Popen's own name
+            if timeout is not None:  # the wait for the compiler: Ctrl-C arrives
+                for _ in range(100):
+                    if pid_file.exists() and pid_file.read_text().strip():
+                        break
+                    time.sleep(0.02)
+                raise KeyboardInterrupt
+            return super().communicate(input)
+
+    monkeypatch.setattr(codegen.subprocess, "Popen", InterruptedPopen)
+    with pytest.raises(KeyboardInterrupt):
+        compile_function(_nonlinear_function(), cache_dir=tmp_path / "cache", compiler=str(fake))
+    child = int(pid_file.read_text())
+    for _ in range(50):  # SIGKILL is delivered asynchronously
+        if not _process_alive(child):
+            break
+        time.sleep(0.02)
+    assert not _process_alive(child)
+    assert not [p.name for p in (tmp_path / "cache").rglob(".*.so")]
+
+
 @needs_compiler
 def test_compile_seconds_count_the_compiler_only_on_a_cache_miss(tmp_path):
     """A first compile adds the compiler's wall time and leaves a library in the cache; the
