@@ -599,6 +599,14 @@ def test_file_stems_tell_configurations_apart(tmp_path: Path) -> None:
     assert len(set(stems)) == len(stems), stems
     assert stem("plan", "--zeta", "-0") == stem("plan", "--zeta", "0")
     assert "A-slow_a" in stems[4] and "zeta0.1000001" in stems[1]
+    # the yaw flags against the problem's own option: on a file that frees the yaw,
+    # --no-free-yaw is another run (it overwrote the default's files) and --free-yaw the same
+    free = tmp_path / "free.toml"
+    free.write_text(text + "\n[options]\nfree_yaw = true\n")
+    on_file = [stem("receding", "--problem", str(free), *flag) for flag in ([], ["--free-yaw"])]
+    assert on_file[0] == on_file[1]
+    assert stem("receding", "--problem", str(free), "--no-free-yaw") != on_file[0]
+    assert stem("receding", "--free-yaw") != stem("receding")
 
 
 def test_options_of_a_method_not_run_are_refused(tmp_path: Path, capsys) -> None:

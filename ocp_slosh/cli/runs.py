@@ -229,8 +229,11 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
         tags.append(f"tilt-{args.tilt}")
     if getattr(args, "no_manipulability", False):
         tags.append("nomanip")
-    if getattr(args, "free_yaw", None):
-        tags.append("freeyaw")
+    free_yaw = getattr(args, "free_yaw", None)
+    if free_yaw is not None and free_yaw != problem.options["free_yaw"]:
+        # against the problem's own option (a file may set it): the same run never gets two
+        # names, and two different runs never one
+        tags.append("freeyaw" if free_yaw else "nofreeyaw")
     if getattr(args, "slosh_model", False):
         tags.append("slosh")
     if getattr(args, "csv_rate", None) is not None:
