@@ -42,7 +42,7 @@ import casadi as ca
 import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet
-from ocp_slosh.discretization import grid_step
+from ocp_slosh.discretization import sequenced_step
 from ocp_slosh.options import check_options
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
@@ -521,12 +521,10 @@ class MPC:
         (``self.last["fallback"]``, ``self.last["status"]``)."""
         prob = self.problem
         q, dropped = prob.robot.measured_q(q, self._expected_measurement())
-        k = grid_step(t, self.problem.dt)
+        k = sequenced_step(t, prob.dt, self._next_k, prob.N)
         if k >= prob.N:
             self.last = {"k": k, "status": "done", "success": True, "fallback": False}
             return np.zeros(prob.robot.nq)
-        if k != self._next_k:
-            raise ValueError(f"step(t={t}) out of sequence: expected t = {self._next_k * prob.dt}")
         self._window = self.window_for(k)
         guess = self._guess(k)
         tic = time.perf_counter()

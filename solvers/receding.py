@@ -48,7 +48,7 @@ import casadi as ca
 import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet
-from ocp_slosh.discretization import grid_step
+from ocp_slosh.discretization import sequenced_step
 from ocp_slosh.liquid import interval_step_function
 from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
@@ -256,15 +256,10 @@ class RecedingQP:
         """
         robot = self.problem.robot
         q, dropped = robot.measured_q(q, self._q_predicted)
-        k = grid_step(t, self.problem.dt)
+        k = sequenced_step(t, self.problem.dt, self._next_k, self.problem.N)
         if k >= self.problem.N:
             self.last = {"k": k, "status": "done", "slack": 0.0}
             return np.zeros(self._n)
-        if k != self._next_k:
-            raise ValueError(
-                f"step(t={t}) out of sequence: expected t = {self._next_k * self.problem.dt}"
-                " (call reset() to start again)"
-            )
         if self.fused_step is not self._bound:
             self._bind()  # fused_step was replaced (e.g. by a compiled Function)
         self.state.q[:] = q

@@ -45,7 +45,8 @@ def test_interface(problem, controller):
         q = q + dt * u
     with pytest.raises(ValueError, match="out of sequence"):
         c.step(q, 10 * dt)
-    assert np.all(c.step(q, problem.N * dt) == 0.0)
+    with pytest.raises(ValueError, match="out of sequence: expected t = 0.03"):
+        c.step(q, problem.N * dt)  # past t_f before the motion ended: zeros without a word
     assert c.describe()["method"] == "mpc"
     with pytest.raises(ValueError, match="mode"):
         MPC(problem, 0.3, mode="fast")

@@ -133,6 +133,25 @@ def test_bad_arguments(problem_a: osl.Problem) -> None:
         ctl.step(problem_a.q0, 0.005)
     with pytest.raises(ValueError, match="out of sequence"):
         ctl.step(problem_a.q0, 0.5)
+    with pytest.raises(ValueError, match="out of sequence: expected t = 0 "):
+        ctl.step(problem_a.q0, problem_a.t_f)  # past t_f before the motion: not zeros
+
+
+def test_steps_come_in_order_until_the_motion_ends(problem_a: osl.Problem) -> None:
+    """Every step of the motion in order, then any time at or after t_f commands zero; a time
+    after t_f before the motion ended, or a step back into it after, is an error."""
+    ctl = RecedingQP(problem_a, zeta=0.1)
+    dt, N, q = problem_a.dt, problem_a.N, problem_a.q0.copy()
+    for k in range(N):
+        u = ctl.step(q, k * dt)
+        q = q + dt * u
+        if k == 2:
+            with pytest.raises(ValueError, match="expected t = 0.03"):
+                ctl.step(q, N * dt)  # a loop that counts time wrongly
+    for t in (N * dt, (N + 3) * dt, (N + 1) * dt):
+        assert np.all(ctl.step(q, t) == 0.0) and ctl.last["status"] == "done"
+    with pytest.raises(ValueError, match="out of sequence"):
+        ctl.step(q, (N - 1) * dt)
 
 
 def test_online_violation_of_the_exact_set_is_measured(problem_a: osl.Problem, rollouts):
