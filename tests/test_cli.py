@@ -436,6 +436,9 @@ def test_bad_input_is_found_before_any_run(tmp_path, monkeypatch, capsys) -> Non
         ("compare", "--methods", "greedy,mpc", "--terminal"): "--terminal needs a reference",
         ("compare", "--problem", "A,B", "--tilt", "dynamic"): "'dynamic' is an online option",
         ("plan", "--tilt", "dynamic"): "'dynamic' is an online option",
+        ("compare", "--problem", str(Path(__file__).parents[1] / "docs/scenario_a_smooth.toml")): (
+            "the greedy receding QP does not impose options.joint_acceleration_limit"
+        ),
     }
     for argv, message in cases.items():
         assert main([*argv, *out]) == 1, argv

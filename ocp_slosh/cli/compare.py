@@ -218,6 +218,12 @@ def check_before_running(args: argparse.Namespace, problem: Any) -> None:
     offline set's own checks (``--tilt dynamic`` is an online law)."""
     methods = compare_methods(args)
     check_options_used(args, methods)
+    if "greedy" in methods and problem.joint_acceleration_limit is not None:
+        raise NotImplementedError(
+            "the greedy receding QP does not impose options.joint_acceleration_limit, which "
+            f"problem {problem.name} sets (constraint family 6): compare it with --methods "
+            "offline or --methods mpc,offline, which impose it"
+        )
     if "mpc" in methods:  # the MPC's own checks (window, mode, init, ...) without its build
         check_mpc(problem, args.zetas[0], args)
     if "offline" in methods:
