@@ -108,6 +108,21 @@ def test_bad_closed_loop_input_is_one_line(argv, pattern, saved_plan, tmp_path, 
     assert len(lines) == 1 and "Traceback" not in err and re.search(pattern, lines[0]), err
 
 
+def test_track_replays_on_the_problem_the_plan_was_saved_on(saved_plan, tmp_path, capsys):
+    """Without --problem, a plan the CLI saved on B is replayed on B (it was replayed on A,
+    the default); one saved on a problem file needs that file: A would judge it by A's set."""
+    out = tmp_path / "b"
+    assert main(["receding", "--problem", "B", "--steps", "20", "--out", str(out)]) == 0
+    plan = out / "receding_B_zeta0.3_N20.npz"
+    assert main(["track", str(plan), "--steps", "20", "--out", str(out)]) == 0
+    tracked = Trajectory.load(out / "track_receding_B_zeta0.3_N20.npz")
+    assert np.allclose(tracked.q[0], osl.problems.load("B").q0)
+    capsys.readouterr()
+    assert main(["track", str(saved_plan), "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert "was saved on problem 'A20', which is not built in" in err and len(err.splitlines()) == 1
+
+
 def test_mpc_errors_read_in_flag_words() -> None:
     """The MPC's API errors as the command line says them; words that merely contain a
     keyword (``horizon``, ``init``) and values that are not keywords stay as they are."""

@@ -37,6 +37,7 @@ from .runs import (
     offline_options,
     online_options,
     problem_from_args,
+    problem_tag,
     run_mpc,
     run_offline,
     run_online,
@@ -126,6 +127,7 @@ class Runs:
     problem: Any
     runs_dir: Path
     total: int
+    problem_tag: str = ""  # recorded in each saved run (``track`` replays it on that problem)
     start: float = field(default_factory=time.perf_counter)
     trajs: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -146,6 +148,7 @@ class Runs:
         self.count += 1
         m = evaluate(traj, self.problem)
         self.trajs[label], self.metrics[label] = traj, m
+        traj.info["problem"] = self.problem_tag or self.problem.name
         traj.save(self.runs_dir / f"{safe_name(label.replace('ζ=', 'zeta'))}.npz")
         info = traj.info
         detail = f"status {info.get('status', '?')}"
@@ -237,7 +240,7 @@ def _run_all(args: argparse.Namespace, problem: Any, runs_dir: Path) -> Runs:
     zetas, methods = args.zetas, compare_methods(args)
     no_tilt = args.tilt != "none" and "greedy" in methods
     total = len(zetas) * len(methods) + (1 if no_tilt else 0)
-    runs = Runs(problem, runs_dir, total)
+    runs = Runs(problem, runs_dir, total, problem_tag(problem, args))
     on_opts, off_opts = online_options(args), offline_options(args)
     progress(
         f"compare: problem {problem.name}, zetas {', '.join(f'{z:g}' for z in zetas)}, {total} runs"

@@ -121,12 +121,12 @@ def nonnegative_int(text: str) -> int:
 
 
 # ---------------------------------------------------------------------------- options
-def _add_problem(p: argparse.ArgumentParser) -> None:
+def _add_problem(p: argparse.ArgumentParser, default: str | None = "A", what: str = "A") -> None:
     p.add_argument(
         "--problem",
-        default="A",
+        default=default,
         metavar="A|B|FILE.toml",
-        help="built-in problem name or a problem TOML file (default: A)",
+        help=f"built-in problem name or a problem TOML file (default: {what})",
     )
 
 
@@ -446,7 +446,12 @@ def _add_track_command(sub: _Subparsers) -> None:
         "against their limits (MuJoCo: the applied torques, saturation marked).",
     )
     p.add_argument("plan", metavar="PLAN.npz", help="the saved plan (Trajectory.save)")
-    _add_problem(p)
+    _add_problem(
+        p,
+        default=None,
+        what="the built-in problem the plan was saved on; a plan of a problem file needs "
+        "--problem FILE.toml; a file that records no problem: A",
+    )
     _add_steps(p)
     p.add_argument(
         "--gain",

@@ -307,6 +307,7 @@ def write_run(
         files["tracking"] = out / f"{stem}_tracking.png"
     if getattr(args, "gif", False):
         files["gif"] = out / f"{stem}.gif"
+    traj.info["problem"] = problem_tag(problem, args)  # ``track`` replays it on that problem
     traj.save(files["npz"])
     traj.to_csv(files["csv"], rate=getattr(args, "csv_rate", None))
     record = {

@@ -55,8 +55,28 @@ def track_name(plan_stem: str, problem: Any, args: argparse.Namespace) -> list[s
     return tags
 
 
+def recorded_problem(plan_file: str) -> str:
+    """The problem to replay ``plan_file`` on without ``--problem``: the built-in problem the
+    CLI saved it on (``info["problem"]``), A for a file that records none; a ValueError for a
+    plan of a problem file (its constraints, not A's, judge it: the file is needed)."""
+    from ocp_slosh.problems import BUILTIN  # noqa: PLC0415 - the CLI loads problems lazily
+    from ocp_slosh.trajectory import Trajectory  # noqa: PLC0415
+
+    recorded = Trajectory.load(plan_file).info.get("problem")
+    if recorded is None:
+        return "A"
+    if str(recorded).upper() not in BUILTIN:
+        raise ValueError(
+            f"plan {str(plan_file)!r} was saved on problem {recorded!r}, which is not built "
+            "in: give its file with --problem FILE.toml"
+        )
+    return str(recorded)
+
+
 def cmd_track(args: argparse.Namespace) -> int:
     """Replay ``args.plan`` on ``--plant`` and write its files into ``--out``."""
+    if args.problem is None:
+        args.problem = recorded_problem(args.plan)
     out, problem = prepare_out(args.out), problem_from_args(args)
     tags = ["track", *track_name(Path(args.plan).stem, problem, args)]
     if args.gain != TRACK_GAIN:
