@@ -19,11 +19,11 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
-from ocp_slosh.constraints import ConstraintSet
+from ocp_slosh.constraints import ConstraintSet, tilt_mode
 from ocp_slosh.contract import Verdict, warn_unless_success
 from ocp_slosh.metrics import verdict
 from ocp_slosh.objective import shared_objective
-from ocp_slosh.options import check_options, options_named_on_build_error
+from ocp_slosh.options import options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import flag, one_of, positive, whole
@@ -31,6 +31,7 @@ from ocp_slosh.validation import flag, one_of, positive, whole
 from . import horizon_start
 from .heap import solved_in_kept_heap
 from .horizon_hessian import hessian_of_lagrangian
+from .horizon_start import WARM_STARTS
 from .horizon_transcription import HorizonTranscription
 
 #: nlpsol options that are CasADi's own, not Ipopt's (other keys get the "ipopt." prefix)
@@ -338,6 +339,22 @@ def _checked_solver_arguments(
     positive floats."""
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
+    return _checked_solver_values(
+        hessian, on_failure, max_iter, max_wall_time, tol, print_level, ipopt_options
+    )
+
+
+def _checked_solver_values(
+    hessian: str,
+    on_failure: str,
+    max_iter: Any,
+    max_wall_time: Any,
+    tol: Any,
+    print_level: Any,
+    ipopt_options: Any,
+) -> tuple[float, float]:
+    """ValueError for a bad solver argument; ``max_wall_time`` and ``tol`` as positive
+    floats."""
     if hessian not in ("exact", "limited-memory"):
         raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
     if on_failure not in ("raise", "return"):
@@ -432,18 +449,9 @@ def plan_offline(
     A and B the plans on 400 steps or more are ``torque_violated`` (README, "Torques and the
     grid"). ``problem.with_options(joint_acceleration_limit=...)`` [rad/s^2] imposes family 6,
     with which they succeed on every grid."""
-    check_plan_options(options)
-    one_of("backend", backend, BACKENDS)
-    _checked_solver_arguments(  # named errors before either backend builds
-        problem,
-        options.get("hessian", "exact"),
-        options.get("on_failure", "raise"),
-        options.get("max_iter", 500),
-        options.get("max_wall_time", 120.0),
-        options.get("tol", 1e-8),
-        options.get("print_level", 0),
-        options.get("ipopt_options"),
-    )
+    check_plan_options({**options, "backend": backend, "warm_start": warm_start})
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
     unsupported = _horizon_only(options)
     if backend == "auto":
         backend = "horizon" if unsupported else "stagewise"
@@ -465,11 +473,44 @@ def plan_offline(
 
 
 def check_plan_options(options: dict[str, Any]) -> None:
-    """ValueError naming the keywords of a :func:`plan_offline` call that it does not take:
-    its own arguments (``warm_start``, ``backend``) aside, the options of :class:`HorizonNLP`."""
+    """The checks of a :func:`plan_offline` call's keyword ``options`` that need no problem,
+    made before anything builds (and by a sweep before its first task): a ValueError names
+    an option it does not take (its own ``warm_start`` and ``backend``, and those of
+    :class:`HorizonNLP`, are expected), a bad ``backend``, a ``warm_start`` that is not a
+    start's name or a Trajectory, the solver's arguments (``hessian``, ``on_failure``,
+    ``max_iter``, ``max_wall_time``, ``tol``, ``print_level``, ``ipopt_options``) and the
+    offline set's ``tilt`` (NotImplementedError for the online "dynamic")."""
     own = [name for name, p in inspect.signature(plan_offline).parameters.items()
            if p.kind is p.POSITIONAL_OR_KEYWORD and name not in ("problem", "zeta")]  # fmt: skip
-    check_options(HorizonNLP, {k: v for k, v in options.items() if k not in own}, "plan_offline")
+    accepted = [*own, *(p for p in inspect.signature(HorizonNLP).parameters
+                        if p not in ("self", "problem", "zeta"))]  # fmt: skip
+    unknown = sorted(set(options) - set(accepted))
+    if unknown:
+        raise ValueError(f"plan_offline: unknown option(s) {unknown}; expected among {accepted}")
+    one_of("backend", options.get("backend", "auto"), BACKENDS)
+    start = options.get("warm_start")
+    if not (
+        start is None
+        or isinstance(start, Trajectory)
+        or (isinstance(start, str) and start in WARM_STARTS)
+    ):
+        raise ValueError(
+            f"warm_start must be None, {', '.join(map(repr, WARM_STARTS))} or a Trajectory, "
+            f"got {start!r}"
+        )
+    _checked_solver_values(
+        options.get("hessian", "exact"),
+        options.get("on_failure", "raise"),
+        options.get("max_iter", 500),
+        options.get("max_wall_time", 120.0),
+        options.get("tol", 1e-8),
+        options.get("print_level", 0),
+        options.get("ipopt_options"),
+    )
+    if tilt_mode(options.get("tilt", True)) == "dynamic":
+        raise NotImplementedError(
+            "tilt='dynamic' is an online option; offline use slosh_model=True"
+        )
 
 
 def _horizon_only(options: dict[str, Any]) -> dict[str, Any]:

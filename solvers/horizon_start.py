@@ -36,6 +36,10 @@ COARSE_STEPS = 60
 CORRIDOR_PROJECTION = True
 
 
+#: the named starts of the offline planners (besides None, their default, and a Trajectory)
+WARM_STARTS = ("online", "reference", "coarse")
+
+
 def initial_guess(
     nlp: HorizonNLP, warm_start: Trajectory | str | None
 ) -> tuple[np.ndarray, str, Any]:

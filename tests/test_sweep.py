@@ -306,13 +306,20 @@ def test_success_shares_never_round_a_failure_away() -> None:
             r"run_receding: unknown option\(s\) \['corridor_state'\]",
         ),  # fmt: skip
         ({"executor": "localhost:8786"}, "tcp://HOST:PORT, got 'localhost:8786'"),
+        # the offline plan's bad values too, and its own arguments count as expected names
+        ({"options": {"offline": {"foo": 1}}}, r"\['foo'\]; expected among \['warm_start', 'ba"),
+        ({"options": {"offline": {"backend": "foo"}}}, "backend must be one of"),
+        ({"options": {"offline": {"warm_start": "bogus"}}}, "warm_start must be None, 'online'"),
+        ({"options": {"offline": {"max_iter": -5}}}, "max_iter must be a whole number >= 0"),
     ],
 )
 def test_run_rejects_bad_input(kwargs, match, short_tasks, tmp_path) -> None:
-    args = {"tasks": short_tasks[:1], "methods": ["greedy"], "zetas": [0.1],
+    methods = list(kwargs.get("options", {})) or ["greedy"]
+    args = {"tasks": short_tasks[:1], "methods": methods, "zetas": [0.1],
             "store": tmp_path / "s.sqlite", "progress": False, **kwargs}  # fmt: skip
     with pytest.raises(ValueError, match=match):
         sweep.run(**args)
+    assert not (tmp_path / "s.sqlite").exists() or not sweep.Store(tmp_path / "s.sqlite").options()
 
 
 def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
