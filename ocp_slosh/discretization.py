@@ -148,6 +148,24 @@ def integration_grid(nodes: np.ndarray, t_end: float, rate: float) -> np.ndarray
     return np.concatenate(pieces)
 
 
+def whole_intervals(t_f: float, dt: float, what: str = "") -> int:
+    """N = t_f / dt [s / s] when ``dt`` divides ``t_f`` into at least 3 whole intervals (to
+    1e-9 relative); a ValueError saying which of the two fails otherwise (``what``: a prefix
+    naming the owner, e.g. "task ")."""
+    ratio = t_f / dt
+    n = round(ratio)
+    if abs(n * dt - t_f) > 1e-9 * max(1.0, t_f):
+        raise ValueError(
+            f"{what}dt={dt} s does not divide t_f={t_f} s into whole intervals (t_f/dt = "
+            f"{ratio:.6g}); e.g. dt={t_f / max(n, 3):.6g} s gives {max(n, 3)}"
+        )
+    if n < 3:
+        raise ValueError(
+            f"{what}dt={dt} s divides t_f={t_f} s into {n} interval(s); at least 3 are needed"
+        )
+    return n
+
+
 def grid_step(t: object, dt: float) -> int:
     """The index k of time ``t`` [s] on the control grid t = k dt (k >= 0), or a ValueError
     naming ``t`` when it is not a time on that grid (to 1e-6 s)."""

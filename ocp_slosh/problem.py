@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from .discretization import Grid
+from .discretization import Grid, whole_intervals
 from .liquid import Container
 from .robot import Robot
 from .validation import as_vector, positive, short_repr, whole
@@ -87,9 +87,7 @@ class Problem:
                 f"t_f={self.t_f} s is beyond the longest transport this library plans, "
                 f"{MAX_DURATION:g} s"
             )
-        n = round(self.t_f / self.dt)
-        if n < 3 or abs(n * self.dt - self.t_f) > 1e-9 * max(1.0, self.t_f):
-            raise ValueError(f"dt={self.dt} must divide t_f={self.t_f} into at least 3 intervals")
+        n = whole_intervals(self.t_f, self.dt)
         if n > MAX_STEPS:
             raise ValueError(
                 f"dt={self.dt} divides t_f={self.t_f} into {n} intervals; at most {MAX_STEPS} "

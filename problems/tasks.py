@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from ocp_slosh.discretization import whole_intervals
 from ocp_slosh.liquid import Container
 from ocp_slosh.problem import Problem
 from ocp_slosh.robot import Robot
@@ -92,11 +93,7 @@ class Task:
                     f"kept to {DECIMALS[name]} decimals), got {value!r}"
                 )
             object.__setattr__(self, name, rounded)
-        n = round(self.t_f / self.dt)
-        if n < 3 or abs(n * self.dt - self.t_f) > 1e-9 * max(1.0, self.t_f):
-            raise ValueError(
-                f"task dt={self.dt} s must divide t_f={self.t_f} s into at least 3 intervals"
-            )
+        whole_intervals(self.t_f, self.dt, "task ")
 
     def as_dict(self) -> dict[str, Any]:
         """The parameters as plain JSON data (lists of floats, floats)."""

@@ -43,7 +43,8 @@ def test_toml_file_roundtrip(tmp_path: Path) -> None:
     ("change", "message"),
     [
         (("t_f = 2.0", "t_f = -1.0"), "t_f must be a finite number > 0"),
-        (("dt = 0.01", "dt = 0.03"), "dt=0.03 must divide t_f=2.0"),
+        (("dt = 0.01", "dt = 0.03"), "dt=0.03 s does not divide t_f=2.0 s into whole intervals"),
+        (("dt = 0.01", "dt = 1.0"), r"into 2 interval\(s\); at least 3 are needed"),
         (("q0_deg = [-7.7,", "q0_deg = [-179.0,"), r"q0\[0\]=.* outside the joint limits"),
         (
             ("displacement = [0.0, 0.5, 0.0]", "displacement = [0.0, nan, 0.0]"),

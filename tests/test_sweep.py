@@ -351,7 +351,7 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
         sweep.run([short_tasks[0]] * 2, ["greedy"], [0.1], tmp_path / "d.sqlite")
     with pytest.raises(ValueError, match="task q0 must have shape"):
         Task(q0=(0.0,) * 6, displacement=(0.0, 0.3, 0.0))
-    with pytest.raises(ValueError, match="dt=0.03 s must divide t_f=1.0 s"):
+    with pytest.raises(ValueError, match="task dt=0.03 s does not divide t_f=1.0 s into whole intervals"):
         Task(q0=(0.0,) * 7, displacement=(0.0, 0.3, 0.0), t_f=1.0, dt=0.03)
     with pytest.raises(ValueError, match=r"n \(number of tasks\) must be an integer in \[1, "):
         task_generator.generate(0)
