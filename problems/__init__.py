@@ -68,6 +68,11 @@ def load(name_or_path: str | Path) -> Problem:
     built-in problem even where a file of that name exists; such a file is read when given
     as a path (``./A``)."""
     key = str(name_or_path)
+    if not key.strip():  # Path("") is the current folder
+        raise ValueError(
+            f"problem {key!r}: expected a built-in problem name {sorted(BUILTIN)} or a problem "
+            "TOML file"
+        )
     if key.upper() in BUILTIN and not isinstance(name_or_path, Path):
         res = importlib.resources.files("ocp_slosh.problems") / BUILTIN[key.upper()]
         return from_toml(res.read_text(encoding="utf-8"), base=None, source=BUILTIN[key.upper()])

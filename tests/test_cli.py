@@ -371,10 +371,12 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["receding", "--seed", "3", *out],  # without --noise the seed seeds nothing
         ["plan", "--warm-start", str(coarser), *out],  # the fix is --steps 10
         ["compare", "--problem", "A,B,A", *out],  # A ran twice into one sub-folder
+        ["receding", "--slosh-model", *out],  # a flag of another command: named by this one
+        ["receding", "--problem", "", *out],  # read as the current folder
     ]
 
 
-@pytest.mark.parametrize("case", range(29))
+@pytest.mark.parametrize("case", range(31))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
@@ -403,8 +405,10 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         26: r"--seed 3 seeds the measurement noise, but --noise is 0",
         27: r"--warm-start .*coarser.npz.*11 samples.*\(a plan on 10 steps: --steps 10\)",
         28: r"--problem A,B,A names A twice",
+        29: r"^ocp-slosh receding: error: unrecognized arguments: --slosh-model",
+        30: r"problem '': expected a built-in problem name .* or a problem TOML file",
     }
-    usage_errors = {23}  # argparse's: exit 2, the project's own input errors exit 1
+    usage_errors = {23, 29}  # argparse's: exit 2, the project's own input errors exit 1
     for case, pattern in expected.items():
         assert main(cases[case]) == (2 if case in usage_errors else 1), case
         assert re.search(pattern, capsys.readouterr().err), case

@@ -329,6 +329,9 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
         sweep.run(short_tasks[:1], ["greedy"], [0.1], junk, progress=False)
     with pytest.raises(ValueError, match="is a folder"):
         sweep.run(short_tasks[:1], ["greedy"], [0.1], tmp_path, progress=False)
+    if Path("/proc/self").is_dir():  # a place SQLite cannot open a file in (even as root)
+        with pytest.raises(OSError, match="cannot open the sweep store '/proc/x.sqlite'"):
+            sweep.Store("/proc/x.sqlite")
     # another program's database, or another schema: refused before anything is written
     foreign = tmp_path / "foreign.sqlite"
     with contextlib.closing(sqlite3.connect(foreign)) as db, db:
@@ -351,7 +354,7 @@ def test_bad_stores_and_tasks(tmp_path, short_tasks) -> None:
         sweep.run([short_tasks[0]] * 2, ["greedy"], [0.1], tmp_path / "d.sqlite")
     with pytest.raises(ValueError, match="task q0 must have shape"):
         Task(q0=(0.0,) * 6, displacement=(0.0, 0.3, 0.0))
-    with pytest.raises(ValueError, match="task dt=0.03 s does not divide t_f=1.0 s into whole intervals"):
+    with pytest.raises(ValueError, match="task dt=0.03 s does not divide t_f=1.0 s into whole"):
         Task(q0=(0.0,) * 7, displacement=(0.0, 0.3, 0.0), t_f=1.0, dt=0.03)
     with pytest.raises(ValueError, match=r"n \(number of tasks\) must be an integer in \[1, "):
         task_generator.generate(0)

@@ -560,7 +560,12 @@ def main(argv: list[str] | None = None) -> int:
     """Run the command line; return the exit code."""
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        if extra:  # named by the command they were given to, as its other usage errors are
+            where = f"{PROG} {args.command}" if getattr(args, "command", None) else PROG
+            raise UsageError(
+                f"{where}: error: unrecognized arguments: {' '.join(extra)} (see --help)"
+            )
     except UsageError as err:
         print(one_line(err), file=sys.stderr)
         return 2

@@ -186,10 +186,15 @@ class Store:
 
 
 def connect(path: str | Path, readonly: bool = False) -> sqlite3.Connection:
-    """An SQLite connection to ``path`` that waits up to 60 s for another writer's lock."""
-    if readonly:
-        return sqlite3.connect(f"{Path(path).resolve().as_uri()}?mode=ro", uri=True, timeout=60)
-    return sqlite3.connect(str(path), timeout=60)
+    """An SQLite connection to ``path`` that waits up to 60 s for another writer's lock; an
+    OSError naming the path when SQLite cannot open it (no permission, a read-only place)."""
+    try:
+        if readonly:
+            uri = f"{Path(path).resolve().as_uri()}?mode=ro"
+            return sqlite3.connect(uri, uri=True, timeout=60)
+        return sqlite3.connect(str(path), timeout=60)
+    except sqlite3.OperationalError as err:
+        raise OSError(f"cannot open the sweep store {str(path)!r}: {err}") from None
 
 
 def canonical_options(options: dict[str, Any]) -> str:
