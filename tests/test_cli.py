@@ -657,3 +657,21 @@ def test_runs_that_cannot_be_done_say_why_in_one_line(tmp_path: Path, capsys) ->
     assert main(["receding", "--steps", "3", *out]) != 0
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "rad between samples" in err and "plan it on more steps" in err
+
+
+def test_a_file_under_a_built_in_name_is_named_by_its_file(tmp_path, capsys) -> None:
+    """A modified copy of A (name = "A", twice the duration) is not the built-in A: the run's
+    summary and a plan that does not fit it say which file it came from."""
+    copy = tmp_path / "slow_a.toml"
+    text = (Path(osl.problems.__file__).parent / "scenario_a.toml").read_text()
+    copy.write_text(text.replace("t_f = 2.0", "t_f = 4.0").replace("dt = 0.01", "dt = 0.1"))
+    assert main(["receding", "--problem", str(copy), "--out", str(tmp_path)]) == 0
+    head = capsys.readouterr().out.splitlines()[0]
+    assert head.startswith(f"receding: problem A (from {copy}), ") and "40 steps" in head
+    plan = tmp_path / "receding_A-slow_a_zeta0.3.npz"
+    assert main(["track", str(plan), "--out", str(tmp_path)]) == 1  # not A's: it needs the file
+    assert "was saved on problem 'A-slow_a', which is not built in" in capsys.readouterr().err
+    assert main(["track", str(plan), "--problem", "A", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err
+    assert "does not fit problem A:" in err and "(from" not in err  # the built-in A
+    assert main(["track", str(plan), "--problem", str(copy), "--out", str(tmp_path)]) == 0

@@ -13,7 +13,7 @@ from ocp_slosh.quiet import quiet_stdout
 from ocp_slosh.report import fmt, markdown_table
 
 from .common import check_solver, reported_warnings
-from .runs import load_problem, run_offline
+from .runs import load_problem, problem_label, run_offline
 
 ONLINE_HEADERS = [
     "ζ [m]",
@@ -71,8 +71,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
     check_solver(args.solver)
     problem = load_problem(args.problem)
     print(
-        f"bench: problem {problem.name}, QP solver {args.solver}, {args.repeat} rollouts of "
-        f"{problem.N} steps per ζ\n"
+        f"bench: problem {problem_label(problem, args)}, QP solver {args.solver}, "
+        f"{args.repeat} rollouts of {problem.N} steps per ζ\n"
     )
     warm: dict[float, Any] = {}
     print_table(ONLINE_HEADERS, _online_rows(args, problem, warm))

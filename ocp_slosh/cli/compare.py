@@ -37,6 +37,7 @@ from .runs import (
     offline_options,
     online_options,
     problem_from_args,
+    problem_label,
     problem_tag,
     run_mpc,
     run_offline,
@@ -128,6 +129,7 @@ class Runs:
     runs_dir: Path
     total: int
     problem_tag: str = ""  # recorded in each saved run (``track`` replays it on that problem)
+    label: str = ""  # the problem as messages name it (``problem_label``)
     start: float = field(default_factory=time.perf_counter)
     trajs: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -240,10 +242,10 @@ def _run_all(args: argparse.Namespace, problem: Any, runs_dir: Path) -> Runs:
     zetas, methods = args.zetas, compare_methods(args)
     no_tilt = args.tilt != "none" and "greedy" in methods
     total = len(zetas) * len(methods) + (1 if no_tilt else 0)
-    runs = Runs(problem, runs_dir, total, problem_tag(problem, args))
+    runs = Runs(problem, runs_dir, total, problem_tag(problem, args), problem_label(problem, args))
     on_opts, off_opts = online_options(args), offline_options(args)
     progress(
-        f"compare: problem {problem.name}, zetas {', '.join(f'{z:g}' for z in zetas)}, {total} runs"
+        f"compare: problem {runs.label}, zetas {', '.join(f'{z:g}' for z in zetas)}, {total} runs"
     )
     for z in zetas:
         if "greedy" in methods:
@@ -275,8 +277,8 @@ def _figures(runs: Runs, problem: Any, out: Path) -> dict[str, Path]:
             runs.trajs,
             problem,
             out / "tilt_slosh.png",
-            title=f"Tilt and slosh, problem {problem.name}: with tilting (solid online, dashed "
-            "offline) and without (dotted)",
+            title=f"Tilt and slosh, problem {runs.label or problem.name}: with tilting (solid "
+            "online, dashed offline) and without (dotted)",
         ),
     }
 
@@ -325,7 +327,7 @@ def _report_head(args: argparse.Namespace, problem: Any, elapsed: float) -> list
         if methods != ["greedy", "offline"]:
             cmd += f" --methods {','.join(methods)}"
     return [
-        f"# Online vs offline, problem {problem.name}",
+        f"# Online vs offline, problem {problem_label(problem, args)}",
         "",
         one_line(problem.description) or f"Problem {problem.name}.",
         "",
@@ -365,7 +367,7 @@ def report_text(
 def _print_tables(runs: Runs, tables: dict[str, str], written: list[Any]) -> None:
     """The compute table and the gap on stdout, then the files written."""
     print(
-        f"Problem {runs.problem.name}: online receding QP vs offline horizon NLP "
+        f"Problem {runs.label or runs.problem.name}: online receding QP vs offline horizon NLP "
         f"({runs.total} runs in {time.perf_counter() - runs.start:.1f} s)\n"
     )
     print("Per-step compute time (online) and offline solve:\n")

@@ -254,6 +254,14 @@ def problem_tag(problem: Any, args: argparse.Namespace) -> str:
     return name
 
 
+def problem_label(problem: Any, args: argparse.Namespace) -> str:
+    """The problem as messages name it: its name, and the file it came from where that file
+    calls itself by a built-in problem's name (``A (from p/slow_a.toml)``: not the built-in A)."""
+    if problem_tag(problem, args) == safe_name(problem.name):
+        return str(problem.name)
+    return f"{problem.name} (from {getattr(args, 'problem', '')})"
+
+
 def mpc_tags(args: argparse.Namespace) -> list[str]:
     """File-name tags of the MPC options given on the command line, e.g. ``["horizon10",
     "initoffline", "terminal"]`` (``mpc --slosh-model``: ``"mpcslosh"``)."""
@@ -381,7 +389,9 @@ def run_and_write(
     elapsed = watch.elapsed()
     stem = stem or run_stem(kind, problem, float(traj.info.get("zeta", args.zeta)), args)
     files = write_run(traj, problem, out, stem, kind, args)
-    print_run_summary(title, problem, traj, files["metrics"], elapsed, files, watch.compile_note())
+    label = problem_label(problem, args)
+    note = watch.compile_note()
+    print_run_summary(title, problem, traj, files["metrics"], elapsed, files, note, label)
     return traj
 
 
@@ -402,12 +412,14 @@ def print_run_summary(
     elapsed: float,
     files: dict[str, Any],
     compile_note: str = "",
+    label: str | None = None,
 ) -> None:
     """Print the status, compute time and main metrics of one run and the files written;
-    ``compile_note``: how much of ``elapsed`` [s] went to compiling (:class:`Stopwatch`)."""
+    ``compile_note``: how much of ``elapsed`` [s] went to compiling (:class:`Stopwatch`);
+    ``label``: the problem as named (:func:`problem_label`; default its name)."""
     info = traj.info
     head = (
-        f"{kind}: problem {problem.name}, zeta {float(info.get('zeta', 0.0)):g} m, "
+        f"{kind}: problem {label or problem.name}, zeta {float(info.get('zeta', 0.0)):g} m, "
         f"tilt {info.get('tilt', '?')}"
     )
     if "solver" in info:

@@ -12,6 +12,7 @@ from .runs import (
     closed_loop_options,
     closed_loop_tags,
     problem_from_args,
+    problem_label,
     problem_tag,
     run_and_write,
 )
@@ -20,10 +21,13 @@ from .runs import (
 TRACK_GAIN = 5.0
 
 
-def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any]) -> Any:
+def replay(
+    problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any], label: str = ""
+) -> Any:
     """The plan saved in ``plan_file`` replayed by ``PlanReplay(problem, plan, gain)`` on the
     closed loop ``closed_loop`` (:func:`ocp_slosh.simulate.simulate`'s keywords); ValueError for
-    a file that is not a trajectory or a plan of another problem."""
+    a file that is not a trajectory or a plan of another problem (``label``: the problem as
+    the message names it, default its name)."""
     from ocp_slosh.solvers.replay import PlanReplay
     from ocp_slosh.trajectory import Trajectory
 
@@ -33,7 +37,7 @@ def replay(problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any
     except ValueError as err:
         hint = steps_hint(plan, problem)
         raise ValueError(
-            f"plan {str(plan_file)!r} does not fit problem {problem.name}: {err}{hint}"
+            f"plan {str(plan_file)!r} does not fit problem {label or problem.name}: {err}{hint}"
         ) from None
     with reported_warnings():
         return controller.run(**closed_loop)
@@ -86,7 +90,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     title = f"track {Path(args.plan).name}"
 
     def solve() -> Any:
-        return replay(problem, args.plan, args.gain, loop)
+        return replay(problem, args.plan, args.gain, loop, problem_label(problem, args))
 
     run_and_write("track", title, problem, out, args, solve, stem=stem)
     return 0
