@@ -47,8 +47,8 @@ def _online_rows(
             ctl = RecedingQP(problem, z, solver=args.solver)
             build = time.perf_counter() - tic
             times = []
-            for _ in range(args.repeat):
-                last[z] = ctl.run()
+            for i in range(args.repeat):  # the same rollout each time: its warning once
+                last[z] = ctl.run(warn=i == 0)
                 times.append(np.asarray(last[z].info["step_times"], dtype=float))
         st = 1e3 * np.concatenate(times)
         spread = (np.median(st), np.percentile(st, 99), st.max())

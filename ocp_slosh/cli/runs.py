@@ -419,7 +419,7 @@ def print_run_summary(
     ``label``: the problem as named (:func:`problem_label`; default its name)."""
     info = traj.info
     head = (
-        f"{kind}: problem {label or problem.name}, zeta {float(info.get('zeta', 0.0)):g} m, "
+        f"{kind}: problem {label or problem.name}, zeta {float(info.get('zeta', 0.0)):.12g} m, "
         f"tilt {info.get('tilt', '?')}"
     )
     if "solver" in info:
