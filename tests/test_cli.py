@@ -675,3 +675,16 @@ def test_a_file_under_a_built_in_name_is_named_by_its_file(tmp_path, capsys) -> 
     err = capsys.readouterr().err
     assert "does not fit problem A:" in err and "(from" not in err  # the built-in A
     assert main(["track", str(plan), "--problem", str(copy), "--out", str(tmp_path)]) == 0
+
+
+def test_compare_of_two_problems_of_one_name_is_refused(tmp_path, capsys) -> None:
+    """Each problem of ``compare --problem P,Q`` writes into the sub-folder of its file tag;
+    two files that give the same tag would write into one, so they are refused up front."""
+    text = (Path(osl.problems.__file__).parent / "scenario_a.toml").read_text()
+    for folder in ("x", "y"):
+        (tmp_path / folder).mkdir()
+        (tmp_path / folder / "fy.toml").write_text(text.replace('name = "A"', 'name = "fy"'))
+    specs = f"{tmp_path / 'x' / 'fy.toml'},{tmp_path / 'y' / 'fy.toml'}"
+    assert main(["compare", "--problem", specs, "--out", str(tmp_path / "o")]) == 1
+    assert "or two problems of one name" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())

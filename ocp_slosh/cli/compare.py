@@ -420,21 +420,20 @@ def cmd_compare_problems(args: argparse.Namespace) -> int:
     names = comma_items(args.problem, "problems (--problem)")
     if len(names) <= 1:
         return cmd_compare(args)
-    folders = [safe_name(name) for name in names]
+    subs = [argparse.Namespace(**{**vars(args), "problem": name}) for name in names]
+    problems = [problem_from_args(sub) for sub in subs]
+    # each in the sub-folder of its file tag (A, B, A-slow_a for a copy of A in slow_a.toml)
+    folders = [problem_tag(problem, sub) for problem, sub in zip(problems, subs, strict=True)]
     twice = next((n for n, f in zip(names, folders, strict=True) if folders.count(f) > 1), None)
     if twice is not None:
         raise ValueError(
-            f"--problem {args.problem} names {twice} twice (one comparison per problem, each "
-            "in its own sub-folder of --out)"
+            f"--problem {args.problem} names {twice} twice, or two problems of one name (one "
+            "comparison per problem, each in its own sub-folder of --out)"
         )
-    subs = [
-        argparse.Namespace(
-            **{**vars(args), "problem": name, "out": str(Path(args.out) / safe_name(name))}
-        )
-        for name in names
-    ]
-    for sub in subs:  # every problem's inputs are checked before the first one runs
-        check_before_running(sub, problem_from_args(sub))
+    for sub, folder in zip(subs, folders, strict=True):
+        sub.out = str(Path(args.out) / folder)
+    for sub, problem in zip(subs, problems, strict=True):  # all checked before the first runs
+        check_before_running(sub, problem)
     status = 0
     for sub in subs:
         status = max(status, cmd_compare(sub))
