@@ -131,6 +131,15 @@ class Problem:
         self.options["joint_acceleration_limit"] = _acceleration_limit(
             self.options["joint_acceleration_limit"], self.robot.nq
         )
+        centre, reach = self.robot.reach()
+        distance = float(np.linalg.norm(self.xf - centre))
+        if distance > reach:
+            raise ValueError(
+                f"the goal x_f = x_0 + displacement {np.round(self.xf, 4).tolist()} m is "
+                f"{distance:.3f} m from the arm's first joint, beyond the farthest the "
+                f"container can be, {reach:.3f} m: displacement "
+                f"{np.round(self.displacement, 4).tolist()} m is out of reach"
+            )
         tilt = self.start_tilt_deg
         if tilt > self.options["max_start_tilt_deg"]:
             raise ValueError(

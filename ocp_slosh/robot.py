@@ -36,6 +36,14 @@ _ERD_ARMS: dict[str, tuple[str, str, tuple[str, ...]]] = {
 }
 
 
+#: Pinocchio's joint models that turn about an axis through their origin (which they keep)
+REVOLUTE_JOINTS = frozenset(
+    f"JointModel{kind}"
+    for kind in ("RX", "RY", "RZ", "RevoluteUnaligned", "RUBX", "RUBY", "RUBZ",
+                 "RevoluteUnboundedUnaligned")
+)  # fmt: skip
+
+
 def _erd_robots_dir() -> Path:
     """The ``robots`` folder installed by the ``example-robot-data`` wheel (no download)."""
     try:
@@ -259,6 +267,21 @@ class Robot:
         pin.framesForwardKinematics(self.model, self.data, q)
         placement = self.data.oMf[self.frame_id]
         return placement.translation.copy(), placement.rotation.copy()
+
+    def reach(self) -> tuple[np.ndarray, float]:
+        """A sphere that holds every position the container's origin can take [m], world
+        frame: its centre, the first joint's origin (fixed for a revolute joint), and its
+        radius, the sum of the distances between consecutive joint origins and from the last
+        to the container frame (the triangle inequality; inf if a joint is not revolute)."""
+        model = self.model
+        centre = np.asarray(model.jointPlacements[1].translation, dtype=float).copy()
+        radius = float(np.linalg.norm(model.frames[self.frame_id].placement.translation))
+        for i in range(1, model.njoints):
+            if model.joints[i].shortname() not in REVOLUTE_JOINTS:
+                return centre, float("inf")
+            if i > 1:
+                radius += float(np.linalg.norm(model.jointPlacements[i].translation))
+        return centre, radius
 
     def random_configurations(self, n: int, seed: int = 0, margin: float = 0.0) -> np.ndarray:
         """``n`` uniform random configurations inside the joint box shrunk by ``margin``."""

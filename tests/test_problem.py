@@ -61,6 +61,10 @@ def test_toml_file_roundtrip(tmp_path: Path) -> None:
             r"displacement must have shape \(3,\)",
         ),
         (('model = "iiwa7"', 'model = "kuka9"'), "unknown example-robot-data arm 'kuka9'"),
+        (  # it loaded and planned: torque_violated with a 3.7 m arrival error
+            ("displacement = [0.0, 0.5, 0.0]", "displacement = [0.0, 5.0, 0.0]"),
+            r"from the arm's first joint, beyond the farthest the container can be, 1.208 m",
+        ),
         (("[motion]", "[motion"), "malformed TOML"),
     ],
 )

@@ -43,6 +43,18 @@ def test_flange_and_glass_height_when_stretched_upwards(iiwa: osl.Robot) -> None
     assert np.allclose(R[:, 2], [0, 0, 1], atol=1e-12)
 
 
+def test_reach_holds_every_container_position_and_the_stretched_arm_meets_it(iiwa) -> None:
+    """Pinocchio's positions of the container over random configurations lie in the reach
+    sphere; straight up (every link on one line) the container is on its surface."""
+    centre, radius = iiwa.reach()
+    assert np.allclose(centre, [0, 0, 0.1575], atol=1e-12)  # joint 1's origin (datasheet)
+    straight = BASE_SHOULDER + SHOULDER_ELBOW + ELBOW_WRIST + WRIST_FLANGE + 0.10 - 0.1575
+    assert radius == pytest.approx(straight, abs=1e-12)
+    distances = [np.linalg.norm(iiwa.fk(q)[0] - centre) for q in iiwa.random_configurations(300)]
+    assert max(distances) <= radius + 1e-12
+    assert np.linalg.norm(iiwa.fk(np.zeros(7))[0] - centre) == pytest.approx(radius, abs=1e-12)
+
+
 def test_link_lengths_are_invariants_of_the_configuration(iiwa: osl.Robot) -> None:
     """Shoulder height is fixed; shoulder-wrist distance depends on the elbow angle alone
     (law of cosines); wrist-flange and flange-glass distances are constant."""
