@@ -222,13 +222,21 @@ def test_store_never_writes_a_record_twice(tmp_path) -> None:
     assert len(rows) == 1 and rows.objective[0] == 0.5
 
 
-def test_exception_in_a_task_is_a_record(tmp_path, short_tasks) -> None:
+def test_exception_in_a_task_is_a_record(tmp_path, short_tasks, monkeypatch) -> None:
     """Any concurrent.futures executor works; a task that raises is stored as an error."""
+    from ocp_slosh.sweep import methods  # noqa: PLC0415
+
+    def failing(method):
+        def solve(problem, zeta, **options):
+            raise ValueError("the solver of this test fails on no-such-qp")
+
+        return solve
+
     store = tmp_path / "e.sqlite"
-    with ThreadPoolExecutor(1) as pool:
-        bad = {"greedy": {"solver": "no-such-qp"}}
+    with ThreadPoolExecutor(1) as pool, monkeypatch.context() as patch:
+        patch.setattr(methods, "solver_of", failing)  # in this process: the pool's threads
         summary = sweep.run(
-            short_tasks[:2], ["greedy"], [0.1], store, executor=pool, options=bad, progress=False
+            short_tasks[:2], ["greedy"], [0.1], store, executor=pool, progress=False
         )
     frame = sweep.read(store)
     assert summary.errors == summary.failed == 2 and len(frame) == 2
@@ -311,6 +319,9 @@ def test_success_shares_never_round_a_failure_away() -> None:
         ({"options": {"offline": {"backend": "foo"}}}, "backend must be one of"),
         ({"options": {"offline": {"warm_start": "bogus"}}}, "warm_start must be None, 'online'"),
         ({"options": {"offline": {"max_iter": -5}}}, "max_iter must be a whole number >= 0"),
+        # and the receding controllers' values, on the first task (one error, not one a task)
+        ({"options": {"greedy": {"solver": "gurobo"}}}, "unknown QP solver 'gurobo'"),
+        ({"options": {"mpc": {"iterations": 3}}}, "iterations=3 is the QP count per step"),
     ],
 )
 def test_run_rejects_bad_input(kwargs, match, short_tasks, tmp_path) -> None:

@@ -78,6 +78,25 @@ def check_method_options(method: str, options: dict[str, Any]) -> None:
     split_run_options(target, options, solver_of(method).__name__)
 
 
+def check_method_values(method: str, options: dict[str, Any], problem: Any, zeta: float) -> None:
+    """The receding controllers' own checks of the values in ``options`` on one task's
+    ``problem`` at ``zeta``, before any task runs: the greedy step is built once (about a
+    second), the MPC checked without its build (``MPC.check``). A bad value would otherwise
+    give every record of the method the same error. (The offline plan's values are checked by
+    :func:`check_method_options`, without a problem.)"""
+    from ocp_slosh import solvers  # noqa: PLC0415 - the core runs named solvers lazily
+    from ocp_slosh.quiet import quiet_stdout  # noqa: PLC0415
+    from ocp_slosh.solvers.receding import split_run_options  # noqa: PLC0415
+
+    if method == "greedy":
+        own, _ = split_run_options(solvers.RecedingQP, options, "run_receding")
+        with quiet_stdout():
+            solvers.RecedingQP(problem, zeta, **own)
+    elif method == "mpc":
+        own, _ = split_run_options(solvers.MPC, options, "run_mpc")
+        solvers.MPC.check(problem, zeta, **own)
+
+
 @lru_cache(maxsize=1)
 def source_fingerprint() -> str:
     """The first 12 hex digits of SHA-256 over this process's ocp_slosh source (the .py and

@@ -21,6 +21,7 @@ from .methods import (
     METHOD_OPTIONS,
     METHODS,
     check_method_options,
+    check_method_values,
     error_status,
     solve_record,
     source_fingerprint,
@@ -166,6 +167,11 @@ def run(
         summary.skipped = summary.total - len(jobs)
         summary.other_code = other_code
         if jobs:
+            first = jobs[0]
+            for m in methods:  # values a method's constructor refuses: before any task
+                check_method_values(
+                    m, {**METHOD_OPTIONS[m], **opts[m]}, first[0].problem(), first[2]
+                )
             db.add_tasks(tasks)
             with open_executor(executor, workers) as (pool, slots):
                 with _progress_bar(len(jobs), summary.skipped, progress) as bar:
