@@ -19,6 +19,11 @@ A at zeta = 0.3 (and B at 0.1), from the coarse start that the default uses beyo
   objective ("linear rows"), and the exact rows with the objective's quadratic model at x*
   (its own Hessian there, no rows' curvature in it: "quadratic objective"). Whichever keeps
   the NLP's growth holds the curvature that causes it.
+* ``damped``: the NLP with rho R'R added to the Hessian that Ipopt gets (R: the first, second
+  or third difference of the joints over the steps, rho in physical units: rho sum
+  |R q / dt^order|^2 dt), the objective, gradient and rows exact, so the same KKT point.
+  It asks whether damping the rough step components, in which the rows' curvature grows as
+  the grid refines, shortens the barrier path (``--damping ORDER:RHO,...``).
 * ``sqp``: an SQP outer loop on the NLP (the exact Lagrangian Hessian at the multipliers of
   the last accepted QP, from zero (the objective's Hessian) or, with ``--sqp-multipliers
   solution``, from Ipopt's multipliers at x*; each QP solved by Ipopt within an infinity-norm
@@ -31,6 +36,8 @@ A at zeta = 0.3 (and B at 0.1), from the coarse start that the default uses beyo
     python benchmarks/linearized_qp.py --out benchmarks/results/linearized_qp_session23
     python benchmarks/linearized_qp.py --parts qp --tasks A --N 1000,2000 --out ''
     python benchmarks/linearized_qp.py --parts split --out benchmarks/results/linearized_qp_split
+    python benchmarks/linearized_qp.py --parts damped --tasks A --N 1000,2000 \
+        --damping 3:1e-6,3:1e-4,2:1e-4,2:1e-2 --out benchmarks/results/linearized_qp_damped
 """
 
 from __future__ import annotations
@@ -39,6 +46,7 @@ import re
 import sys
 import time
 import warnings
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -214,6 +222,56 @@ def split_probe(name: str, N: int) -> dict[str, Any]:
     return row
 
 
+def difference_operator(n: int, N: int, order: int) -> ca.DM:
+    """The ``order``-th difference (1-3) over the steps of x = [q_1; ..; q_N] (n joints per
+    step), joint by joint: (n (N - order)) x (n N)."""
+    coefficients = {1: [-1.0, 1.0], 2: [1.0, -2.0, 1.0], 3: [-1.0, 3.0, -3.0, 1.0]}[order]
+    rows, cols, values = [], [], []
+    for k in range(N - order):
+        for j in range(n):
+            for i, c in enumerate(coefficients):
+                rows.append(k * n + j)
+                cols.append((k + i) * n + j)
+                values.append(c)
+    return ca.DM.triplet(rows, cols, ca.DM(values), n * (N - order), n * N)
+
+
+def damped_probe(name: str, N: int, damping: list[tuple[int, float]]) -> dict[str, Any]:
+    """Iterations of the NLP and of the NLP with rho R'R added to Ipopt's Hessian (for each
+    (order, rho) of ``damping``), each from the coarse start with the near-start options."""
+    planner, sol, row = solved_nlp(name, N)
+    d, xs = planner.derivatives, sol["x"]
+    f_star = float(d["grad_f"](xs, [])[0])
+    nlp, options = planner._ipopt_problem
+    x, prob = nlp["x"], planner.problem
+    f, grad = d["grad_f"](x, [])
+    g, jac = d["jac_g"](x, [])
+    ipopt = {**options["ipopt"], **near_start_options(N, planner.tol)}
+    start = coarse_start(planner)
+    row["damped"] = []
+    for order, rho in damping:
+        R = difference_operator(prob.robot.nq, N, order)
+        M = ca.triu(rho * prob.dt ** (1 - 2 * order) * (R.T @ R))
+        functions = _ipopt_functions(
+            x,
+            f,
+            grad,
+            g,
+            jac,
+            lambda lam_f, lam_g, M=M: d["hess_lag"](x, [], lam_f, lam_g) + lam_f * M,
+        )
+        solver = ca.nlpsol(f"damped{order}", "ipopt", nlp, {**options, **functions, "ipopt": ipopt})
+        tic = time.perf_counter()
+        r = solver(x0=start, lbx=planner._lbx, ubx=planner._ubx, lbg=planner._lbg, ubg=planner._ubg)
+        stats = solver.stats()
+        row["damped"].append({
+            "order": order, "rho": rho, "status": stats["return_status"],
+            "iterations": stats["iter_count"], "wall": time.perf_counter() - tic,
+            "objective_gap": float(r["f"]) - f_star,
+        })  # fmt: skip
+    return row
+
+
 def sqp_probe(
     name: str, N: int, iterations: int, radius: float, multipliers: str
 ) -> dict[str, Any]:
@@ -338,6 +396,16 @@ def report(res: dict[str, Any]) -> str:
             for r in res["split"]
         ]  # fmt: skip
         lines.append(markdown_table(heads, rows))
+    if res.get("damped"):
+        lines += ["", "## The Hessian damped by rho R'R (R: a difference of the joints)", ""]
+        lines += ["f - f*: where Ipopt stopped against the NLP's optimum (f = -J).", ""]
+        heads = ["task", "N", "NLP it", "order", "rho", "status", "it", "s", "f - f*"]
+        rows = [
+            [r["task"], str(r["N"]), str(r["nlp_iterations"]), str(v["order"]), f"{v['rho']:g}",
+             v["status"], str(v["iterations"]), f"{v['wall']:.1f}", f"{v['objective_gap']:.1e}"]
+            for r in res["damped"] for v in r["damped"]
+        ]  # fmt: skip
+        lines.append(markdown_table(heads, rows))
     if res.get("steps"):
         lines += ["", "## The NLP's step lengths (the default fine solve, Ipopt's journal)", ""]
         heads = [
@@ -380,12 +448,20 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--sqp-iterations", type=int, default=12)
     p.add_argument("--radius", type=float, default=0.05, help="first trust radius [rad]")
     p.add_argument("--sqp-multipliers", choices=["zero", "solution"], default="zero")
+    p.add_argument(
+        "--damping",
+        type=comma_list(),
+        default="3:1e-6,2:1e-4",
+        help="ORDER:RHO,... of the damped part (difference order 1-3, rho in physical units)",
+    )
     p.add_argument("--out", default=str(RESULTS / "linearized_qp"), help="'' for no files")
     args = p.parse_args(argv)
     res = new_results(argv)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        for part, probe in (("qp", qp_probe), ("split", split_probe)):
+        damping = [(int(o), float(r)) for o, r in (item.split(":") for item in args.damping)]
+        damped = partial(damped_probe, damping=damping)
+        for part, probe in (("qp", qp_probe), ("split", split_probe), ("damped", damped)):
             if part in args.parts:
                 res[part] = []
                 for name in args.tasks:
