@@ -118,7 +118,7 @@ class HorizonNLP:
         frequency_uncertainty: float = 0.0,
     ) -> None:
         max_wall_time, tol = _checked_solver_arguments(
-            problem, hessian, on_failure, max_iter, max_wall_time, tol, print_level, ipopt_options
+            hessian, on_failure, max_iter, max_wall_time, tol, print_level, ipopt_options
         )
         self.constraints = ConstraintSet.for_solver(
             problem, zeta, tilt, free_yaw, acceleration_bounds, offline=True
@@ -326,7 +326,6 @@ def finished_plan(
 
 
 def _checked_solver_arguments(
-    problem: Any,
     hessian: str,
     on_failure: str,
     max_iter: Any,
@@ -335,26 +334,8 @@ def _checked_solver_arguments(
     print_level: Any,
     ipopt_options: Any,
 ) -> tuple[float, float]:
-    """ValueError for a bad problem or solver argument; ``max_wall_time`` and ``tol`` as
-    positive floats."""
-    if not isinstance(problem, Problem):
-        raise ValueError(f"problem must be an ocp_slosh.Problem, got {type(problem).__name__}")
-    return _checked_solver_values(
-        hessian, on_failure, max_iter, max_wall_time, tol, print_level, ipopt_options
-    )
-
-
-def _checked_solver_values(
-    hessian: str,
-    on_failure: str,
-    max_iter: Any,
-    max_wall_time: Any,
-    tol: Any,
-    print_level: Any,
-    ipopt_options: Any,
-) -> tuple[float, float]:
-    """ValueError for a bad solver argument; ``max_wall_time`` and ``tol`` as positive
-    floats."""
+    """ValueError for a bad solver argument (the problem is checked by the constraint set);
+    ``max_wall_time`` and ``tol`` as positive floats."""
     if hessian not in ("exact", "limited-memory"):
         raise ValueError(f"hessian must be 'exact' or 'limited-memory', got {hessian!r}")
     if on_failure not in ("raise", "return"):
@@ -498,7 +479,7 @@ def check_plan_options(options: dict[str, Any]) -> None:
             f"warm_start must be None, {', '.join(map(repr, WARM_STARTS))} or a Trajectory, "
             f"got {start!r}"
         )
-    _checked_solver_values(
+    _checked_solver_arguments(
         options.get("hessian", "exact"),
         options.get("on_failure", "raise"),
         options.get("max_iter", 500),

@@ -237,20 +237,17 @@ def _process_alive(pid: int) -> bool:
     return " Z " not in state and "zombie" not in state
 
 
-@pytest.mark.skipif(not hasattr(os, "killpg") or not os.path.isdir("/proc"), reason="POSIX /proc")
-def test_compiler_timeout_stops_its_children(tmp_path, caplog):
-    """A compiler driver that outlives the timeout is stopped with the processes it started
-    (gcc's cc1 kept compiling for minutes after subprocess.run killed only the driver)."""
+def _slow_compiler(tmp_path):
+    """A fake compiler that starts a child which sleeps for two minutes: the script and the
+    file it writes the child's pid into."""
     pid_file = tmp_path / "child.pid"
     fake = tmp_path / "slowcc"
     fake.write_text(f"#!/bin/sh\nsleep 120 &\necho $! > {pid_file}\nwait\n")
     fake.chmod(0o755)
-    with caplog.at_level(logging.WARNING, logger="ocp_slosh.solvers.codegen"):
-        result = compile_function(
-            _nonlinear_function(), cache_dir=tmp_path / "cache", compiler=str(fake), timeout=1.0
-        )
-    assert result is None
-    assert "did not finish" in caplog.text
+    return fake, pid_file
+
+
+def _assert_stopped(pid_file) -> None:
     child = int(pid_file.read_text())
     for _ in range(50):  # SIGKILL is delivered asynchronously
         if not _process_alive(child):
@@ -260,13 +257,24 @@ def test_compiler_timeout_stops_its_children(tmp_path, caplog):
 
 
 @pytest.mark.skipif(not hasattr(os, "killpg") or not os.path.isdir("/proc"), reason="POSIX /proc")
+def test_compiler_timeout_stops_its_children(tmp_path, caplog):
+    """A compiler driver that outlives the timeout is stopped with the processes it started
+    (gcc's cc1 kept compiling for minutes after subprocess.run killed only the driver)."""
+    fake, pid_file = _slow_compiler(tmp_path)
+    with caplog.at_level(logging.WARNING, logger="ocp_slosh.solvers.codegen"):
+        result = compile_function(
+            _nonlinear_function(), cache_dir=tmp_path / "cache", compiler=str(fake), timeout=1.0
+        )
+    assert result is None
+    assert "did not finish" in caplog.text
+    _assert_stopped(pid_file)
+
+
+@pytest.mark.skipif(not hasattr(os, "killpg") or not os.path.isdir("/proc"), reason="POSIX /proc")
 def test_an_interrupt_while_compiling_stops_the_compiler(tmp_path, monkeypatch):
     """Ctrl-C while the compiler runs stops it and its children (its own session does not get
     the terminal's SIGINT) and leaves no half-written library; the interrupt goes on up."""
-    pid_file = tmp_path / "child.pid"
-    fake = tmp_path / "slowcc"
-    fake.write_text(f"#!/bin/sh\nsleep 120 &\necho $! > {pid_file}\nwait\n")
-    fake.chmod(0o755)
+    fake, pid_file = _slow_compiler(tmp_path)
 
     class InterruptedPopen(subprocess.Popen):
         def communicate(self, input=None, timeout=None):  # noqa: A002 - Popen's own name
@@ -281,12 +289,7 @@ def test_an_interrupt_while_compiling_stops_the_compiler(tmp_path, monkeypatch):
     monkeypatch.setattr(codegen.subprocess, "Popen", InterruptedPopen)
     with pytest.raises(KeyboardInterrupt):
         compile_function(_nonlinear_function(), cache_dir=tmp_path / "cache", compiler=str(fake))
-    child = int(pid_file.read_text())
-    for _ in range(50):  # SIGKILL is delivered asynchronously
-        if not _process_alive(child):
-            break
-        time.sleep(0.02)
-    assert not _process_alive(child)
+    _assert_stopped(pid_file)
     assert not [p.name for p in (tmp_path / "cache").rglob(".*.so")]
 
 
