@@ -107,7 +107,8 @@ def test_zero_corridor_gives_the_reference_path(problem_a: osl.Problem) -> None:
 
 
 def test_unreachable_goal_raises_with_ipopts_status(problem_a: osl.Problem) -> None:
-    far = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 3.0, 0.0])
+    # within the arm's reach sphere, not within its joint box and tilt tolerance (20 steps)
+    far = osl.Problem(problem_a.robot, problem_a.q0, [0.0, 1.0, 0.0], dt=0.1)
     nlp = HorizonNLP(far, 0.1, max_iter=200, max_wall_time=60)
     with pytest.raises(SolverError, match="status 'Infeasible_Problem_Detected'") as err:
         nlp.solve(warm_start="reference")

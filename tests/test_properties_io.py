@@ -64,7 +64,7 @@ def valid_problem(draw: st.DrawFn) -> dict[str, Any]:
     n = draw(st.integers(3, 400))
     dt = draw(st.sampled_from([0.001, 0.002, 0.005, 0.01, 0.02, 0.05]))
     motion: dict[str, Any] = {
-        "displacement": [draw(finite(-2.0, 2.0)) for _ in range(3)],
+        "displacement": [draw(finite(-0.6, 0.6)) for _ in range(3)],
         "t_f": n * dt,
         "dt": dt,
     }
@@ -92,12 +92,28 @@ def valid_problem(draw: st.DrawFn) -> dict[str, Any]:
     }
 
 
+#: the iiwa 7's joint 1 origin [m] and its reach from there to the flange (KUKA's datasheet:
+#: 0.34 m base to shoulder, 0.4 + 0.4 m upper arm and forearm, 0.126 m wrist to flange)
+IIWA_JOINT1, IIWA_REACH = np.array([0.0, 0.0, 0.1575]), 0.34 - 0.1575 + 0.4 + 0.4 + 0.126
+
+
 @FAST
 @given(valid_problem())
 def test_valid_problem_files_give_the_problem_they_describe(doc: dict[str, Any]) -> None:
-    p = from_toml(toml_text(doc), source="random.toml")
+    """The problem a file describes, or for a goal beyond the arm's reach (the container's
+    start by Pinocchio plus the displacement, farther from joint 1 than the datasheet's
+    straight arm) one error saying so."""
     motion = doc["motion"]
     q0 = np.radians(motion["q0_deg"]) if "q0_deg" in motion else np.array(motion["q0"])
+    offset = doc["robot"]["container_offset"]
+    x0, _ = osl.Robot.iiwa7(container_offset=offset).fk(q0)
+    distance = np.linalg.norm(x0 + np.array(motion["displacement"]) - IIWA_JOINT1)
+    assume(abs(distance - (IIWA_REACH + offset)) > 1e-6)  # not on the sphere itself
+    if distance > IIWA_REACH + offset:
+        with pytest.raises(ValueError, match="random.toml: the goal .* is out of reach"):
+            from_toml(toml_text(doc), source="random.toml")
+        return
+    p = from_toml(toml_text(doc), source="random.toml")
     assert np.array_equal(p.q0, q0)
     assert np.array_equal(p.displacement, motion["displacement"])
     assert p.t_f == motion["t_f"] and p.dt == motion["dt"]
