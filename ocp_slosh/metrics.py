@@ -84,12 +84,14 @@ class Metrics:
 
 
 def check_trajectory(traj: object, problem: Problem) -> None:
-    """ValueError unless ``traj`` is a Trajectory of ``problem`` (grid, robot and start)."""
+    """ValueError unless ``traj`` is a Trajectory of ``problem`` (grid, robot and start) whose
+    arrays are one motion (:meth:`~ocp_slosh.Trajectory.check_consistent`)."""
     from .trajectory import Trajectory  # noqa: PLC0415 - the module imports metrics' users
 
     if not isinstance(traj, Trajectory):
         raise ValueError(f"expected an ocp_slosh.Trajectory, got {type(traj).__name__}")
     traj.check_matches(problem)
+    traj.check_consistent(problem.robot)
 
 
 def contract_violations(

@@ -162,6 +162,31 @@ class Trajectory:
                     f"{np.round(goal, 4).tolist()} m, {1e3 * off:.1f} mm from the goal of {label}"
                 )
 
+    def check_consistent(self, robot: Any, tol: float = 1e-6) -> None:
+        """ValueError naming the first disagreement when the arrays are not one motion, as
+        :meth:`from_joints` builds every trajectory: u_k = (q_{k+1} - q_k) / dt [rad/s], and
+        x_k, R_k the container's pose at q_k by ``robot``'s forward kinematics [m]; within
+        ``tol`` (in rad/s, m, and for R's entries). A trajectory whose x was edited apart from
+        its q was judged by its x and called success (the closed loop's commands, which differ
+        from u on a physics plant, live in ``info["command"]``)."""
+        dt = self.dt
+        du = np.abs(self.u - np.diff(self.q, axis=0) / dt) if len(self.u) else np.zeros((0, 1))
+        if du.size and float(du.max()) > tol:
+            k, j = np.unravel_index(int(np.argmax(du)), du.shape)
+            raise ValueError(
+                f"trajectory arrays disagree: u[{k}] of joint {j + 1} is {du[k, j]:.3g} rad/s "
+                f"from (q[{k + 1}] - q[{k}]) / dt (a trajectory's u is its joints' differences)"
+            )
+        for k, qk in enumerate(self.q):
+            x, R = robot.fk(qk)
+            dx, dR = float(np.abs(self.x[k] - x).max()), float(np.abs(self.R[k] - R).max())
+            if dx > tol or dR > tol:
+                what = f"x[{k}] is {dx:.3g} m" if dx > tol else f"R[{k}] is {dR:.3g}"
+                raise ValueError(
+                    f"trajectory arrays disagree: {what} from the forward kinematics of q[{k}] "
+                    "(a trajectory's poses are its joints' forward kinematics)"
+                )
+
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:
         """Write a .npz (arrays and info as JSON); ``.npz`` is appended to other names."""

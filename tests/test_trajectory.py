@@ -4,6 +4,7 @@ trajectories and files, exact CSV quaternions (issue 11)."""
 from __future__ import annotations
 
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -302,3 +303,27 @@ def test_a_csv_rate_below_one_sample_per_motion_is_refused(tmp_path: Path) -> No
     assert len(traj.resample(1.0 / duration)["t"]) == 2  # the start and the end
     with pytest.raises(ValueError, match=r"at most 1e\+07 samples"):  # 1e9 Hz filled the memory
         traj.resample(2e7 / duration)
+
+
+def test_arrays_edited_apart_are_refused_by_evaluate(traj: osl.Trajectory, problem_a) -> None:
+    """A trajectory whose joints, velocities or poses were edited apart from each other was
+    judged by its poses alone (a joint shifted by 0.3 rad read success): now evaluate names the
+    first sample where they disagree; the untouched one (Pinocchio's poses) is judged."""
+    osl.evaluate(traj, problem_a)
+    q = traj.q.copy()
+    q[10:, 0] += 0.3  # the joints moved, the poses kept
+    x = traj.x.copy()
+    x[-1, 1] += 0.01  # the arrival moved, the joints kept
+    R = traj.R.copy()
+    R[5] = R[5] @ np.array([[1, 0, 0], [0, 0, -1], [0, 1, 0]])  # the glass turned on its own
+    cases = {
+        "u[9] of joint 1 is 30 rad/s": {"q": q},
+        "rad/s from (q[": {"u": np.zeros_like(traj.u)},
+        f"x[{len(x) - 1}] is 0.01 m from the forward kinematics": {"x": x},
+        "R[5] is 1.01 from the forward kinematics of q[5]": {"R": R},
+    }
+    for message, edit in cases.items():
+        arrays = {"t": traj.t, "q": traj.q, "u": traj.u, "x": traj.x, "R": traj.R, **edit}
+        edited = osl.Trajectory(**arrays, info=dict(traj.info))
+        with pytest.raises(ValueError, match=re.escape(message)):
+            osl.evaluate(edited, problem_a)
