@@ -79,6 +79,14 @@ def simulate(
     N, dt, n = problem.N, problem.dt, problem.robot.nq
     qs = np.zeros((N + 1, n))
     qs[0] = problem.q0 if q0 is None else problem.robot.check_q(q0, "q0")
+    if float(np.abs(qs[0] - problem.q0).max()) > 1e-6:  # a run from elsewhere is not the problem's
+        raise ValueError(
+            f"q0 differs from the start of problem {problem.name!r} by "
+            f"{float(np.abs(qs[0] - problem.q0).max()):.3g} rad: a run from another start is a "
+            "run of another problem, which evaluate would refuse; simulate "
+            "dataclasses.replace(problem, q0=q0) instead"
+        )
+    _check_controller_problem(controller, problem)
     us = np.zeros((N, n))
     times, slack, statuses = np.zeros(N), np.zeros(N), []
     fallbacks = 0
@@ -124,6 +132,26 @@ def simulate(
     if warn:
         warn_unless_success(judged, str(info.get("method", type(controller).__name__)))
     return traj
+
+
+def _check_controller_problem(controller: Any, problem: Any) -> None:
+    """ValueError when ``controller`` was built for another problem (its ``problem``: another
+    grid, start or goal): it would steer towards its own goal on its own grid."""
+    own = getattr(controller, "problem", None)
+    if own is None or own is problem:
+        return
+    same = (
+        own.N == problem.N
+        and abs(own.dt - problem.dt) <= 1e-12
+        and np.allclose(own.q0, problem.q0, rtol=0, atol=1e-9)
+        and np.allclose(own.xf, problem.xf, rtol=0, atol=1e-9)
+    )
+    if not same:
+        raise ValueError(
+            f"the controller was built for problem {own.name!r} (N = {own.N}, dt = {own.dt:g} "
+            f"s, goal {np.round(own.xf, 4).tolist()} m), not for problem {problem.name!r} "
+            f"(N = {problem.N}, dt = {problem.dt:g} s, goal {np.round(problem.xf, 4).tolist()} m)"
+        )
 
 
 def _checked_command(u: object, n: int, k: int, dt: float) -> np.ndarray:

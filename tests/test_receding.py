@@ -183,3 +183,17 @@ def test_step_statuses_are_words(problem_a: osl.Problem, rollouts) -> None:
 
     assert set(rollouts.get(problem_a, 0.3).info["statuses"]) == {"1 (optimal)"}
     assert status_names("daqp")["-4"] == "-4 (iteration limit)" and status_names("osqp") == {}
+
+
+def test_simulate_refuses_a_controller_or_start_of_another_problem(problem_a) -> None:
+    """A controller built for B (or for A on another grid) steered towards its own goal on
+    A's loop, and a run from another start made a trajectory evaluate refused: both are now
+    one error before the first step."""
+    short = problem_a.with_steps(40)
+    other = osl.problems.load("B").with_steps(40)
+    with pytest.raises(ValueError, match="built for problem 'B' .* not for problem 'A'"):
+        osl.simulate(short, RecedingQP(other, 0.3))
+    with pytest.raises(ValueError, match=r"built for problem 'A' \(N = 80"):
+        osl.simulate(short, RecedingQP(problem_a.with_steps(80), 0.3))
+    with pytest.raises(ValueError, match="q0 differs from the start of problem 'A' by 2.75 rad"):
+        osl.simulate(short, RecedingQP(short, 0.3), q0=other.q0)
