@@ -80,6 +80,10 @@ def initial_guess(
             raise ValueError(f"warm_start.q must have shape {shape}, got {warm_start.q.shape}")
         if not np.all(np.isfinite(warm_start.q)):
             raise ValueError("warm_start.q has non-finite entries")
+        try:  # a start of another problem ended in Ipopt's 'Infeasible_Problem_Detected'
+            warm_start.check_matches(nlp.problem)
+        except ValueError as err:
+            raise ValueError(f"warm_start: {err}") from None
         return warm_start.q, "trajectory", warm_start
     raise ValueError(
         f"warm_start must be None, 'online', 'reference', 'coarse' or a Trajectory, got "

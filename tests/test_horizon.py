@@ -133,6 +133,14 @@ def test_bad_options(problem_a: osl.Problem) -> None:
         osl.plan_offline(problem_a, 0.1, compiled="no")  # it chose the HorizonNLP backend
     with pytest.raises(ValueError, match="warm_start must be"):
         osl.plan_offline(problem_a, 0.1, warm_start="hot")
+    # a start of another problem: it ended in Ipopt's 'Infeasible_Problem_Detected', blaming A
+    short_b = osl.problems.load("B").with_steps(problem_a.N)
+    other = osl.Trajectory.from_joints(
+        short_b.robot, short_b.grid.t, np.tile(short_b.q0, (problem_a.N + 1, 1))
+    )
+    for backend in ("horizon", "stagewise"):
+        with pytest.raises(ValueError, match="warm_start: trajectory of another problem"):
+            osl.plan_offline(problem_a, 0.1, warm_start=other, backend=backend)
 
 
 def test_compiled_hessian_gives_the_same_plan(problem_a: osl.Problem) -> None:
