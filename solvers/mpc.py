@@ -43,7 +43,7 @@ import numpy as np
 
 from ocp_slosh.constraints import ConstraintSet
 from ocp_slosh.discretization import sequenced_step
-from ocp_slosh.options import check_options
+from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import flag, one_of, positive, whole
@@ -94,6 +94,15 @@ def check_horizon(horizon: object, N: int) -> int | str:
 
 #: the constructor's options that only shape the build, not what MPC.check looks at
 _BUILD_ONLY = ("self", "solver_options", "compiled")
+
+
+def _build_arguments(
+    solver: str, solver_options: dict[str, Any] | None, compiled: object
+) -> tuple[dict[str, Any], bool]:
+    """The QP plugin's options (ValueError for an unknown plugin or options that are not a
+    dict) and ``compiled`` as a bool (ValueError unless True or False): the checks of the
+    build's own arguments, which :meth:`MPC.check` makes too."""
+    return plugin_options(solver, solver_options), flag(compiled, "compiled")
 
 
 class MPC:
@@ -222,16 +231,19 @@ class MPC:
             warmup, measurement_gain, command_lag, slosh_model, slosh_bound_deg,
             residual_bound_deg, terminal, reference_options, history,
         )  # fmt: skip
+        opts, compiled = _build_arguments(solver, solver_options, compiled)
         self._tables()
         tic = time.perf_counter()
-        opts = plugin_options(solver, solver_options)
-        self.windows = [
-            build_window(
-                problem, self.constraints, Schedule.make(*shape), self.rho, solver, opts,
-                self.iterations, compiled, slosh_model,
-            )
-            for shape in shapes
-        ]  # fmt: skip
+        with options_named_on_build_error(
+            f"MPC's {solver!r} QPs", "solver_options", solver_options
+        ):
+            self.windows = [
+                build_window(
+                    problem, self.constraints, Schedule.make(*shape), self.rho, solver, opts,
+                    self.iterations, compiled, slosh_model,
+                )
+                for shape in shapes
+            ]  # fmt: skip
         self.compiled = all(w.compiled for w in self.windows)
         self.build_time = time.perf_counter() - tic
         self.last_reset_time = 0.0
@@ -247,6 +259,8 @@ class MPC:
         bound.apply_defaults()
         given = {k: v for k, v in bound.arguments.items() if k not in _BUILD_ONLY}
         cls.__new__(cls)._configure(**given)
+        args = bound.arguments
+        _build_arguments(args["solver"], args["solver_options"], args["compiled"])
 
     def _configure(
         self,
@@ -273,12 +287,12 @@ class MPC:
     ) -> list[tuple[int, int, int]]:
         """Check the options and keep them (the cheap part of the constructor): the shapes
         (length, fine, block) of the windows to build."""
+        self.constraints = ConstraintSet.for_solver(problem, zeta)  # the problem's type first
         one_of("mode", mode, MODES)
         one_of("init", init, INITS)
         one_of("history", history, HISTORIES)
         self.history = history
         horizon = check_horizon(horizon, problem.N)
-        self.constraints = ConstraintSet.for_solver(problem, zeta)
         self.problem, self.zeta = problem, self.constraints.zeta
         self.mode, self.init, self.solver = mode, init, solver
         # the proximal weight on the plan's change per QP: a negative one made every step a

@@ -456,6 +456,9 @@ def test_check_raises_what_the_constructor_raises(problem) -> None:
         {"measurement_gain": 2.0},
         {"reference_options": {"slosh_model": True}},
         {"slosh_model": True},
+        {"solver": "nope"},  # the build's own arguments: check passed them
+        {"compiled": 2},  # accepted as true
+        {"solver_options": "fast"},
     ]
     for options in bad:
         with pytest.raises((ValueError, NotImplementedError)) as built:
@@ -467,3 +470,8 @@ def test_check_raises_what_the_constructor_raises(problem) -> None:
         MPC.check(problem, 0.3, no_such_option=1)  # the constructor: Python's TypeError
     MPC.check(problem, 0.3, horizon=10, init="greedy", terminal=True, rho=1000.0)
     MPC(problem, 0.3, horizon=10, init="greedy", terminal=True, rho=1000.0)
+    for check in (MPC, MPC.check):  # a name for a problem: an AttributeError deep inside
+        with pytest.raises(ValueError, match="problem must be an ocp_slosh.Problem, got str"):
+            check("A", 0.3)
+    with pytest.raises(ValueError, match=r"cannot build the MPC's 'daqp' QPs with solver_options"):
+        MPC(problem, 0.3, **SMALL, solver_options={"bogus": 1})  # CasADi's RuntimeError
