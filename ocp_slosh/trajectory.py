@@ -224,7 +224,9 @@ class Trajectory:
             raise ValueError(f"{str(path)!r}: {err}") from None
 
     def resample(self, rate: float) -> dict[str, np.ndarray]:
-        """Joint positions, velocities and container poses at ``rate`` [Hz].
+        """Joint positions, velocities and container poses at ``rate`` [Hz]: at t_0 + j / rate
+        and, where that grid does not end on it, at the end t_N too (the arrival is always a
+        sample).
 
         Joint positions are piecewise linear (exact for the held-velocity model), velocities
         piecewise constant; container positions linear, rotations interpolated element-wise
@@ -234,6 +236,8 @@ class Trajectory:
         rate = check_sample_rate(rate, t1 - t0)
         t = t0 + np.arange(0.0, t1 - t0 + 0.5 / rate, 1.0 / rate)
         t = t[t <= t1 + 1e-12]
+        if t[-1] < t1 - 1e-9 * max(1.0, t1):  # 33.3 Hz over 2 s ended at 1.98 s, moving
+            t = np.append(t, t1)
         # a time on a step's boundary belongs to the step it starts, also where k dt rounds
         # above it (0.15000000000000002 for k = 3, dt = 0.05 against 0.15)
         tol = 1e-9 * float(np.min(np.diff(self.t)))

@@ -61,6 +61,21 @@ def test_resampling_to_1khz(traj: osl.Trajectory, problem_a: osl.Problem) -> Non
         traj.resample(0.0)
 
 
+@pytest.mark.parametrize("rate", [33.3, 0.7])
+def test_a_rate_off_the_duration_still_ends_on_the_arrival(traj, problem_a, tmp_path, rate):
+    """33.3 Hz over 2 s ended at 1.982 s with u = 0 written while the arm still moved; now the
+    arrival at t_f is the last sample (Pinocchio's pose of q_N), the one at rest."""
+    table = np.loadtxt(traj.to_csv(tmp_path / "r.csv", rate=rate), delimiter=",", skiprows=1)
+    n = problem_a.robot.nq
+    steps = np.diff(table[:, 0])
+    assert table[-1, 0] == pytest.approx(problem_a.t_f) and np.all(steps > 0)
+    assert np.allclose(steps[:-1], 1.0 / rate) and steps[-1] <= 1.0 / rate + 1e-12
+    assert np.allclose(table[-1, 1 : 1 + n], traj.q[-1], atol=1e-8)
+    assert np.allclose(table[-1, -7:-4], problem_a.robot.fk(traj.q[-1])[0], atol=1e-8)
+    assert np.all(table[-1, 1 + n : 1 + 2 * n] == 0)
+    assert np.any(table[-2, 1 + n : 1 + 2 * n] != 0)  # still moving before t_f
+
+
 @pytest.mark.parametrize("steps", [40, 300])
 def test_resampled_velocities_are_those_that_integrate_the_positions(problem_a, steps) -> None:
     """The held-velocity model: between two resampled times in one step, (q' - q) / h is that
