@@ -223,6 +223,10 @@ def evaluate(
     ``"torque"`` family of the contract."""
     check_trajectory(traj, problem)
     hold = positive(hold, "hold [s]")  # a residual over no time is no measurement
+    from .problem import MAX_DURATION  # noqa: PLC0415 - the problem module imports this one
+
+    if hold > MAX_DURATION:  # 1e9 s asked numpy for 7 TiB
+        raise ValueError(f"hold must be at most {MAX_DURATION:g} s, got {hold:g} s")
     model = _liquid_model(liquid)
     info = traj.info or {}
     robot = problem.robot

@@ -109,8 +109,19 @@ class Trajectory:
     def from_joints(
         cls, robot: Any, t: np.ndarray, q: np.ndarray, info: dict[str, Any] | None = None
     ) -> Trajectory:
-        """Build from joint positions, computing u by differences and poses by Pinocchio."""
-        q = np.asarray(q, dtype=float)
+        """Build from joint positions, computing u by differences and poses by Pinocchio:
+        ``robot`` an :class:`~ocp_slosh.Robot`, ``t`` (K,) times [s] with K >= 2, ``q`` (K, nq)
+        joint positions [rad]; ValueError naming the one that is not."""
+        from .robot import Robot  # noqa: PLC0415 - the robot module imports Pinocchio
+
+        if not isinstance(robot, Robot):
+            raise ValueError(f"robot must be an ocp_slosh.Robot, got {type(robot).__name__}")
+        t, q = np.asarray(t, dtype=float), np.asarray(q, dtype=float)
+        if t.ndim != 1 or len(t) < 2 or q.shape != (len(t), robot.nq):
+            raise ValueError(
+                f"t must be (K,) times with K >= 2 and q (K, {robot.nq}) joint positions, got "
+                f"t {t.shape} and q {q.shape}"
+            )
         poses = [robot.fk(qk) for qk in q]
         x = np.array([p for p, _ in poses])
         R = np.array([r for _, r in poses])
@@ -324,6 +335,8 @@ def check_sample_rate(rate: object, duration: float) -> float:
 def _writable(path: str | Path) -> Path:
     """``path`` as a Path whose folder exists (ValueError naming the folder otherwise)."""
     path = Path(path)
+    if path.is_dir():  # save() would write the sibling path + ".npz" without a word
+        raise ValueError(f"cannot write {str(path)!r}: it is a folder; expected a file path")
     folder = path.parent
     if not folder.is_dir():
         what = "is not a folder" if folder.exists() else "does not exist"

@@ -342,3 +342,17 @@ def test_arrays_edited_apart_are_refused_by_evaluate(traj: osl.Trajectory, probl
         edited = osl.Trajectory(**arrays, info=dict(traj.info))
         with pytest.raises(ValueError, match=re.escape(message)):
             osl.evaluate(edited, problem_a)
+
+
+def test_bad_arguments_of_building_saving_and_judging(traj, problem_a, tmp_path) -> None:
+    """Each was an IndexError, an AttributeError, a silent sibling file or 7 TiB of memory."""
+    with pytest.raises(ValueError, match=r"K >= 2 and q \(K, 7\).* got t \(1,\) and q \(1, 7\)"):
+        osl.Trajectory.from_joints(problem_a.robot, traj.t[:1], traj.q[:1])
+    with pytest.raises(ValueError, match="robot must be an ocp_slosh.Robot, got NoneType"):
+        osl.Trajectory.from_joints(None, traj.t, traj.q)
+    (tmp_path / "rt").mkdir()
+    with pytest.raises(ValueError, match="it is a folder; expected a file path"):
+        traj.save(tmp_path / "rt")
+    assert not (tmp_path / "rt.npz").exists()
+    with pytest.raises(ValueError, match="hold must be at most 3600 s, got 1e"):
+        osl.evaluate(traj, problem_a, hold=1e9)
