@@ -129,7 +129,18 @@ def contract_violations(
 def plant_torque_excess(traj: Trajectory) -> float:
     """The torque a physical plant's tracker lacked where it saturated [Nm] (MuJoCo,
     :mod:`ocp_slosh.plants`: ``info["plant_torque_excess"]``); 0 on the ideal plant."""
-    return float((traj.info or {}).get("plant_torque_excess") or 0.0)
+    value = (traj.info or {}).get("plant_torque_excess")
+    if value is None:
+        return 0.0
+    try:
+        excess = float(value)
+    except (TypeError, ValueError):
+        excess = float("nan")
+    if not excess >= 0.0:  # NaN (an edited file) vanished in max() and read success
+        raise ValueError(
+            f"trajectory info['plant_torque_excess'] must be a number >= 0 [Nm], got {value!r}"
+        )
+    return excess
 
 
 def trajectory_torques(traj: Trajectory, problem: Problem) -> TorqueSummary:

@@ -166,7 +166,13 @@ class Trajectory:
             )
         goal = (self.info or {}).get("goal")
         if goal is not None:
-            off = float(np.linalg.norm(np.asarray(goal, dtype=float) - problem.xf))
+            try:
+                goal = np.asarray(goal, dtype=float).reshape(3)
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"trajectory info['goal'] must be the goal's 3 coordinates [m], got {goal!r}"
+                ) from None
+            off = float(np.linalg.norm(goal - problem.xf))
             if not off <= 1e-6:
                 raise ValueError(
                     f"trajectory of another problem: it was made for the goal "

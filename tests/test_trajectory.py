@@ -356,3 +356,18 @@ def test_bad_arguments_of_building_saving_and_judging(traj, problem_a, tmp_path)
     assert not (tmp_path / "rt.npz").exists()
     with pytest.raises(ValueError, match="hold must be at most 3600 s, got 1e"):
         osl.evaluate(traj, problem_a, hold=1e9)
+
+
+@pytest.mark.parametrize(
+    ("edit", "message"),
+    [
+        ({"goal": [1.0, 2.0]}, r"info\['goal'\] must be the goal's 3 coordinates \[m\], got \[1"),
+        ({"goal": "x"}, r"info\['goal'\] must be the goal's 3 coordinates \[m\], got 'x'"),
+        # NaN vanished in the torque family's max() and the run read success
+        ({"plant_torque_excess": float("nan")}, r"plant_torque_excess'\] must be a number >= 0"),
+    ],
+)
+def test_bad_info_of_an_edited_file_is_named(traj, problem_a, edit, message) -> None:
+    arrays = {"t": traj.t, "q": traj.q, "u": traj.u, "x": traj.x, "R": traj.R}
+    with pytest.raises(ValueError, match=message):
+        osl.evaluate(osl.Trajectory(**arrays, info={**traj.info, **edit}), problem_a)
