@@ -169,6 +169,8 @@ def whole_intervals(t_f: float, dt: float, what: str = "") -> int:
 def grid_step(t: object, dt: float) -> int:
     """The index k of time ``t`` [s] on the control grid t = k dt (k >= 0), or a ValueError
     naming ``t`` when it is not a time on that grid (to 1e-6 s)."""
+    if isinstance(t, (str, bytes, bool, np.bool_)):  # float("0") and float(False) are 0.0
+        raise ValueError(f"t must be a time in seconds, got {t!r}")
     try:
         t = float(t)  # type: ignore[arg-type]
     except (TypeError, ValueError) as err:

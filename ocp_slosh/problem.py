@@ -80,6 +80,10 @@ class Problem:
             raise ValueError(f"robot must be an ocp_slosh.Robot, got {type(self.robot).__name__}")
         self.q0 = as_vector(self.q0, self.robot.nq, "q0")
         self.displacement = as_vector(self.displacement, 3, "displacement")
+        # read-only: ``q = problem.q0; q[0] += 0.3`` changed the problem and left its start
+        # pose (x0, R0, computed once) stale; a changed problem is dataclasses.replace(...)
+        self.q0.setflags(write=False)
+        self.displacement.setflags(write=False)
         self.t_f = positive(self.t_f, "t_f")
         self.dt = positive(self.dt, "dt")
         if self.t_f > MAX_DURATION:

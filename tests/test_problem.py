@@ -109,3 +109,17 @@ def test_a_builtin_name_means_the_builtin_problem(tmp_path: Path, monkeypatch) -
     assert osl.problems.load("A").name == "A"
     with pytest.raises(ValueError, match="malformed TOML"):
         osl.problems.load("./A")
+
+
+def test_start_and_displacement_are_read_only(problem_a) -> None:
+    """Writing into problem.q0 changed the problem but left its start pose stale (fk(q0) - x0
+    = 0.22 m): the arrays are read-only, and a changed start is a new problem."""
+    import dataclasses  # noqa: PLC0415
+
+    for name in ("q0", "displacement"):
+        with pytest.raises(ValueError, match="read-only"):
+            getattr(problem_a, name)[0] += 0.3
+    turned = problem_a.q0 + np.r_[0.1, np.zeros(6)]  # about the vertical axis: still upright
+    moved = dataclasses.replace(problem_a, q0=turned)
+    assert np.allclose(moved.x0, moved.robot.fk(moved.q0)[0], atol=1e-12)
+    assert np.allclose(problem_a.x0, problem_a.robot.fk(problem_a.q0)[0], atol=1e-12)

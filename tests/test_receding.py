@@ -132,6 +132,9 @@ def test_bad_arguments(problem_a: osl.Problem) -> None:
         ctl.step(np.zeros(5), 0.0)
     with pytest.raises(ValueError, match="not on the control grid"):
         ctl.step(problem_a.q0, 0.005)
+    for t in ("0", False):  # float() made them t = 0
+        with pytest.raises(ValueError, match="t must be a time in seconds, got"):
+            ctl.step(problem_a.q0, t)
     with pytest.raises(ValueError, match="out of sequence"):
         ctl.step(problem_a.q0, 0.5)
     with pytest.raises(ValueError, match="out of sequence: expected t = 0 "):
