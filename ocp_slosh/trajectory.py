@@ -215,7 +215,7 @@ class Trajectory:
             u=self.u,
             x=self.x,
             R=self.R,
-            info=np.array(json.dumps(to_json_data(self.info))),
+            info=np.array(json.dumps(to_json_data(self.info, keep_non_finite=True))),
         )
         return path if path.suffix == ".npz" else path.with_suffix(path.suffix + ".npz")
 

@@ -26,6 +26,10 @@ def test_npz_round_trip(traj: osl.Trajectory, tmp_path: Path) -> None:
         assert np.array_equal(getattr(back, name), getattr(traj, name))
     assert back.info["status"] == traj.info["status"]
     assert np.allclose(back.info["step_times"], traj.info["step_times"])
+    # NaN and inf in the info come back as such (they came back as None)
+    odd = osl.Trajectory(traj.t, traj.q, traj.u, traj.x, traj.R, {"a": np.nan, "b": [1.0, -np.inf]})
+    again = osl.Trajectory.load(odd.save(tmp_path / "odd.npz")).info
+    assert np.isnan(again["a"]) and again["b"] == [1.0, -np.inf]
     with pytest.raises(ValueError, match="trajectory file not found"):
         osl.Trajectory.load(tmp_path / "missing.npz")
 
