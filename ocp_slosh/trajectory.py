@@ -186,23 +186,24 @@ class Trajectory:
         ``tol`` (in rad/s, m, and for R's entries). A trajectory whose x was edited apart from
         its q was judged by its x and called success (the closed loop's commands, which differ
         from u on a physics plant, live in ``info["command"]``)."""
-        dt = self.dt
-        du = np.abs(self.u - np.diff(self.q, axis=0) / dt) if len(self.u) else np.zeros((0, 1))
+        motion = Trajectory.from_joints(robot, self.t, self.q)  # what the arrays should be
+        du = np.abs(self.u - motion.u)
         if du.size and float(du.max()) > tol:
             k, j = np.unravel_index(int(np.argmax(du)), du.shape)
             raise ValueError(
                 f"trajectory arrays disagree: u[{k}] of joint {j + 1} is {du[k, j]:.3g} rad/s "
                 f"from (q[{k + 1}] - q[{k}]) / dt (a trajectory's u is its joints' differences)"
             )
-        for k, qk in enumerate(self.q):
-            x, R = robot.fk(qk)
-            dx, dR = float(np.abs(self.x[k] - x).max()), float(np.abs(self.R[k] - R).max())
-            if dx > tol or dR > tol:
-                what = f"x[{k}] is {dx:.3g} m" if dx > tol else f"R[{k}] is {dR:.3g}"
-                raise ValueError(
-                    f"trajectory arrays disagree: {what} from the forward kinematics of q[{k}] "
-                    "(a trajectory's poses are its joints' forward kinematics)"
-                )
+        dx = np.abs(self.x - motion.x).max(axis=1)
+        dR = np.abs(self.R - motion.R).max(axis=(1, 2))
+        bad = np.flatnonzero((dx > tol) | (dR > tol))
+        if bad.size:
+            k = int(bad[0])
+            what = f"x[{k}] is {dx[k]:.3g} m" if dx[k] > tol else f"R[{k}] is {dR[k]:.3g}"
+            raise ValueError(
+                f"trajectory arrays disagree: {what} from the forward kinematics of q[{k}] "
+                "(a trajectory's poses are its joints' forward kinematics)"
+            )
 
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:
