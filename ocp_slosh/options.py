@@ -4,15 +4,18 @@ from __future__ import annotations
 
 import contextlib
 import inspect
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 
-def check_options(target: Any, options: dict[str, Any], caller: str) -> None:
+def check_options(
+    target: Any, options: dict[str, Any], caller: str, own: Sequence[str] = ()
+) -> None:
     """ValueError naming the unknown keyword ``options`` of ``caller`` (which passes them on
-    to ``target``, a class or function), with the keywords it accepts."""
+    to ``target``, a class or function), with the keywords it accepts: ``caller``'s ``own``
+    ones, then ``target``'s."""
     params = inspect.signature(target).parameters
-    accepted = [p for p in params if p not in ("self", "problem", "zeta")]
+    accepted = [*own, *(p for p in params if p not in ("self", "problem", "zeta"))]
     unknown = sorted(set(options) - set(accepted))
     if unknown:
         raise ValueError(f"{caller}: unknown option(s) {unknown}; expected among {accepted}")

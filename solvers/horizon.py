@@ -23,7 +23,7 @@ from ocp_slosh.constraints import ConstraintSet, tilt_mode
 from ocp_slosh.contract import Verdict, warn_unless_success
 from ocp_slosh.metrics import verdict
 from ocp_slosh.objective import shared_objective
-from ocp_slosh.options import options_named_on_build_error
+from ocp_slosh.options import check_options, options_named_on_build_error
 from ocp_slosh.problem import Problem
 from ocp_slosh.trajectory import Trajectory
 from ocp_slosh.validation import flag, one_of, positive, whole
@@ -463,11 +463,7 @@ def check_plan_options(options: dict[str, Any]) -> None:
     offline set's ``tilt`` (NotImplementedError for the online "dynamic")."""
     own = [name for name, p in inspect.signature(plan_offline).parameters.items()
            if p.kind is p.POSITIONAL_OR_KEYWORD and name not in ("problem", "zeta")]  # fmt: skip
-    accepted = [*own, *(p for p in inspect.signature(HorizonNLP).parameters
-                        if p not in ("self", "problem", "zeta"))]  # fmt: skip
-    unknown = sorted(set(options) - set(accepted))
-    if unknown:
-        raise ValueError(f"plan_offline: unknown option(s) {unknown}; expected among {accepted}")
+    check_options(HorizonNLP, options, "plan_offline", own)
     one_of("backend", options.get("backend", "auto"), BACKENDS)
     start = options.get("warm_start")
     if not (
@@ -475,10 +471,7 @@ def check_plan_options(options: dict[str, Any]) -> None:
         or isinstance(start, Trajectory)
         or (isinstance(start, str) and start in WARM_STARTS)
     ):
-        raise ValueError(
-            f"warm_start must be None, {', '.join(map(repr, WARM_STARTS))} or a Trajectory, "
-            f"got {start!r}"
-        )
+        raise ValueError(f"{horizon_start.WARM_START_EXPECTED}, got {start!r}")
     _checked_solver_arguments(
         options.get("hessian", "exact"),
         options.get("on_failure", "raise"),

@@ -38,6 +38,9 @@ CORRIDOR_PROJECTION = True
 
 #: the named starts of the offline planners (besides None, their default, and a Trajectory)
 WARM_STARTS = ("online", "reference", "coarse")
+WARM_START_EXPECTED = (
+    f"warm_start must be None, {', '.join(map(repr, WARM_STARTS))} or a Trajectory"
+)
 
 
 def initial_guess(
@@ -68,10 +71,7 @@ def initial_guess(
         if warm_start == "coarse":
             return coarse_start(nlp)
         if warm_start != "reference":
-            raise ValueError(
-                f"warm_start must be None, 'online', 'reference', 'coarse' or a "
-                f"Trajectory, got {warm_start!r}"
-            )
+            raise ValueError(f"{WARM_START_EXPECTED}, got {warm_start!r}")
         ref = RecedingQP(greedy_problem, 0.0, manipulability=False, **same_set).run(warn=False)
         return ref.q, "reference", None
     if isinstance(warm_start, Trajectory):
@@ -85,10 +85,7 @@ def initial_guess(
         except ValueError as err:
             raise ValueError(f"warm_start: {err}") from None
         return warm_start.q, "trajectory", warm_start
-    raise ValueError(
-        f"warm_start must be None, 'online', 'reference', 'coarse' or a Trajectory, got "
-        f"{type(warm_start).__name__}"
-    )
+    raise ValueError(f"{WARM_START_EXPECTED}, got {type(warm_start).__name__}")
 
 
 def coarse_steps(N: int, most: int = COARSE_STEPS) -> int:
