@@ -79,10 +79,11 @@ def simulate(
     N, dt, n = problem.N, problem.dt, problem.robot.nq
     qs = np.zeros((N + 1, n))
     qs[0] = problem.q0 if q0 is None else problem.robot.check_q(q0, "q0")
-    if float(np.abs(qs[0] - problem.q0).max()) > 1e-6:  # a run from elsewhere is not the problem's
+    moved = float(np.abs(qs[0] - problem.q0).max())
+    if moved > 1e-6:  # a run from elsewhere is not the problem's
         raise ValueError(
             f"q0 differs from the start of problem {problem.name!r} by "
-            f"{float(np.abs(qs[0] - problem.q0).max()):.3g} rad: a run from another start is a "
+            f"{moved:.3g} rad: a run from another start is a "
             "run of another problem, which evaluate would refuse; simulate "
             "dataclasses.replace(problem, q0=q0) instead"
         )

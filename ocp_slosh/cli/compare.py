@@ -128,8 +128,8 @@ class Runs:
     problem: Any
     runs_dir: Path
     total: int
-    problem_tag: str = ""  # recorded in each saved run (``track`` replays it on that problem)
-    label: str = ""  # the problem as messages name it (``problem_label``)
+    problem_tag: str  # recorded in each saved run (``track`` replays it on that problem)
+    label: str  # the problem as messages name it (``problem_label``)
     start: float = field(default_factory=time.perf_counter)
     trajs: dict[str, Any] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
@@ -150,7 +150,7 @@ class Runs:
         self.count += 1
         m = evaluate(traj, self.problem)
         self.trajs[label], self.metrics[label] = traj, m
-        traj.info["problem"] = self.problem_tag or self.problem.name
+        traj.info["problem"] = self.problem_tag
         traj.save(self.runs_dir / f"{safe_name(label.replace('ζ=', 'zeta'))}.npz")
         info = traj.info
         detail = f"status {info.get('status', '?')}"
@@ -277,7 +277,7 @@ def _figures(runs: Runs, problem: Any, out: Path) -> dict[str, Path]:
             runs.trajs,
             problem,
             out / "tilt_slosh.png",
-            title=f"Tilt and slosh, problem {runs.label or problem.name}: with tilting (solid "
+            title=f"Tilt and slosh, problem {runs.label}: with tilting (solid "
             "online, dashed offline) and without (dotted)",
         ),
     }
@@ -367,7 +367,7 @@ def report_text(
 def _print_tables(runs: Runs, tables: dict[str, str], written: list[Any]) -> None:
     """The compute table and the gap on stdout, then the files written."""
     print(
-        f"Problem {runs.label or runs.problem.name}: online receding QP vs offline horizon NLP "
+        f"Problem {runs.label}: online receding QP vs offline horizon NLP "
         f"({runs.total} runs in {time.perf_counter() - runs.start:.1f} s)\n"
     )
     print("Per-step compute time (online) and offline solve:\n")

@@ -22,16 +22,19 @@ TRACK_GAIN = 5.0
 
 
 def replay(
-    problem: Any, plan_file: str, gain: float, closed_loop: dict[str, Any], label: str = ""
+    problem: Any,
+    plan: Any,
+    plan_file: str,
+    gain: float,
+    closed_loop: dict[str, Any],
+    label: str = "",
 ) -> Any:
-    """The plan saved in ``plan_file`` replayed by ``PlanReplay(problem, plan, gain)`` on the
-    closed loop ``closed_loop`` (:func:`ocp_slosh.simulate.simulate`'s keywords); ValueError for
-    a file that is not a trajectory or a plan of another problem (``label``: the problem as
-    the message names it, default its name)."""
+    """The ``plan`` saved in ``plan_file`` replayed by ``PlanReplay(problem, plan, gain)`` on
+    the closed loop ``closed_loop`` (:func:`ocp_slosh.simulate.simulate`'s keywords);
+    ValueError for a plan of another problem (``label``: the problem as the message names it,
+    default its name)."""
     from ocp_slosh.solvers.replay import PlanReplay
-    from ocp_slosh.trajectory import Trajectory
 
-    plan = Trajectory.load(plan_file)
     try:
         controller = PlanReplay(problem, plan, gain=gain)
     except ValueError as err:
@@ -59,14 +62,14 @@ def track_name(plan_stem: str, problem: Any, args: argparse.Namespace) -> list[s
     return tags
 
 
-def recorded_problem(plan_file: str) -> str:
-    """The problem to replay ``plan_file`` on without ``--problem``: the built-in problem the
-    CLI saved it on (``info["problem"]``), A for a file that records none; a ValueError for a
-    plan of a problem file (its constraints, not A's, judge it: the file is needed)."""
+def recorded_problem(plan: Any, plan_file: str) -> str:
+    """The problem to replay ``plan`` (read from ``plan_file``) on without ``--problem``: the
+    built-in problem the CLI saved it on (``info["problem"]``), A for a file that records none;
+    a ValueError for a plan of a problem file (its constraints, not A's, judge it: the file is
+    needed)."""
     from ocp_slosh.problems import BUILTIN  # noqa: PLC0415 - the CLI loads problems lazily
-    from ocp_slosh.trajectory import Trajectory  # noqa: PLC0415
 
-    recorded = Trajectory.load(plan_file).info.get("problem")
+    recorded = plan.info.get("problem")
     if recorded is None:
         return "A"
     if str(recorded).upper() not in BUILTIN:
@@ -79,8 +82,11 @@ def recorded_problem(plan_file: str) -> str:
 
 def cmd_track(args: argparse.Namespace) -> int:
     """Replay ``args.plan`` on ``--plant`` and write its files into ``--out``."""
+    from ocp_slosh.trajectory import Trajectory  # noqa: PLC0415 - loaded lazily, as the CLI does
+
+    plan = Trajectory.load(args.plan)
     if args.problem is None:
-        args.problem = recorded_problem(args.plan)
+        args.problem = recorded_problem(plan, args.plan)
     out, problem = prepare_out(args.out), problem_from_args(args)
     tags = ["track", *track_name(Path(args.plan).stem, problem, args)]
     if args.gain != TRACK_GAIN:
@@ -90,7 +96,7 @@ def cmd_track(args: argparse.Namespace) -> int:
     title = f"track {Path(args.plan).name}"
 
     def solve() -> Any:
-        return replay(problem, args.plan, args.gain, loop, problem_label(problem, args))
+        return replay(problem, plan, args.plan, args.gain, loop, problem_label(problem, args))
 
     run_and_write("track", title, problem, out, args, solve, stem=stem)
     return 0

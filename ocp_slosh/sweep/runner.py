@@ -167,11 +167,10 @@ def run(
         summary.skipped = summary.total - len(jobs)
         summary.other_code = other_code
         if jobs:
-            first = jobs[0]
+            task, _, zeta = jobs[0]
+            problem = task.problem()
             for m in methods:  # values a method's constructor refuses: before any task
-                check_method_values(
-                    m, {**METHOD_OPTIONS[m], **opts[m]}, first[0].problem(), first[2]
-                )
+                check_method_values(m, {**METHOD_OPTIONS[m], **opts[m]}, problem, zeta)
             db.add_tasks(tasks)
             with open_executor(executor, workers) as (pool, slots):
                 with _progress_bar(len(jobs), summary.skipped, progress) as bar:
