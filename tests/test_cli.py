@@ -373,10 +373,11 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["compare", "--problem", "A,B,A", *out],  # A ran twice into one sub-folder
         ["receding", "--slosh-model", *out],  # a flag of another command: named by this one
         ["receding", "--problem", "", *out],  # read as the current folder
+        ["sweep", "--length", "-1,0.2", "--store", str(tmp_path / "s.sqlite")],
     ]
 
 
-@pytest.mark.parametrize("case", range(31))
+@pytest.mark.parametrize("case", range(32))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
@@ -407,8 +408,10 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         28: r"--problem A,B,A names A twice",
         29: r"^ocp-slosh receding: error: unrecognized arguments: --slosh-model",
         30: r"problem '': expected a built-in problem name .* or a problem TOML file",
+        # a negative list was taken for an unknown option ("expected one argument")
+        31: r"--length: expected a positive number, got '-1'",
     }
-    usage_errors = {23, 29}  # argparse's: exit 2, the project's own input errors exit 1
+    usage_errors = {23, 29, 31}  # argparse's: exit 2, the project's own input errors exit 1
     for case, pattern in expected.items():
         assert main(cases[case]) == (2 if case in usage_errors else 1), case
         assert re.search(pattern, capsys.readouterr().err), case

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 import sys
 from typing import Any
 
@@ -29,7 +30,19 @@ class UsageError(Exception):
 
 
 class _Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line, raised instead of printed with usage."""
+    """An ArgumentParser whose errors are one line, raised instead of printed with usage.
+
+    A value that starts with a minus sign and a digit (``--length -1,0.2``) is read as the
+    option's value, so that its own type names what is wrong with it: argparse reads only
+    single negative numbers so and took a negative list for an unknown option."""
+
+    # argparse's private matcher (``-1``, ``-.5``) widened to comma lists; no option of this
+    # parser looks like a negative number, so such a token is always a value
+    _NEGATIVE_VALUE = re.compile(r"^-\.?\d[\w.+\-]*(,[\w.+\-]*)*$")
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = self._NEGATIVE_VALUE
 
     def error(self, message: str) -> None:  # type: ignore[override]
         """Raise :class:`UsageError` with ``message`` (argparse would print and exit)."""
