@@ -111,6 +111,11 @@ def surface_angle(r: np.ndarray, z_axis: np.ndarray) -> np.ndarray:
     return np.arctan2(cross, np.sum(n * z, axis=-1))
 
 
+class MotionTooFastError(ValueError):
+    """The container turns by more than the liquid model resolves between two samples (3 rad):
+    the slosh of such a motion is not measured (see :func:`ocp_slosh.evaluate`)."""
+
+
 @dataclass
 class SloshResult(SloshSummary):
     """Simulated slosh, sampled at the integration rate (M samples).
@@ -274,7 +279,7 @@ def _pivot_motion(
     rotvec, turn = _log_so3(R[1:] @ np.swapaxes(R[:-1], 1, 2))  # (N, 3), world
     if np.any(turn > 3.0):
         k = int(np.argmax(turn))
-        raise ValueError(
+        raise MotionTooFastError(
             f"R turns by {float(turn[k]):.3g} rad between samples {k} and {k + 1} (t = "
             f"{float(t[k]):.3g} and {float(t[k + 1]):.3g} s); the liquid model needs turns below "
             "3 rad per sample: resample the trajectory, or plan it on more steps"

@@ -8,10 +8,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .constraints import constraint_violations, solved_with
-from .contract import Verdict, judge
+from .contract import TOLERANCES, Verdict, judge
 from .discretization import acceleration, joint_accelerations
 from .dynamics import TorqueSummary, torque_summary
-from .liquid import SloshResult, simulate_slosh
+from .liquid import MotionTooFastError, SloshResult, simulate_slosh
 from .liquid_model import LiquidModel
 from .minjerk import rest_to_rest
 from .objective import normalized_manipulability, shared_objective
@@ -49,7 +49,7 @@ class Metrics:
     objective: float = float("nan")  # the shared objective (higher is better)
     compute: dict[str, Any] = field(default_factory=dict)
     spill_margin_mm: float = float("nan")  # freeboard minus the max wall elevation (< 0: spills)
-    spills: bool = False  # the wall elevation reaches the rim
+    spills: bool | None = False  # the wall elevation reaches the rim (None: not measured)
     liquid: str = "pendulum"  # the liquid model of the slosh metrics (LiquidModel.describe)
     torque_margin: float = float("nan")  # min of 1 - |tau|/tau_max (NaN: no effort limits)
     peak_torque: list[float] = field(default_factory=list)  # max |tau| per joint [Nm]
@@ -231,7 +231,12 @@ def evaluate(
     Joint torques: inverse dynamics along the trajectory with the container's payload
     (:mod:`ocp_slosh.dynamics`), reported as ``peak_torque`` and ``peak_torque_ratio`` per
     joint and ``torque_margin`` (NaN for a robot without effort limits), and judged as the
-    ``"torque"`` family of the contract."""
+    ``"torque"`` family of the contract.
+
+    A container that turns by more than 3 rad between two samples is beyond the liquid
+    models: when a joint breaks its velocity limit (a motion no arm makes) the slosh
+    metrics are NaN, ``spills`` None and ``liquid`` says why; a motion within the velocity
+    limits raises :class:`~ocp_slosh.liquid.MotionTooFastError` (resample it)."""
     check_trajectory(traj, problem)
     hold = positive(hold, "hold [s]")  # a residual over no time is no measurement
     from .problem import MAX_DURATION  # noqa: PLC0415 - the problem module imports this one
@@ -251,15 +256,28 @@ def evaluate(
     axis = traj.axis
     tilt = np.degrees(np.arccos(np.clip(axis[:, 2], -1.0, 1.0)))
     torques = trajectory_torques(traj, problem)
-    if model == LiquidModel():  # the problem's pendulum: scores and, if dynamic, judges
-        slosh = simulate_slosh(traj.t, x, traj.R, problem.container, hold=hold)
-        violations = contract_violations(traj, problem, slosh, torques=torques, zeta=zeta)
-    else:  # the verdict simulates the solved law only when it needs it (tilt="dynamic")
+    liquid_label = model.describe()
+    try:
+        if model == LiquidModel():  # the problem's pendulum: scores and, if dynamic, judges
+            slosh = simulate_slosh(traj.t, x, traj.R, problem.container, hold=hold)
+            violations = contract_violations(traj, problem, slosh, torques=torques, zeta=zeta)
+        else:  # the verdict simulates the solved law only when it needs it (tilt="dynamic")
+            violations = contract_violations(traj, problem, torques=torques, zeta=zeta)
+            slosh = model.simulate(traj.t, x, traj.R, problem.container, hold)
+        judgement = judged(traj, problem, violations, torques)
+    except MotionTooFastError as err:
+        # a container that turns by over 3 rad per sample: judged without its slosh when a
+        # joint breaks its velocity limit (e.g. at 300 rad/s, a motion no arm makes); within
+        # the limits (a coarse grid) it is resampled instead. tilt="dynamic" is judged by the
+        # slosh: it raises here too.
         violations = contract_violations(traj, problem, torques=torques, zeta=zeta)
-        slosh = model.simulate(traj.t, x, traj.R, problem.container, hold)
+        if violations["joint_velocity"] <= TOLERANCES["joint_velocity"]:
+            raise
+        judgement = judged(traj, problem, violations, torques)
+        slosh, liquid_label = None, f"{liquid_label} (slosh not measured: {err})"
     freeboard_mm = 1e3 * model.container_for(problem.container).freeboard
-    spill_margin = freeboard_mm - slosh.max_wall_elevation_mm
-    judgement = judged(traj, problem, violations, torques)
+    nan = float("nan")
+    spill_margin = freeboard_mm - slosh.max_wall_elevation_mm if slosh else nan
     margin_q = float(np.min(np.minimum(traj.q - robot.lower, robot.upper - traj.q)))
     margin_u = float(np.min(1 - np.abs(traj.u) / robot.velocity_limit)) if len(traj.u) else 1.0
     compute = _compute_stats(info)
@@ -271,10 +289,10 @@ def evaluate(
         tracking_error_mm=1e3 * float(np.max(np.linalg.norm(x - x_ref, axis=1))),
         max_tilt_deg=float(tilt.max()),
         max_tilt_error_deg=float(np.degrees(np.max(axis_error(axis, a)))),
-        max_slosh_deg=slosh.max_angle_motion_deg,
-        residual_slosh_deg=slosh.max_angle_residual_deg,
-        max_wave_mm=slosh.max_wave_motion_mm,
-        residual_wave_mm=slosh.max_wave_residual_mm,
+        max_slosh_deg=slosh.max_angle_motion_deg if slosh else nan,
+        residual_slosh_deg=slosh.max_angle_residual_deg if slosh else nan,
+        max_wave_mm=slosh.max_wave_motion_mm if slosh else nan,
+        residual_wave_mm=slosh.max_wave_residual_mm if slosh else nan,
         joint_position_margin=margin_q,
         joint_velocity_margin=margin_u,
         status=judgement.status,
@@ -284,8 +302,8 @@ def evaluate(
         objective=shared_objective(problem, traj.q, traj.u),
         compute=compute,
         spill_margin_mm=spill_margin,
-        spills=bool(spill_margin < 0),
-        liquid=model.describe(),
+        spills=bool(spill_margin < 0) if slosh else None,
+        liquid=liquid_label,
         torque_margin=torques.margin,
         peak_torque=torques.peak.tolist(),
         peak_torque_ratio=torques.ratio.tolist(),

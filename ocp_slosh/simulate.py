@@ -87,6 +87,13 @@ def simulate(
             "run of another problem, which evaluate would refuse; simulate "
             "dataclasses.replace(problem, q0=q0) instead"
         )
+    if not all(callable(getattr(controller, m, None)) for m in ("step", "reset")):
+        # a bare function failed with "'function' object has no attribute 'reset'"
+        raise ValueError(
+            "controller must be an object with step(q, t) -> joint velocities [rad/s] and "
+            f"reset() (ocp_slosh.simulate.Controller), got {type(controller).__name__} "
+            f"{short_repr(controller)}"
+        )
     _check_controller_problem(controller, problem)
     us = np.zeros((N, n))
     times, slack, statuses = np.zeros(N), np.zeros(N), []

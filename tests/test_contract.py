@@ -519,3 +519,23 @@ def test_a_user_controllers_bad_command_stops_the_simulation(problem_a, plant) -
     for bad in (np.full(7, np.nan), 0.1, np.zeros(6), "fast"):
         with pytest.raises(ValueError, match=r"command at step 10 \(t = 0\.5 s\) must be 7 fin"):
             osl.simulate(problem, Faulty(bad), plant=plant)
+
+
+def test_a_motion_no_arm_makes_is_judged_without_its_slosh(problem_a) -> None:
+    """Joint 7 turning by 3.1 rad within one 10 ms step (310 rad/s) turns the glass beyond what
+    the liquid model resolves: evaluate raised the model's "resample the trajectory" error;
+    now the status names the velocity family in rad/s and the slosh is NaN, not measured. A
+    bare function as controller is refused by name."""
+    problem = problem_a.with_steps(40)
+    t = problem.grid.t
+    q = np.tile(problem.q0, (len(t), 1))
+    q[20:, 6] += 3.1
+    traj = osl.Trajectory.from_joints(problem.robot, t, q, info={"zeta": 0.3})
+    m = osl.evaluate(traj, problem)
+    limit = problem.robot.velocity_limit[6]
+    assert m.status == "joint_velocity_violated"
+    assert m.violations["joint_velocity"] == pytest.approx(3.1 / problem.dt - limit, rel=1e-9)
+    assert np.isnan(m.max_slosh_deg) and np.isnan(m.spill_margin_mm) and m.spills is None
+    assert "slosh not measured: R turns by 3.1 rad" in m.liquid
+    with pytest.raises(ValueError, match=r"controller must be an object with step\(q, t\)"):
+        osl.simulate(problem, lambda q, t: np.zeros(7))
