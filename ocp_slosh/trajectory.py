@@ -246,9 +246,12 @@ class Trajectory:
         and, where that grid does not end on it, at the end t_N too (the arrival is always a
         sample).
 
-        Joint positions are piecewise linear (exact for the held-velocity model), velocities
-        piecewise constant; container positions linear, rotations interpolated element-wise
-        and projected on the nearest rotation.
+        Joint positions are piecewise linear (exact for the held-velocity model); ``u`` at a
+        sample is the mean joint velocity over the interval to the next sample [rad/s] (the
+        held command where the interval lies within one control step, so integrating ``u``
+        gives ``q`` at every rate; the last sample's is the last step's command); container
+        positions linear, rotations interpolated element-wise and projected on the nearest
+        rotation.
         """
         t0, t1 = float(self.t[0]), float(self.t[-1])
         rate = check_sample_rate(rate, t1 - t0)
@@ -262,7 +265,12 @@ class Trajectory:
         k = np.clip(np.searchsorted(self.t, t + tol, side="right") - 1, 0, len(self.t) - 2)
         s = np.clip((t - self.t[k]) / (self.t[k + 1] - self.t[k]), 0.0, 1.0)[:, None]
         q = self.q[k] + s * (self.q[k + 1] - self.q[k])
-        u = self.u[k]
+        # an interval within one step moves at its command; one across steps (below the
+        # control rate, or off its multiples) at the mean: the command held at t was not the
+        # motion to the next sample (at 50 Hz from 100 Hz, 6 mrad off per sample)
+        end = np.clip(np.searchsorted(self.t, t[1:] - tol, side="right") - 1, 0, len(self.u) - 1)
+        mean = np.diff(q, axis=0) / np.diff(t)[:, None]
+        u = np.vstack([np.where((end == k[:-1])[:, None], self.u[k[:-1]], mean), self.u[-1:]])
         x = self.x[k] + s * (self.x[k + 1] - self.x[k])
         R = self.R[k] + s[:, :, None] * (self.R[k + 1] - self.R[k])
         u_, _, vt = np.linalg.svd(R)

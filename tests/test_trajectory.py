@@ -375,3 +375,15 @@ def test_bad_info_of_an_edited_file_is_named(traj, problem_a, edit, message) -> 
     arrays = {"t": traj.t, "q": traj.q, "u": traj.u, "x": traj.x, "R": traj.R}
     with pytest.raises(ValueError, match=message):
         osl.evaluate(osl.Trajectory(**arrays, info={**traj.info, **edit}), problem_a)
+
+
+@pytest.mark.parametrize("rate", [50.0, 33.3, 70.0])
+def test_velocities_below_or_off_the_control_rate_move_the_csv_positions(traj, rate) -> None:
+    """At 50 Hz from a 100 Hz plan the velocity column was the command held at t, not the
+    motion over the interval to the next row that the docstring promises (6 mrad per row
+    off its own positions); each row's u times its interval is now the next row's q minus
+    its own."""
+    data = traj.resample(rate)
+    moved = data["u"][:-1] * np.diff(data["t"])[:, None]
+    assert np.allclose(moved, np.diff(data["q"], axis=0), rtol=0, atol=1e-12)
+    assert np.allclose(moved.sum(axis=0), traj.q[-1] - traj.q[0], rtol=0, atol=1e-10)
