@@ -56,6 +56,9 @@ class Metrics:
     peak_torque_ratio: list[float] = field(default_factory=list)  # peak / tau_max per joint
     # max |u_k - u_{k-1}| / dt over joints and k = 0..N, from rest and back to rest [rad/s^2]
     peak_joint_acceleration: float = float("nan")
+    # the set's options the status was judged against (zeta [m], tilt, free_yaw,
+    # acceleration_bounds): those given to evaluate, else traj.info's, else the defaults
+    judged_with: dict[str, Any] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         """Plain JSON-friendly dict."""
@@ -308,6 +311,7 @@ def evaluate(
         peak_torque=torques.peak.tolist(),
         peak_torque_ratio=torques.ratio.tolist(),
         peak_joint_acceleration=float(np.max(np.abs(joint_accelerations(traj.u, problem.dt)))),
+        judged_with=solved_with(info, problem, zeta=zeta),
     )
 
 

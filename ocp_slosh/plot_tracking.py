@@ -21,7 +21,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from .dynamics import joint_torques
-from .plotting import _finish
+from .plotting import _finish, checked_inputs
 
 if TYPE_CHECKING:
     from .problem import Problem
@@ -76,6 +76,7 @@ def plot_tracking(
     """Per joint (rows): commanded vs tracked velocity against its limit (left) and torque
     against its limit (right), saturated torques in red. Returns the path, or the
     :class:`~matplotlib.figure.Figure` with ``path=None``."""
+    checked_inputs(traj, problem, path)  # another problem's robot and glass gave its torques
     data = tracking_data(traj, problem)
     robot, n = problem.robot, problem.robot.nq
     vmax, tmax = robot.velocity_limit, np.asarray(robot.effort_limit, dtype=float)

@@ -22,12 +22,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
 
 from .contract import UNITS
+from .trajectory import Trajectory, writable_path
+from .validation import short_repr
 
 if TYPE_CHECKING:
     from .problem import Problem
-    from .trajectory import Trajectory
 
 __all__ = [
     "plot_manipulability",
@@ -56,7 +58,7 @@ _COLORS = (
 # ---------------------------------------------------------------------------- styles
 def is_online(traj: Trajectory) -> bool:
     """True for a trajectory of the receding QP (``info["method"]`` starts with "receding")."""
-    return str((traj.info or {}).get("method", "receding")).startswith("receding")
+    return str((traj.info or {}).get("method", "")).startswith("receding")
 
 
 #: (short label, long name) of a run by ``info["method"]``; anything else is offline
@@ -71,6 +73,8 @@ def _kind(traj: Trajectory) -> tuple[str, str]:
     info = traj.info or {}
     if is_online(traj):
         return "online", "online receding QP"
+    if "method" not in info:  # made by hand (from_joints): no solver to name
+        return "trajectory", "trajectory"
     short, name = _KINDS.get(str(info.get("method")), ("offline", "offline horizon NLP"))
     if info.get("method") == "plan_replay":
         name += f" ({info.get('plan_method', '?')}) on plant {info.get('plant', 'ideal')}"
@@ -107,19 +111,49 @@ def trajectory_styles(trajs: Mapping[str, Trajectory]) -> dict[str, dict[str, An
 
 
 def _styles(trajs: Mapping[str, Trajectory], styles: Mapping[str, dict] | None) -> dict:
+    """The default styles with ``styles``' overrides; ValueError for a label that is not
+    plotted or a property matplotlib's lines do not have (named with its label)."""
     out = trajectory_styles(trajs)
+    if styles is not None and not isinstance(styles, Mapping):
+        raise ValueError(f"styles must map labels to line properties, got {short_repr(styles)}")
     for label, extra in (styles or {}).items():
-        if label in out:
-            out[label] = {**out[label], **extra}
+        if label not in out:  # a typo in a label was ignored without a word
+            raise ValueError(f"styles names {label!r}, which is not plotted; labels: {list(out)}")
+        try:
+            Line2D([], []).set(**extra)
+        except (AttributeError, TypeError, ValueError) as err:
+            raise ValueError(f"styles[{label!r}]: {err}") from None
+        out[label] = {**out[label], **extra}
     return out
 
 
-def _as_dict(trajs: Mapping[str, Trajectory] | Trajectory) -> dict[str, Trajectory]:
-    if isinstance(trajs, Mapping):
-        if not trajs:
-            raise ValueError("no trajectories to plot")
-        return dict(trajs)
-    return {_default_label(trajs): trajs}
+def checked_inputs(
+    trajs: Mapping[str, Trajectory] | Trajectory, problem: Problem, path: str | Path | None
+) -> dict[str, Trajectory]:
+    """The trajectories to plot by label, each checked to be a trajectory of ``problem`` (as
+    :func:`~ocp_slosh.metrics.evaluate` checks it: the figure draws that problem's start,
+    goal and glass), and ``path``'s folder checked, all before anything is drawn."""
+    if path is not None:
+        writable_path(path)
+    if isinstance(trajs, Trajectory):
+        trajs = {_default_label(trajs): trajs}
+    elif not isinstance(trajs, Mapping):
+        raise ValueError(
+            "expected an ocp_slosh.Trajectory or a mapping of label -> Trajectory, got "
+            f"{type(trajs).__name__}"
+        )
+    if not trajs:
+        raise ValueError("no trajectories to plot")
+    for label, traj in trajs.items():
+        if not isinstance(traj, Trajectory):
+            raise ValueError(
+                f"{label!r}: expected an ocp_slosh.Trajectory, got {type(traj).__name__}"
+            )
+        try:
+            traj.check_matches(problem)
+        except ValueError as err:
+            raise ValueError(f"{label!r}: {err}") from None
+    return dict(trajs)
 
 
 def _default_label(traj: Trajectory) -> str:
@@ -198,7 +232,7 @@ def plot_paths(
     Start (circle), goal (star) and the straight segment between them are marked. The axes
     are scaled to the data (not equal), so that deviations of millimetres stay visible.
     """
-    trajs = _as_dict(trajs)
+    trajs = checked_inputs(trajs, problem, path)
     st = _styles(trajs, styles)
     fig = Figure(figsize=(12, 5.6), layout="constrained")
     ax3 = fig.add_subplot(1, 2, 1, projection="3d")
@@ -241,7 +275,7 @@ def plot_manipulability(
     """Normalized manipulability m(q)/m_max over time, one curve per label (Figs. 5 and 7)."""
     from .objective import normalized_manipulability
 
-    trajs = _as_dict(trajs)
+    trajs = checked_inputs(trajs, problem, path)
     st = _styles(trajs, styles)
     fig = Figure(figsize=(9, 5.2), layout="constrained")
     ax = fig.add_subplot(1, 1, 1)
@@ -272,7 +306,7 @@ def plot_tilt_and_slosh(
     rest after arrival, shaded), over time, one curve per label."""
     from .liquid import simulate_slosh
 
-    trajs = _as_dict(trajs)
+    trajs = checked_inputs(trajs, problem, path)
     st = _styles(trajs, styles)
     fig = Figure(figsize=(9, 7), layout="constrained")
     ax1 = fig.add_subplot(2, 1, 1)
@@ -314,6 +348,7 @@ def plot_summary(
     is computed when not given; a few of them go into the title."""
     from .metrics import evaluate
 
+    checked_inputs(traj, problem, path)
     if metrics is None:
         metrics = evaluate(traj, problem, hold=hold)
     label = _default_label(traj)
@@ -388,10 +423,12 @@ def _summary_title(traj: Trajectory, problem: Problem, metrics: Any, title: str 
     path deviation and worst constraint family."""
     info = traj.info or {}
     kind = _kind(traj)[1]
-    zeta = _zeta(traj)
+    judged = getattr(metrics, "judged_with", None) or {}  # the set the status refers to
+    zeta, tilt = judged.get("zeta", _zeta(traj)), judged.get("tilt", info.get("tilt", "?"))
+    unrecorded = " (not recorded)" if "zeta" not in info else ""
     head = title or (
-        f"Problem {problem.name}: {kind}, ζ = {zeta:g} m, "
-        f"tilt {info.get('tilt', '?')}, status {metrics.status}"
+        f"Problem {problem.name}: {kind}, judged at ζ = {zeta:g} m{unrecorded}, "
+        f"tilt {tilt}, status {metrics.status}"
     )
     worst = (
         f"worst: {metrics.worst_family} {metrics.worst_violation:.2g} {UNITS[metrics.worst_family]}"

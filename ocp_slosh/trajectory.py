@@ -208,7 +208,7 @@ class Trajectory:
     # ---------------------------------------------------------------- files
     def save(self, path: str | Path) -> Path:
         """Write a .npz (arrays and info as JSON); ``.npz`` is appended to other names."""
-        path = _writable(path)
+        path = writable_path(path)
         np.savez(
             path,
             t=self.t,
@@ -295,7 +295,7 @@ class Trajectory:
             data = self.resample(rate)
             data["u"] = data["u"].copy()
             data["u"][-1] = 0.0
-        path = _writable(path)
+        path = writable_path(path)
         n = self.q.shape[1]
         quat = np.array([quaternion_wxyz(r) for r in data["R"]])
         header = (
@@ -347,7 +347,7 @@ def check_sample_rate(rate: object, duration: float) -> float:
     return rate
 
 
-def _writable(path: str | Path) -> Path:
+def writable_path(path: str | Path) -> Path:
     """``path`` as a Path whose folder exists (ValueError naming the folder otherwise)."""
     path = Path(path)
     if path.is_dir():  # save() would write the sibling path + ".npz" without a word

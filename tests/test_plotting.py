@@ -163,6 +163,44 @@ def test_single_trajectory_and_empty_input(runs, problem_a) -> None:
         plotting.plot_manipulability({}, problem_a)
 
 
+def test_every_figure_checks_its_inputs_before_drawing(runs, problem_a, problem_b, tmp_path):
+    """A's run plotted against B drew B's start and goal (and B's glass for the torques); a
+    list, a missing folder and a mistyped style failed deep in matplotlib or PIL, or (a
+    style's label) were ignored. Each is now refused by name, as evaluate refuses them."""
+    from ocp_slosh.plot_tracking import plot_tracking  # noqa: PLC0415
+
+    traj = runs["online ζ=0.3"]
+    figures = (
+        plotting.plot_paths,
+        plotting.plot_manipulability,
+        plotting.plot_tilt_and_slosh,
+        plotting.plot_summary,
+        plot_tracking,
+    )
+    for plot in figures:
+        with pytest.raises(ValueError, match="does not fit|goal|start"):
+            plot(traj, problem_b)
+        with pytest.raises(ValueError, match="the folder .*nofolder' does not exist"):
+            plot(traj, problem_a, tmp_path / "nofolder" / "x.png")
+    with pytest.raises(ValueError, match="a mapping of label -> Trajectory, got list"):
+        plotting.plot_paths([traj], problem_a)
+    with pytest.raises(ValueError, match=r"styles names 'online z=0.3', which is not plotted"):
+        plotting.plot_paths(runs, problem_a, styles={"online z=0.3": {"color": "k"}})
+    with pytest.raises(ValueError, match=r"styles\['online ζ=0.3'\]: .*colour"):
+        plotting.plot_paths(runs, problem_a, styles={"online ζ=0.3": {"colour": "k"}})
+    assert not list(tmp_path.iterdir())
+
+
+def test_a_hand_made_trajectory_is_titled_by_the_set_it_is_judged_on(runs, problem_a) -> None:
+    """Without ``info`` the summary called the run an "online receding QP" at "ζ = nan m",
+    while evaluate judged it at ζ = 0: the title names what the status refers to."""
+    made = osl.Trajectory.from_joints(problem_a.robot, problem_a.grid.t, runs["online ζ=0.3"].q)
+    title = plotting.plot_summary(made, problem_a).get_suptitle()
+    assert "trajectory, judged at ζ = 0 m (not recorded)" in title and "nan" not in title
+    assert osl.evaluate(made, problem_a).judged_with["zeta"] == 0.0
+    assert osl.evaluate(made, problem_a, zeta=0.3).judged_with["zeta"] == 0.3
+
+
 def test_stick_figure_follows_the_datasheet_geometry(problem_a) -> None:
     from ocp_slosh.animation import stick_points
 

@@ -69,8 +69,10 @@ def test_pool_and_dask_give_identical_records(pool_and_dask, short_tasks) -> Non
     assert len(pool) == len(dask) == 80
     keys = {(t.id, m, z) for t in short_tasks for m in ("greedy", "offline") for z in (0.1, 0.3)}
     assert set(zip(pool.task, pool.method, pool.zeta, strict=True)) == keys
-    metric_names = {f.name for f in dataclasses.fields(Metrics)} - {"violations", "compute"}
+    dicts = {"violations", "compute", "judged_with"}  # flattened into their own columns
+    metric_names = {f.name for f in dataclasses.fields(Metrics)} - dicts
     assert metric_names <= set(pool.columns)
+    assert (pool.judged_zeta == pool.zeta).all()  # each record judged on its own corridor
     assert _comparable(pool) == _comparable(dask)
     nudged = pool.assign(objective=pool.objective + 1e-15 * (pool.index == 7))
     assert _comparable(nudged) != _comparable(pool)  # the comparison sees round-off

@@ -147,10 +147,12 @@ def versions() -> dict[str, str]:
 
 def flat_metrics(metrics: Any) -> dict[str, Any]:
     """Every metric of ``evaluate`` as one flat dict: the scalars by name, the violations as
-    ``violation_<family>``, the solver's compute figures as ``compute_<key>``."""
+    ``violation_<family>``, the solver's compute figures as ``compute_<key>``, the options
+    the status was judged against as ``judged_<option>``."""
     data = metrics.as_dict()
-    out = {k: v for k, v in data.items() if k not in ("violations", "compute")}
+    out = {k: v for k, v in data.items() if k not in ("violations", "compute", "judged_with")}
     out.update({f"violation_{k}": v for k, v in data["violations"].items()})
+    out.update({f"judged_{k}": v for k, v in data["judged_with"].items()})
     out.update({f"compute_{k}": v for k, v in data["compute"].items()})
     return to_json_data(out)
 

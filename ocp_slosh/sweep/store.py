@@ -234,6 +234,6 @@ def read(path: str | Path) -> pd.DataFrame:
 
     missing = [f.name for f in dataclasses.fields(Metrics) if f.name not in metrics]
     metrics = metrics.reindex(columns=[*metrics.columns, *missing])  # an all-error store too
-    metrics = metrics.drop(columns=["status", "objective", "violations", "compute"])
+    metrics = metrics.drop(columns=["status", "objective", "violations", "compute", "judged_with"])
     frame = pd.concat([head, metrics, rest], axis=1)
     return frame.merge(tasks, on="task", how="left", validate="many_to_one")
