@@ -19,6 +19,8 @@ A problem file::
     [container]                # optional, ocp_slosh.liquid.Container fields
     radius = 0.035
     fill_height = 0.05
+    height = 0.09              # [m] rim above the bottom (the spill margin)
+    glass_mass = 0.15          # [kg] empty glass (the payload of the torques)
 
     [options]                  # optional, ocp_slosh.problem.DEFAULT_OPTIONS keys
     tilt_tolerance_deg = 0.5
@@ -28,6 +30,7 @@ Unknown sections or keys are an error, so that a typo never passes silently.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.resources
 from pathlib import Path
 from typing import Any
@@ -50,7 +53,9 @@ _SCHEMA: dict[str, set[str]] = {
     "": {"name", "description", "robot", "motion", "container", "options", "notes"},
     "robot": {"model", "urdf", "flange", "container_offset"},
     "motion": {"q0", "q0_deg", "displacement", "t_f", "dt"},
-    "container": {"radius", "fill_height", "kinematic_viscosity", "damping_ratio", "g"},
+    # every field of the dataclass: height (the spill margin's rim), glass_mass and
+    # liquid_density (the payload of the torques) were refused
+    "container": {f.name for f in dataclasses.fields(Container)},
 }
 
 

@@ -39,6 +39,22 @@ def test_toml_file_roundtrip(tmp_path: Path) -> None:
     assert np.allclose(p.q0, np.radians([-7.7, 87.8, -107.2, -35.2, 103.0, -78.4, 0.0]))
 
 
+def test_a_problem_file_sets_every_container_field() -> None:
+    """The rim height (spill margin) and the payload (glass mass, liquid density) were refused
+    as unknown keys, though the format promises Container's fields: the payload a file sets
+    is the one the torques carry (mass = glass + rho pi R^2 h)."""
+    fields = "[container]\nradius = 0.04\nfill_height = 0.06\nheight = 0.12\n"
+    p = from_toml(
+        GOOD.replace("[options]", fields + "glass_mass = 0.3\nliquid_density = 800\n[options]")
+    )
+    c = p.container
+    assert (c.height, c.glass_mass, c.liquid_density) == (0.12, 0.3, 800.0)
+    assert c.freeboard == pytest.approx(0.06)
+    assert c.payload_mass == pytest.approx(0.3 + 800 * np.pi * 0.04**2 * 0.06, rel=1e-12)
+    with pytest.raises(ValueError, match=r"Container.height must exceed fill_height"):
+        from_toml(GOOD.replace("[options]", "[container]\nheight = 0.01\n[options]"))
+
+
 @pytest.mark.parametrize(
     ("change", "message"),
     [
