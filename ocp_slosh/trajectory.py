@@ -110,8 +110,9 @@ class Trajectory:
         cls, robot: Any, t: np.ndarray, q: np.ndarray, info: dict[str, Any] | None = None
     ) -> Trajectory:
         """Build from joint positions, computing u by differences and poses by Pinocchio:
-        ``robot`` an :class:`~ocp_slosh.Robot`, ``t`` (K,) times [s] with K >= 2, ``q`` (K, nq)
-        joint positions [rad]; ValueError naming the one that is not."""
+        ``robot`` an :class:`~ocp_slosh.Robot`, ``t`` (K,) finite, strictly increasing times
+        [s] with K >= 2, ``q`` (K, nq) joint positions [rad]; ValueError naming the one that
+        is not. u_k = (q_{k+1} - q_k) / (t_{k+1} - t_k) [rad/s]."""
         from .robot import Robot  # noqa: PLC0415 - the robot module imports Pinocchio
 
         if not isinstance(robot, Robot):
@@ -122,10 +123,17 @@ class Trajectory:
                 f"t must be (K,) times with K >= 2 and q (K, {robot.nq}) joint positions, got "
                 f"t {t.shape} and q {q.shape}"
             )
+        steps = np.diff(t)
+        if not (np.all(np.isfinite(t)) and np.all(steps > 0)):
+            k = int(np.argmax(~np.isfinite(steps) | (steps <= 0)))
+            raise ValueError(
+                "t must be finite, strictly increasing times [s]; got "
+                f"t[{k}] = {float(t[k])!r} and t[{k + 1}] = {float(t[k + 1])!r}"
+            )
         poses = [robot.fk(qk) for qk in q]
         x = np.array([p for p, _ in poses])
         R = np.array([r for _, r in poses])
-        u = np.diff(q, axis=0) / (t[1] - t[0])
+        u = np.diff(q, axis=0) / steps[:, None]  # the first step's length divided every step
         return cls(np.asarray(t, dtype=float), q, u, x, R, dict(info or {}))
 
     def check_matches(self, problem: Any) -> None:

@@ -387,3 +387,15 @@ def test_velocities_below_or_off_the_control_rate_move_the_csv_positions(traj, r
     moved = data["u"][:-1] * np.diff(data["t"])[:, None]
     assert np.allclose(moved, np.diff(data["q"], axis=0), rtol=0, atol=1e-12)
     assert np.allclose(moved.sum(axis=0), traj.q[-1] - traj.q[0], rtol=0, atol=1e-10)
+
+
+def test_from_joints_divides_each_step_by_its_own_interval(iiwa) -> None:
+    """On t = 0, 0.01, 0.03 s a joint moving at 1 rad/s read [1, 2] rad/s (every step divided
+    by the first interval); times that do not increase are refused by index."""
+    q = np.zeros((3, 7))
+    q[:, 0] = [0.0, 0.01, 0.03]
+    traj = osl.Trajectory.from_joints(iiwa, [0.0, 0.01, 0.03], q)
+    assert np.allclose(traj.u[:, 0], [1.0, 1.0], rtol=1e-12)
+    for t in ([0.0, 0.01, 0.01], [0.0, np.nan, 0.02], [0.0, 0.02, 0.01]):
+        with pytest.raises(ValueError, match=r"strictly increasing times \[s\]; got t\[[01]\] = "):
+            osl.Trajectory.from_joints(iiwa, t, q)
