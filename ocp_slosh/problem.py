@@ -120,6 +120,17 @@ class Problem:
         self.options = {**DEFAULT_OPTIONS, **self.options}
         for key in ("tilt_tolerance_deg", "yaw_tolerance_deg", "regularization"):
             self.options[key] = positive(self.options[key], f"options.{key}", allow_zero=True)
+        # a cone of 90 deg or more about the specific force holds every axis of the upper
+        # half-space (200 deg was accepted), and a yaw beyond 180 deg is every yaw
+        tilt_ok = self.options["tilt_tolerance_deg"] < 90.0
+        for key, ok, bound in (
+            ("tilt_tolerance_deg", tilt_ok, "below 90"),
+            ("yaw_tolerance_deg", self.options["yaw_tolerance_deg"] <= 180.0, "at most 180"),
+        ):
+            if not ok:
+                raise ValueError(
+                    f"options.{key} must be an angle {bound} deg, got {self.options[key]!r}"
+                )
         self.options["max_start_tilt_deg"] = positive(
             self.options["max_start_tilt_deg"], "options.max_start_tilt_deg"
         )

@@ -70,6 +70,15 @@ def test_a_problem_file_sets_every_container_field() -> None:
             ("tilt_tolerance_deg = 0.4", "tilt_tolerance = 0.4"),
             r"unknown option\(s\) \['tilt_tolerance'\]",
         ),
+        # a cone of 200 deg holds every axis, a yaw of 1e9 deg every yaw: both were accepted
+        (
+            ("tilt_tolerance_deg = 0.4", "tilt_tolerance_deg = 200"),
+            r"options.tilt_tolerance_deg must be an angle below 90 deg, got 200",
+        ),
+        (
+            ("tilt_tolerance_deg = 0.4", "yaw_tolerance_deg = 1e9"),
+            r"options.yaw_tolerance_deg must be an angle at most 180 deg, got 1000000000.0",
+        ),
         (("t_f = 2.0", "t_f = 2.0\nspeed = 3"), r"unknown key\(s\) \['speed'\] in \[motion\]"),
         (("[options]", "[option]"), r"unknown key\(s\) \['option'\]"),
         (
