@@ -250,6 +250,22 @@ class Robot:
         joints = ", ".join(str(j + 1) for j in replaced)
         return f"fallback: joint {joints} measured non-finite, {source} position used ({status})"
 
+    def outside_limits_status(self, q: np.ndarray, status: str) -> str:
+        """A step's ``status`` with the joints measured outside their position limits named
+        (1-based, with the measured value [rad]): the command drives them back at no more
+        than their velocity limits (:meth:`safe_command`), but such a measurement is news to
+        the caller, not an ordinary step. ``status`` as it is when every joint is inside."""
+        below, above = q < self.lower, q > self.upper
+        bad = np.flatnonzero(below | above)
+        if not bad.size:
+            return status
+        parts = ", ".join(
+            f"joint {j + 1} at {q[j]:.4g} rad "
+            + (f"below {self.lower[j]:.4g}" if below[j] else f"above {self.upper[j]:.4g}")
+            for j in bad
+        )
+        return f"{status}; measured outside the joint limits ({parts}): driven back"
+
     def safe_command(self, q: np.ndarray, u: np.ndarray, dt: float) -> np.ndarray:
         """``u`` [rad/s] (non-finite entries as 0) clipped to the joint box of a command held
         for ``dt`` seconds at ``q``: inside the velocity limits, and towards the position box at

@@ -568,6 +568,7 @@ class MPC:
         self._next_k = k + 1
         if dropped:
             status = prob.robot.dropout_status(dropped, "the expected", status)
+        status = prob.robot.outside_limits_status(q, status)
         self.last = {
             "k": k,
             "status": status,

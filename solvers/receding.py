@@ -284,6 +284,7 @@ class RecedingQP:
         self._q_predicted = q + self.problem.dt * u
         if dropped:
             status = robot.dropout_status(dropped, "predicted", status)
+        status = robot.outside_limits_status(q, status)
         self.last = {
             "k": k,
             "status": status,

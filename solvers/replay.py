@@ -66,6 +66,7 @@ class PlanReplay:
         u = self.plan.u[k] + self.gain * (self.plan.q[k] - q)
         u = robot.safe_command(q, u, self.problem.dt)
         status = robot.dropout_status(dropped, "the plan's", "success") if dropped else "success"
+        status = robot.outside_limits_status(q, status)
         self.last = {"k": k, "status": status, "success": not dropped, "fallback": bool(dropped),
                      "slack": 0.0, "solve_time": time.perf_counter() - tic}  # fmt: skip
         return u

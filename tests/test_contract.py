@@ -256,9 +256,10 @@ def test_exactly_singular_start_runs(iiwa) -> None:
 
 def test_randomized_control_loop_commands_are_always_safe(problem_a, problem_b) -> None:
     """10,000 control steps on A and B at random zeta with measurements perturbed by noise
-    from 1e-6 to 0.3 rad, sometimes pushed past a joint limit or not finite (a dropped sample)."""
+    from 1e-6 to 0.3 rad, sometimes pushed past a joint limit or not finite (a dropped sample);
+    a step's status names every measurement outside the joint limits, and only those."""
     rng = np.random.default_rng(2026)
-    steps, bad_finite, bad_limit = 0, 0, 0
+    steps, bad_finite, bad_limit, unnoted = 0, 0, 0, 0
     controllers = {}
     while steps < 10_000:
         problem = (problem_a, problem_b)[rng.integers(2)]
@@ -282,10 +283,14 @@ def test_randomized_control_loop_commands_are_always_safe(problem_a, problem_b) 
             u = ctl.step(measured, k * problem.dt)
             bad_finite += not np.all(np.isfinite(u))
             bad_limit += not np.all(np.abs(u) <= robot.velocity_limit + 1e-12)
+            if np.all(np.isfinite(measured)):  # a measurement past a limit read "optimal"
+                outside = np.any((measured < robot.lower) | (measured > robot.upper))
+                noted = "measured outside the joint limits" in ctl.last["status"]
+                unnoted += outside != noted
             q = q + problem.dt * u
             steps += 1
     print(f"{steps} steps: {bad_finite} non-finite, {bad_limit} beyond a velocity limit")
-    assert bad_finite == 0 and bad_limit == 0
+    assert bad_finite == 0 and bad_limit == 0 and unnoted == 0
 
 
 @settings(max_examples=40, deadline=None)
@@ -464,6 +469,14 @@ def test_a_dropped_measurement_is_replaced_by_the_prediction(problem_a) -> None:
             status = records[k]["status"]
             assert status.startswith(f"fallback: joint {j + 1} measured non-finite"), status
             assert not records[k]["success"]
+    # a finite measurement 0.1 rad past joint 4's upper limit read as an ordinary step
+    upper = float(problem.robot.upper[3])
+    for name, ctl in controllers.items():
+        commands, records = _ideal_loop(ctl, problem, {40: (3, upper + 0.1)})
+        assert all(np.isfinite(u).all() and np.all(np.abs(u) <= vmax + 1e-12) for u in commands)
+        noted = [k for k, r in enumerate(records) if "outside the joint limits" in r["status"]]
+        assert noted == [40], (name, noted)
+        assert f"(joint 4 at {upper + 0.1:.4g} rad above {upper:.4g})" in records[40]["status"]
 
 
 def test_a_plan_with_non_finite_entries_is_not_replayed(problem_a) -> None:
