@@ -176,6 +176,30 @@ def torque_details(traj: Trajectory, problem: Problem, torques: TorqueSummary) -
     return {"torque": where}
 
 
+def joint_limit_details(traj: Trajectory, problem: Problem) -> dict[str, str]:
+    """Where the joint position and velocity families are worst, for the status message (as
+    the torque's): the time and joint of the largest excess and the value against its limit.
+    Velocities are held over a step, so their time is the step's start."""
+    robot, dt = problem.robot, problem.dt
+    out = {}
+    rows = (
+        ("joint_position", traj.q, robot.lower, robot.upper, "rad"),
+        ("joint_velocity", traj.u, -robot.velocity_limit, robot.velocity_limit, "rad/s"),
+    )
+    for family, values, lower, upper, unit in rows:
+        if not len(values):
+            continue
+        excess = np.maximum(lower - values, values - upper)
+        k, j = np.unravel_index(int(np.argmax(excess)), excess.shape)
+        if excess[k, j] > 0:
+            limit = lower[j] if values[k, j] < lower[j] else upper[j]
+            out[family] = (
+                f"at t = {k * dt:.3g} s, joint {j + 1} ({values[k, j]:.4g} {unit} against "
+                f"its limit {limit:.4g})"
+            )
+    return out
+
+
 def failures_of(info: dict[str, Any]) -> tuple[int, str]:
     """(number of failed solves, the status they give) recorded by a solver in ``info``."""
     if info.get("fallback_steps"):
@@ -207,7 +231,7 @@ def judged(
     record of failed solves (``traj.info``)."""
     info = traj.info or {}
     failures, kind = failures_of(info)
-    details = torque_details(traj, problem, torques)
+    details = {**joint_limit_details(traj, problem), **torque_details(traj, problem, torques)}
     status = info.get("solver_status") if kind == "solver_failed" else None
     arrival = arrival_error_mm(traj, problem)
     return judge(violations, arrival, failures, kind, details, status)

@@ -13,6 +13,7 @@ from hypothesis import strategies as st
 import ocp_slosh as osl
 from ocp_slosh.contract import TOLERANCES, judge
 from ocp_slosh.discretization import acceleration
+from ocp_slosh.metrics import verdict
 from ocp_slosh.solvers import RecedingQP
 
 
@@ -550,5 +551,8 @@ def test_a_motion_no_arm_makes_is_judged_without_its_slosh(problem_a) -> None:
     assert m.violations["joint_velocity"] == pytest.approx(3.1 / problem.dt - limit, rel=1e-9)
     assert np.isnan(m.max_slosh_deg) and np.isnan(m.spill_margin_mm) and m.spills is None
     assert "slosh not measured: R turns by 3.1 rad" in m.liquid
+    # where, as the torque family's message says it: the step from t_19 (0.95 s), joint 7
+    where = f"at t = 0.95 s, joint 7 ({3.1 / problem.dt:.4g} rad/s against its limit {limit:.4g})"
+    assert where in verdict(traj, problem).message
     with pytest.raises(ValueError, match=r"controller must be an object with step\(q, t\)"):
         osl.simulate(problem, lambda q, t: np.zeros(7))
