@@ -98,6 +98,76 @@ def test_records_match_a_direct_solve(pool_and_dask, short_tasks) -> None:
         assert row.violation_tilt == m.violations["tilt"]
 
 
+def _alive_in_group(pgid: int) -> list[str]:
+    """Command lines of the processes of group ``pgid`` that are not zombies (/proc: Linux).
+    The driver's resource tracker exits when the driver does, and may be a zombie a moment
+    until PID 1 reaps it."""
+    alive = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        with contextlib.suppress(OSError):
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            if int(fields[2]) == pgid and fields[0] != "Z":  # fields: state, ppid, pgrp, ...
+                alive.append((stat.parent / "cmdline").read_text().replace("\0", " "))
+    return alive
+
+
+def test_ctrl_c_stops_a_pool_sweep_at_once(tmp_path) -> None:
+    """Ctrl-C reaches the driver and its two pool workers (the terminal's process group): the
+    driver waited for the workers' solves at shutdown and hung (over 10 minutes), or a worker
+    printed its KeyboardInterrupt traceback. Now: one line, exit 130, no process left, and
+    the records stored before it intact."""
+    task_list = task_generator.generate(6, seed=5, length=(0.1, 0.2), duration=(1.0, 1.2))
+    task_file = tasks.save_csv(task_list, tmp_path / "tasks.csv")
+    store = tmp_path / "int.sqlite"
+    cmd = [sys.executable, "-m", "ocp_slosh.cli", "sweep", "--task-file", str(task_file),
+           "--methods", "greedy,offline", "--zetas", "0.1,0.3", "--store", str(store),
+           "--workers", "2", "--no-progress"]  # fmt: skip
+    proc = subprocess.Popen(cmd, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    try:
+        count, deadline = 0, time.monotonic() + 120
+        while count < 2 and time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.05)
+            if store.is_file():
+                with (
+                    sqlite3.connect(store, timeout=60) as db,
+                    contextlib.suppress(sqlite3.OperationalError),
+                ):
+                    count = db.execute("SELECT count(*) FROM records").fetchone()[0]
+        os.killpg(proc.pid, signal.SIGINT)  # as the terminal sends it
+        _, err = proc.communicate(timeout=120)  # a hang fails here
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["ocp-slosh sweep: interrupted"], err
+    deadline = time.monotonic() + 10  # the tracker's exit follows the driver's
+    while _alive_in_group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert _alive_in_group(proc.pid) == []  # no worker outlived the driver (were orphaned)
+    with sqlite3.connect(store) as db:
+        assert db.execute("PRAGMA integrity_check").fetchone() == ("ok",)
+        assert 2 <= db.execute("SELECT count(*) FROM records").fetchone()[0] < 24
+
+
+def test_an_interrupted_pool_stops_its_workers_without_waiting() -> None:
+    """The pool's workers ignore SIGINT (the driver handles it), and an interrupt in the
+    driver terminates a worker mid-task instead of waiting for it (the pool's own shutdown
+    waited: a 30 s task finished first)."""
+    from ocp_slosh.sweep.executors import open_executor  # noqa: PLC0415
+
+    with open_executor(None, 1) as (pool, _):
+        assert pool.submit(signal.getsignal, signal.SIGINT).result() == signal.SIG_IGN
+    with pytest.raises(KeyboardInterrupt), open_executor(None, 1) as (pool, _):
+        sleeping = pool.submit(time.sleep, 30.0)
+        while not sleeping.running():
+            time.sleep(0.01)
+        workers = list(pool._processes.values())  # (started on the first submission)
+        raise KeyboardInterrupt
+    assert not sleeping.done() or sleeping.exception() is not None  # never slept its 30 s
+    assert workers and not any(w.is_alive() for w in workers)
+
+
 def test_kill_and_resume(tmp_path) -> None:
     """SIGKILL a sweep mid-way: every finished record survives unchanged, none is corrupt, and
     the rerun completes every (task, method, zeta) exactly once."""

@@ -18,6 +18,7 @@ import contextlib
 import multiprocessing
 import os
 import re
+import signal
 from collections.abc import Iterator
 from typing import Any
 
@@ -74,8 +75,14 @@ def open_executor(
         n = default_workers() if workers is None else workers
         n = whole(n, "workers", 1)
         context = multiprocessing.get_context("spawn")
-        with _single_threaded(), cf.ProcessPoolExecutor(n, mp_context=context) as pool:
+        with _single_threaded():
+            pool = cf.ProcessPoolExecutor(n, mp_context=context, initializer=_ignore_interrupt)
+        try:
             yield pool, n
+        except BaseException:
+            _stop(pool)
+            raise
+        pool.shutdown(wait=True)
         return
     if workers is not None:
         raise ValueError("workers is for the default process pool; give it or an executor")
@@ -98,6 +105,24 @@ def open_executor(
         "executor must be None (a local process pool), a dask.distributed.Client, a scheduler "
         f"address tcp://HOST:PORT or a concurrent.futures.Executor, got {type(executor).__name__}"
     )
+
+
+def _ignore_interrupt() -> None:
+    """A pool worker's initializer: Ctrl-C reaches the whole process group, and a worker that
+    took it printed its traceback (and CasADi's warning) while the driver was stopping; the
+    driver alone handles the interrupt, by :func:`_stop`."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _stop(pool: cf.ProcessPoolExecutor) -> None:
+    """Stop ``pool`` now, its workers killed: on an interrupt or an error the records in
+    flight are not stored (a rerun resumes them), and waiting for them, as the pool's own
+    shutdown does, hung the driver (over 10 minutes after Ctrl-C, workers left orphaned).
+    A worker holds no state of the sweep (the driver stores every record), so SIGKILL loses
+    nothing; the shutdown then joins the pool's thread and its dead workers."""
+    for process in list((getattr(pool, "_processes", None) or {}).values()):
+        process.kill()
+    pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _slots(client: Any) -> int:
