@@ -31,7 +31,7 @@ def problem_b() -> osl.Problem:
 def coarse_toml(tmp_path_factory):
     """Scenario A's start and motion on a 20 ms grid (100 steps): the offline NLP stays quick."""
     q0 = np.degrees(osl.problems.load("A").q0)
-    path = tmp_path_factory.mktemp("problems") / "coarse_a.toml"
+    path = tmp_path_factory.mktemp("problems") / "A20.toml"  # file stem = name: runs are A20_...
     path.write_text(
         'name = "A20"\ndescription = "Scenario A on a 20 ms grid"\n\n[robot]\nmodel = "iiwa7"\n\n'
         "[motion]\nq0_deg = [" + ", ".join(f"{v:.6f}" for v in q0) + "]\n"

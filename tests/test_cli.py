@@ -168,7 +168,7 @@ def test_plan_and_receding_with_the_joint_acceleration_family(tmp_path, capsys) 
     rc = main(["plan", "--problem", str(toml), "--zeta", "0.3", "--out", str(tmp_path)])
     out, err = capsys.readouterr()
     assert rc == 0, err
-    traj = Trajectory.load(tmp_path / "plan_A-smooth_zeta0.3.npz")
+    traj = Trajectory.load(tmp_path / "plan_A-smooth-scenario_a_smooth_zeta0.3.npz")
     du = np.diff(np.vstack([np.zeros(7), np.diff(traj.q, axis=0) / 0.01, np.zeros(7)]), axis=0)
     assert np.max(np.abs(du)) / 0.01 <= 10.0 + 1e-4
     rc = main(["receding", "--problem", str(toml), "--out", str(tmp_path)])
@@ -691,3 +691,32 @@ def test_compare_of_two_problems_of_one_name_is_refused(tmp_path, capsys) -> Non
     assert main(["compare", "--problem", specs, "--out", str(tmp_path / "o")]) == 1
     assert "or two problems of one name" in capsys.readouterr().err
     assert not (tmp_path / "o").exists() or not any((tmp_path / "o").iterdir())
+
+
+def test_a_folder_where_a_run_file_goes_is_refused_before_the_run(tmp_path, capsys) -> None:
+    """A folder under the name of one of a run's files failed with "[Errno 21] Is a directory"
+    after the run, with the files before it written: now one line names it and nothing runs."""
+    blocked = tmp_path / "receding_A_zeta0.3_N20.json"
+    blocked.mkdir()
+    assert main(["receding", "--steps", "20", "--out", str(tmp_path)]) == 1
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "receding_A_zeta0.3_N20.json': it is a folder" in err
+    assert sorted(p.name for p in tmp_path.iterdir()) == [blocked.name]
+
+
+def test_two_files_of_one_name_write_runs_of_two_names(tmp_path, capsys) -> None:
+    """Two problem files that call themselves by one name (not a built-in one) are two
+    problems: their runs' files carry the file's name too, so one does not overwrite the other."""
+    text = (Path(osl.problems.__file__).parent / "scenario_a.toml").read_text()
+    text = text.replace('name = "A"', 'name = "odd"').replace("dt = 0.01", "dt = 0.1")
+    for stem, t_f in (("odd_n", "2.0"), ("odd_b_n", "3.0")):
+        (tmp_path / f"{stem}.toml").write_text(text.replace("t_f = 2.0", f"t_f = {t_f}"))
+        assert (
+            main(["receding", "--problem", str(tmp_path / f"{stem}.toml"), "--out", str(tmp_path)])
+            == 0
+        )
+    capsys.readouterr()
+    runs = {p.name: Trajectory.load(p) for p in tmp_path.glob("receding_*.npz")}
+    assert sorted(runs) == ["receding_odd-odd_b_n_zeta0.3.npz", "receding_odd-odd_n_zeta0.3.npz"]
+    assert runs["receding_odd-odd_n_zeta0.3.npz"].t[-1] == pytest.approx(2.0)
+    assert runs["receding_odd-odd_b_n_zeta0.3.npz"].t[-1] == pytest.approx(3.0)

@@ -122,7 +122,15 @@ def test_ctrl_c_stops_a_pool_sweep_at_once(tmp_path) -> None:
     cmd = [sys.executable, "-m", "ocp_slosh.cli", "sweep", "--task-file", str(task_file),
            "--methods", "greedy,offline", "--zetas", "0.1,0.3", "--store", str(store),
            "--workers", "2", "--no-progress"]  # fmt: skip
-    proc = subprocess.Popen(cmd, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    # SIGINT at its default in the child: a shell's background job (``nohup pytest &``)
+    # ignores it, Python then installs no KeyboardInterrupt handler and the sweep ran on
+    proc = subprocess.Popen(
+        cmd,
+        start_new_session=True,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
+    )
     try:
         count, deadline = 0, time.monotonic() + 120
         while count < 2 and time.monotonic() < deadline and proc.poll() is None:

@@ -242,21 +242,24 @@ def run_stem(kind: str, problem: Any, zeta: float, args: argparse.Namespace) -> 
 
 
 def problem_tag(problem: Any, args: argparse.Namespace) -> str:
-    """The problem's name as a file-name tag; a problem read from a file under a built-in
-    problem's name (a modified copy of A, say) gets the file's name too, so that its runs do
-    not overwrite the built-in problem's."""
+    """The problem's name as a file-name tag; a problem read from a file gets the file's name
+    too where the two differ (a modified copy of A, say, or two files of one name), so that
+    its runs do not overwrite those of the built-in problem or of the other file."""
     from ocp_slosh.problems import BUILTIN  # noqa: PLC0415 - the CLI loads problems lazily
 
     spec = str(getattr(args, "problem", "") or "")
     name = safe_name(problem.name)
-    if problem.name.upper() in BUILTIN and spec.upper() not in BUILTIN:
+    from_file = spec.upper() not in BUILTIN
+    if from_file and (problem.name.upper() in BUILTIN or safe_name(Path(spec).stem) != name):
+        # also two files of one name (odd_n.toml and odd_b_n.toml, both "odd"), whose runs
+        # overwrote each other's
         name = f"{name}-{safe_name(Path(spec).stem)}"
     return name
 
 
 def problem_label(problem: Any, args: argparse.Namespace) -> str:
     """The problem as messages name it: its name, and the file it came from where that file
-    calls itself by a built-in problem's name (``A (from p/slow_a.toml)``: not the built-in A)."""
+    is not named as the problem (``A (from p/slow_a.toml)``: not the built-in A)."""
     if problem_tag(problem, args) == safe_name(problem.name):
         return str(problem.name)
     return f"{problem.name} (from {getattr(args, 'problem', '')})"
@@ -294,6 +297,30 @@ def closed_loop_tags(args: argparse.Namespace) -> list[str]:
     return tags
 
 
+def run_files(
+    out: Path, stem: str, command: str, args: argparse.Namespace, plant: str | None = None
+) -> dict[str, Path]:
+    """The files :func:`write_run` writes, by kind: npz, csv, json, png; a MuJoCo run's or a
+    ``track``'s tracking figure; ``--gif``'s animation (``plant``: the run's, else
+    ``--plant``)."""
+    files = {ext: out / f"{stem}.{ext}" for ext in ("npz", "csv", "json", "png")}
+    if (plant or getattr(args, "plant", None)) == "mujoco" or command == "track":
+        files["tracking"] = out / f"{stem}_tracking.png"
+    if getattr(args, "gif", False):
+        files["gif"] = out / f"{stem}.gif"
+    return files
+
+
+def check_run_files(files: dict[str, Path]) -> None:
+    """ValueError when one of a run's files is a folder: it failed with "[Errno 21] Is a
+    directory" after the run, with the files before it written."""
+    for path in files.values():
+        if path.is_dir():
+            raise ValueError(
+                f"cannot write {str(path)!r}: it is a folder; move it or choose another --out"
+            )
+
+
 def write_run(
     traj: Any,
     problem: Any,
@@ -309,12 +336,9 @@ def write_run(
     from ocp_slosh import plotting
     from ocp_slosh.metrics import evaluate
 
+    files = run_files(out, stem, command, args, traj.info.get("plant"))
+    check_run_files(files)
     metrics = evaluate(traj, problem)
-    files = {ext: out / f"{stem}.{ext}" for ext in ("npz", "csv", "json", "png")}
-    if traj.info.get("plant") == "mujoco" or command == "track":
-        files["tracking"] = out / f"{stem}_tracking.png"
-    if getattr(args, "gif", False):
-        files["gif"] = out / f"{stem}.gif"
     traj.info["problem"] = problem_tag(problem, args)  # ``track`` replays it on that problem
     traj.save(files["npz"])
     traj.to_csv(files["csv"], rate=getattr(args, "csv_rate", None))
@@ -384,6 +408,7 @@ def run_and_write(
 ) -> Any:
     """Time ``solve()``, write its trajectory's files (:func:`write_run`; ``stem``: their name,
     by default :func:`run_stem`), print the summary and return the trajectory."""
+    check_run_files(run_files(out, stem or run_stem(kind, problem, args.zeta, args), kind, args))
     watch = Stopwatch()
     traj = solve()
     elapsed = watch.elapsed()
