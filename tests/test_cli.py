@@ -285,6 +285,12 @@ def test_compare_writes_report_figures_and_prints_the_table(coarse_toml, tmp_pat
     assert "offline − online" in out
     metrics = json.loads((out_dir / "metrics.json").read_text())
     assert len(metrics) == 5 and "online ζ=0.1 no tilt" in metrics
+    # a second comparison into the folder names the runs/ files that are not its own
+    argv = ["compare", "--problem", str(coarse_toml), "--zetas", "0", "--online-only"]
+    assert main([*argv, "--out", str(out_dir)]) == 0
+    note = [line for line in capsys.readouterr().out.splitlines() if line.startswith("note:")]
+    assert len(note) == 1 and "runs of an earlier comparison" in note[0], note
+    assert "offline-zeta0.1.npz" in note[0] and "online-zeta0.npz" not in note[0]
 
 
 def test_bench_prints_step_timing(coarse_toml, capsys) -> None:
@@ -550,6 +556,8 @@ def test_compare_several_problems_in_one_command(coarse_toml, tmp_path, capsys) 
     for folder in folders:
         assert (out_dir / folder / "report.md").is_file()
     assert out.count("Per-step compute time") == 2  # both tables printed
+    heads = [line for line in out.splitlines() if line.startswith("Problem ")]
+    assert len(heads) == 2 and all(": online receding QP (" in line for line in heads), heads
 
 
 def test_receding_on_the_mujoco_plant_and_bad_closed_loop_options(tmp_path) -> None:
@@ -651,12 +659,16 @@ def test_options_of_a_method_not_run_are_refused(tmp_path: Path, capsys) -> None
 
 def test_runs_that_cannot_be_done_say_why_in_one_line(tmp_path: Path, capsys) -> None:
     """``--online-only`` with only the offline method left nothing to run and failed later
-    with "no trajectories to plot"; a run on 3 steps of 0.67 s turns the glass by more than
-    the liquid model can follow between two samples, and the error now says so and what helps."""
+    with "no trajectories to plot", and with ``--methods greedy,offline`` it dropped the offline
+    plan without a word; a run on 3 steps of 0.67 s turns the glass by more than the liquid
+    model can follow between two samples, and the error now says so and what helps."""
     out = ["--out", str(tmp_path)]
-    assert main(["compare", "--methods", "offline", "--online-only", "--steps", "20", *out]) != 0
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "--online-only leaves none of --methods offline" in err
+    for methods in ("offline", "greedy,offline"):
+        argv = ["compare", "--methods", methods, "--online-only", "--steps", "20", *out]
+        assert main(argv) != 0
+        err = capsys.readouterr().err.strip()
+        expected = f"--online-only skips the offline plan, which --methods {methods} asks for"
+        assert len(err.splitlines()) == 1 and expected in err, err
     assert main(["receding", "--steps", "3", *out]) != 0
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "rad between samples" in err and "plan it on more steps" in err

@@ -140,6 +140,7 @@ class Runs:
     offline_m: dict[float, Any] = field(default_factory=dict)
     mpc_m: dict[float, Any] = field(default_factory=dict)
     count: int = 0
+    saved: list[Path] = field(default_factory=list)  # the trajectory files of these runs
 
     def add(self, label: str, solve: Callable[[], Any]) -> tuple[Any, Any]:
         """Run ``solve()``, evaluate and save its trajectory, report it; (trajectory, metrics)."""
@@ -151,7 +152,8 @@ class Runs:
         m = evaluate(traj, self.problem)
         self.trajs[label], self.metrics[label] = traj, m
         traj.info["problem"] = self.problem_tag
-        traj.save(self.runs_dir / f"{safe_name(label.replace('ζ=', 'zeta'))}.npz")
+        self.saved.append(self.runs_dir / f"{safe_name(label.replace('ζ=', 'zeta'))}.npz")
+        traj.save(self.saved[-1])
         info = traj.info
         detail = f"status {info.get('status', '?')}"
         if "iterations" in info:
@@ -166,17 +168,21 @@ class Runs:
         return traj, m
 
 
+DEFAULT_METHODS = ("greedy", "offline")  # compare's methods without --methods
+
+
 def compare_methods(args: argparse.Namespace) -> list[str]:
     """The methods of ``--methods`` (default greedy and offline) without offline under
     ``--online-only``."""
-    methods = list(getattr(args, "methods", None) or ["greedy", "offline"])
-    kept = [m for m in methods if not (m == "offline" and args.online_only)]
-    if not kept:
+    given = getattr(args, "methods", None)
+    if given and args.online_only and "offline" in given:
+        # it dropped the offline plan that --methods asked for without a word
         raise ValueError(
-            f"--online-only leaves none of --methods {','.join(methods)} to run "
-            "(it skips the offline plan)"
+            f"--online-only skips the offline plan, which --methods {','.join(given)} asks "
+            "for: drop one of the two"
         )
-    return kept
+    methods = list(given or DEFAULT_METHODS)
+    return [m for m in methods if not (m == "offline" and args.online_only)]
 
 
 def _given(args: argparse.Namespace, names: tuple[str, ...]) -> list[str]:
@@ -366,8 +372,14 @@ def report_text(
 
 def _print_tables(runs: Runs, tables: dict[str, str], written: list[Any]) -> None:
     """The compute table and the gap on stdout, then the files written."""
+    names = {
+        "online": "online receding QP",
+        "mpc": "receding-horizon NMPC",
+        "offline": "offline horizon NLP",
+    }  # the header said "vs offline" also with --online-only
+    ran = [name for key, name in names.items() if getattr(runs, key)]
     print(
-        f"Problem {runs.label}: online receding QP vs offline horizon NLP "
+        f"Problem {runs.label}: {' vs '.join(ran)} "
         f"({runs.total} runs in {time.perf_counter() - runs.start:.1f} s)\n"
     )
     print("Per-step compute time (online) and offline solve:\n")
@@ -412,6 +424,10 @@ def cmd_compare(args: argparse.Namespace) -> int:
     }
     metrics = write_json(out / "metrics.json", info)
     _print_tables(runs, tables, [report, metrics, *figures.values(), f"{runs_dir}/*.npz"])
+    earlier = sorted(set(runs_dir.glob("*.npz")) - set(runs.saved))
+    if earlier:  # they read as this comparison's runs
+        names = ", ".join(p.name for p in earlier[:4]) + (", ..." if len(earlier) > 4 else "")
+        print(f"note: {runs_dir} also holds {len(earlier)} runs of an earlier comparison: {names}")
     return 0
 
 

@@ -11,7 +11,7 @@ from typing import Any
 
 from .bench import cmd_bench
 from .common import PROG, ROLLOUT_DEFAULTS, comma_items, compile_notices, one_line
-from .compare import cmd_compare_problems
+from .compare import DEFAULT_METHODS, cmd_compare_problems
 from .mpc import cmd_mpc
 from .plan import cmd_plan
 from .problems import cmd_problems
@@ -22,7 +22,6 @@ from .track import TRACK_GAIN, cmd_track
 TILT_CHOICES = ("quasi-static", "none", "dynamic")
 DEFAULT_ZETAS = "0,0.1,0.3,0.5"
 METHODS = ("greedy", "mpc", "offline")
-DEFAULT_METHODS = "greedy,offline"
 
 
 class UsageError(Exception):
@@ -498,10 +497,11 @@ def _add_compare_command(sub: _Subparsers) -> None:
     p.add_argument(
         "--methods",
         type=method_list,
-        default=method_list(DEFAULT_METHODS),
+        default=None,  # (None: not given, so that --online-only may drop offline)
         metavar="M,M,..",
         help=f"methods per zeta, of {','.join(METHODS)}: greedy (the online receding QP), "
-        f"mpc (the receding-horizon NMPC, experimental), offline (default: {DEFAULT_METHODS})",
+        "mpc (the receding-horizon NMPC, experimental), offline "
+        f"(default: {','.join(DEFAULT_METHODS)})",
     )
     _add_mpc_options(p)
     p.add_argument("--out", default="out", metavar="DIR", help="output folder (default: out)")
