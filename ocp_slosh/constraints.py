@@ -61,6 +61,15 @@ def tilt_mode(tilt: bool | str) -> str:
     raise ValueError(f"tilt must be True, False or one of {TILT_MODES}, got {tilt!r}")
 
 
+#: a corridor half-width beyond this [m/s, m/s^2] is no bound (inf), as Ipopt reads bounds
+#: beyond 1e19: zeta = 1e308 made the solvers' complementarity sums overflow
+UNBOUNDED = 1e19
+
+
+def _unbounded_beyond(half_width: float) -> float:
+    return float(half_width) if half_width < UNBOUNDED else np.inf
+
+
 def check_zeta(zeta: object) -> float:
     """The corridor width parameter zeta [m] as a float >= 0, or a ValueError."""
     if not is_number(zeta) or not np.isfinite(float(zeta)) or float(zeta) < 0:  # type: ignore[arg-type]
@@ -183,11 +192,14 @@ class ConstraintSet:
             # as the last step's is; the velocity rows of steps N-2 and N-1 still bound that
             # acceleration (on A at zeta = 0.3 to +-0.019 m/s^2 about their centres' difference)
             acceleration_active = acceleration_active and 2 * dt < D - 1e-12
+        with np.errstate(over="ignore"):  # a huge zeta's band is unbounded, not a warning
+            half_velocity = np.float64(on1) * width / dt
+            half_acceleration = np.float64(on2) * width / dt**2
         return StepData(
             w1=w1,
             w2=w2,
-            half_velocity=on1 * width / dt,
-            half_acceleration=on2 * width / dt**2,
+            half_velocity=_unbounded_beyond(half_velocity),
+            half_acceleration=_unbounded_beyond(half_acceleration),
             velocity_active=k < grid.N,
             acceleration_active=acceleration_active,
         )

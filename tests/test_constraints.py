@@ -182,3 +182,25 @@ def test_the_shared_state_corridor_is_eq_13(problem_a: osl.Problem) -> None:
         assert default._step_data(k).half_velocity > 3.9 * step.half_velocity
     with pytest.raises(ValueError, match="options.corridor_state must be one of"):
         problem_a.with_options(corridor_state="shared-ish")
+
+
+def test_a_corridor_wider_than_any_bound_is_no_bound(problem_a: osl.Problem) -> None:
+    """zeta = 1e308 m overflowed into inf half-widths with a warning per stage and made the
+    offline solvers' sums overflow: its bands are unbounded now, and the greedy rollout is the
+    one with a finite but inactive corridor (zeta = 1e4 m)."""
+    import warnings  # noqa: PLC0415
+
+    from ocp_slosh.solvers import run_receding  # noqa: PLC0415
+
+    coarse = problem_a.with_steps(20)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # the runs' status on 20 steps
+        warnings.simplefilter("error", RuntimeWarning)  # numpy's overflow
+        cs = ConstraintSet(coarse, 1e308)
+        huge, wide = run_receding(coarse, 1e308), run_receding(coarse, 1e4)
+    lo, hi = cs.stage_bounds
+    active = np.array([s.velocity_active for s in cs.steps])
+    assert np.all(np.isinf(hi[0:3, active])) and np.all(np.isinf(lo[0:3, active]))
+    assert np.all(lo[0:3, active] < 0)
+    assert np.all(np.isfinite(ConstraintSet(coarse, 1e4).stage_bounds[1][0:3, active]))
+    np.testing.assert_allclose(huge.q, wide.q, atol=1e-9)
