@@ -15,7 +15,7 @@ from .liquid import MotionTooFastError, SloshResult, simulate_slosh
 from .liquid_model import LiquidModel
 from .minjerk import rest_to_rest
 from .objective import normalized_manipulability, shared_objective
-from .tilt import axis_error
+from .tilt import G, axis_error
 from .validation import positive
 
 if TYPE_CHECKING:
@@ -200,6 +200,33 @@ def joint_limit_details(traj: Trajectory, problem: Problem) -> dict[str, str]:
     return out
 
 
+#: below this fraction of g the specific force is named in the tilt family's message
+FREE_FALL_FRACTION = 0.1
+
+
+def tilt_details(
+    traj: Trajectory, problem: Problem, violations: dict[str, float]
+) -> dict[str, str]:
+    """Where the quasi-static tilt family is worst, for the status message: the time, and,
+    where the specific force a + g e_z nearly vanishes, that it does. A container falling
+    freely has no direction the liquid settles along: its "tilt violated by 179 deg" read as
+    a glass turned over. Empty when the family holds or the tilt law is another."""
+    if violations.get("tilt", 0.0) <= TOLERANCES["tilt"]:
+        return {}
+    if solved_with(traj.info or {}, problem)["tilt"] != "quasi-static":
+        return {}
+    a = acceleration(traj.x, problem.dt)
+    k = int(np.argmax(axis_error(traj.axis, a, G)))  # the set's g (ConstraintSet.g)
+    force = float(np.linalg.norm(a[k] + np.array([0.0, 0.0, G])))
+    where = f"at t = {k * problem.dt:.3g} s"
+    if force < FREE_FALL_FRACTION * G:
+        where += (
+            f", where the specific force a + g e_z is {force:.2g} m/s^2 (the container falls "
+            "almost freely: no tilt holds the liquid in it)"
+        )
+    return {"tilt": where}
+
+
 def failures_of(info: dict[str, Any]) -> tuple[int, str]:
     """(number of failed solves, the status they give) recorded by a solver in ``info``."""
     if info.get("fallback_steps"):
@@ -231,7 +258,11 @@ def judged(
     record of failed solves (``traj.info``)."""
     info = traj.info or {}
     failures, kind = failures_of(info)
-    details = {**joint_limit_details(traj, problem), **torque_details(traj, problem, torques)}
+    details = {
+        **joint_limit_details(traj, problem),
+        **torque_details(traj, problem, torques),
+        **tilt_details(traj, problem, violations),
+    }
     status = info.get("solver_status") if kind == "solver_failed" else None
     arrival = arrival_error_mm(traj, problem)
     return judge(violations, arrival, failures, kind, details, status)

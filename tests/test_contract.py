@@ -556,3 +556,29 @@ def test_a_motion_no_arm_makes_is_judged_without_its_slosh(problem_a) -> None:
     assert where in verdict(traj, problem).message
     with pytest.raises(ValueError, match=r"controller must be an object with step\(q, t\)"):
         osl.simulate(problem, lambda q, t: np.zeros(7))
+
+
+def test_the_tilt_message_says_when_and_names_a_free_fall(problem_a) -> None:
+    """The tilt family's message says when it is worst, and where the specific force
+    a + g e_z vanishes that the container falls freely (its "179 deg" read as a glass turned
+    over). Closed form: an upright axis, a step that drops x_1 by g dt^2 (a_0 = -g e_z) or an
+    impulse of 2 m/s^2 sideways at t_5 (atan(2 / 9.81) = 11.5 deg)."""
+    from types import SimpleNamespace  # noqa: PLC0415
+
+    from ocp_slosh.metrics import tilt_details  # noqa: PLC0415
+
+    dt, n = problem_a.dt, problem_a.N + 1
+    upright = np.tile([0.0, 0.0, 1.0], (n, 1))
+    x = np.tile(problem_a.x0, (n, 1))
+    x[1:, 2] -= 9.81 * dt**2  # a_0 = (x_1 - 2 x_0 + x_0) / dt^2 = -g; then rest
+    falls = SimpleNamespace(x=x, axis=upright, info={})
+    text = tilt_details(falls, problem_a, {"tilt": 90.0})["tilt"]
+    assert text.startswith("at t = 0 s, where the specific force") and "falls almost freely" in text
+    x = np.tile(problem_a.x0, (n, 1))
+    x[6:, 0] += 2.0 * dt**2 * np.arange(1, n - 5)  # a_5 = 2 m/s^2 along x, then a_N = -2
+    assert np.allclose(acceleration(x, dt)[5], [2.0, 0.0, 0.0])
+    pushed = SimpleNamespace(x=x, axis=upright, info={})
+    assert tilt_details(pushed, problem_a, {"tilt": 11.5})["tilt"] == f"at t = {5 * dt:.3g} s"
+    assert tilt_details(pushed, problem_a, {"tilt": 0.0}) == {}  # within its tolerance
+    dynamic = SimpleNamespace(x=x, axis=upright, info={"tilt": "dynamic"})  # another measure
+    assert tilt_details(dynamic, problem_a, {"tilt": 11.5}) == {}
