@@ -520,6 +520,30 @@ def test_cli_errors_are_one_line(argv, code, text, capsys, tmp_path, monkeypatch
     assert len(err) == 1 and text in err[0] and "Traceback" not in err[0]
 
 
+def test_cli_file_arguments_are_checked_before_any_work(tmp_path, capsys, monkeypatch) -> None:
+    """A folder as --save-tasks failed with a bare "[Errno 21]" after the tasks were drawn, an
+    empty --store named the current folder '.', and sweep-report of another program's
+    database made an empty report folder and quoted its SQL: each is one line before any
+    file is written."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "folder").mkdir()
+    foreign = tmp_path / "foreign.sqlite"
+    with contextlib.closing(sqlite3.connect(foreign)) as db, db:
+        db.execute("CREATE TABLE x (a)")
+    cases = [
+        (["sweep", "--tasks", "1", "--store", "s.sqlite", "--save-tasks", "folder"],
+         "--save-tasks 'folder' is a folder; expected a file path"),
+        (["sweep", "--tasks", "1", "--store", ""], "--store '': expected a file name"),
+        (["sweep-report", "foreign.sqlite"],
+         "'foreign.sqlite' is not an ocp-slosh sweep store: an SQLite database with tables ['x']"),
+    ]  # fmt: skip
+    for argv, text in cases:
+        assert main(argv) == 1, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and text in err[0] and "SELECT" not in err[0], err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["folder", "foreign.sqlite"]
+
+
 def test_cli_tiny_run_and_report(tmp_path, capsys, pool_and_dask, short_tasks) -> None:
     task_file = tasks.save_csv(short_tasks[:2], tmp_path / "two.csv")
     store = tmp_path / "tiny.sqlite"
@@ -530,6 +554,8 @@ def test_cli_tiny_run_and_report(tmp_path, capsys, pool_and_dask, short_tasks) -
     assert main(argv) == 0
     assert "0 record(s) stored" in capsys.readouterr().out  # a rerun skips what is done
     out = tmp_path / "report"
+    assert main(["sweep-report", str(pool_and_dask[0]), "--out", ""]) == 1  # wrote to the default
+    assert "--out '': expected a folder name" in capsys.readouterr().err
     assert main(["sweep-report", str(pool_and_dask[0]), "--out", str(out)]) == 0
     names = {p.name for p in out.iterdir()}
     assert {"report.md", "gap_hist.png", "slosh.png", "failures.png", "gap_workspace.png"} <= names

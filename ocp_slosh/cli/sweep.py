@@ -5,6 +5,7 @@ summary of a store)."""
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 from typing import Any
 
 from ocp_slosh.validation import not_a_file
@@ -121,6 +122,18 @@ def _tasks(args: argparse.Namespace) -> list[Any]:
 GENERATOR_DEFAULTS = {"seed": 0, "length": (0.2, 0.5), "duration": (1.5, 3.0), "dt": 0.01}
 
 
+def _check_file_paths(args: argparse.Namespace) -> None:
+    """``--store`` and ``--save-tasks`` name files: an empty name (it read as the current
+    folder) or a folder is refused before any task is generated or run."""
+    for flag, value in (("--store", args.store), ("--save-tasks", args.save_tasks)):
+        if value is None:
+            continue
+        if not str(value).strip():
+            raise ValueError(f"{flag} {value!r}: expected a file name")
+        if Path(value).is_dir():
+            raise ValueError(f"{flag} {str(value)!r} is a folder; expected a file path")
+
+
 def cmd_sweep(args: argparse.Namespace) -> int:
     """``ocp-slosh sweep``: print one summary line (and the statuses) on stdout."""
     from ocp_slosh import sweep  # noqa: PLC0415
@@ -129,6 +142,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
     if args.scheduler is not None:
         check_address(args.scheduler)  # before generating the tasks
+    _check_file_paths(args)
     task_list = _tasks(args)
     if args.save_tasks:
         save_csv(task_list, args.save_tasks)
@@ -146,9 +160,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 def cmd_sweep_report(args: argparse.Namespace) -> int:
     """``ocp-slosh sweep-report``: write the report and print where it is."""
-    from pathlib import Path  # noqa: PLC0415
-
-    from ocp_slosh.sweep.report import write_report  # noqa: PLC0415
+    from ocp_slosh.sweep.report import report_frame, write_report  # noqa: PLC0415
 
     from .common import prepare_out  # noqa: PLC0415
 
@@ -157,7 +169,9 @@ def cmd_sweep_report(args: argparse.Namespace) -> int:
         raise ValueError(
             f"store {str(store)!r} {not_a_file(store)} (expected a sweep's SQLite file)"
         )
-    out = prepare_out(args.out or store.with_name(f"{store.stem}_report"))
-    files = write_report(store, out)
+    frame = report_frame(store)  # before the folder: no empty report folder for a bad store
+    default = store.with_name(f"{store.stem}_report")
+    out = prepare_out(default if args.out is None else args.out)  # --out '' is refused there
+    files = write_report(store, out, frame)
     print(f"wrote {', '.join(str(f) for f in files)}")
     return 0

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -169,13 +169,20 @@ def _header(frame: pd.DataFrame, store: Path) -> str:
     ])  # fmt: skip
 
 
-def write_report(store: str | Path, out: str | Path) -> list[Path]:
-    """Write ``report.md`` and the figures of the sweep store ``store`` into ``out``; return
-    the paths written."""
-    store, out = Path(store), Path(out)
+def report_frame(store: str | Path) -> Any:
+    """The records of ``store`` (:func:`~ocp_slosh.sweep.store.read`); ValueError for a store
+    without records, as for a file that is no store."""
     frame = read(store)
     if frame.empty:
         raise ValueError(f"store {str(store)!r} holds no record")
+    return frame
+
+
+def write_report(store: str | Path, out: str | Path, frame: Any = None) -> list[Path]:
+    """Write ``report.md`` and the figures of the sweep store ``store`` into ``out``; return
+    the paths written (``frame``: its :func:`report_frame`, read here if not given)."""
+    store, out = Path(store), Path(out)
+    frame = report_frame(store) if frame is None else frame
     out.mkdir(parents=True, exist_ok=True)
     g = gaps(frame, "greedy")
     files = [figures.failure_bars(frame, out / "failures.png")]

@@ -216,6 +216,13 @@ def read(path: str | Path) -> pd.DataFrame:
         raise ValueError(f"store {str(path)!r} {not_a_file(path)} (expected a sweep's SQLite file)")
     try:
         with contextlib.closing(connect(path, readonly=True)) as db:
+            query = "SELECT name FROM sqlite_master WHERE type='table'"
+            tables = sorted(r[0] for r in db.execute(query))
+            if not {"records", "tasks"} <= set(tables):  # (pandas' error quoted its SQL)
+                raise ValueError(
+                    f"{str(path)!r} is not an ocp-slosh sweep store: an SQLite database with "
+                    f"tables {tables} (a store has 'records' and 'tasks')"
+                )
             records = pd.read_sql("SELECT * FROM records ORDER BY task, method, zeta", db)
             tasks = pd.read_sql("SELECT * FROM tasks", db)
     except (sqlite3.DatabaseError, pd.errors.DatabaseError) as err:
