@@ -136,6 +136,19 @@ class Trajectory:
         u = np.diff(q, axis=0) / steps[:, None]  # the first step's length divided every step
         return cls(np.asarray(t, dtype=float), q, u, x, R, dict(info or {}))
 
+    def check_finite(self, label: str = "trajectory") -> None:
+        """ValueError naming the first non-finite joint position or velocity (``label``: the
+        trajectory's role in the message, e.g. "plan")."""
+        for name in ("q", "u"):
+            values = getattr(self, name)
+            bad = np.argwhere(~np.isfinite(values))
+            if len(bad):
+                k, j = (int(v) for v in bad[0])
+                raise ValueError(
+                    f"{label}.{name} must be finite, got {values[k, j]} at sample {k}, "
+                    f"joint {j + 1} ({len(bad)} such entries)"
+                )
+
     def check_matches(self, problem: Any) -> None:
         """ValueError naming the mismatch when this is not a trajectory of ``problem``: its
         joint count (q's width vs the robot's nq), its sample count (len(t) vs N + 1), its time

@@ -78,8 +78,7 @@ def initial_guess(
         shape = (nlp.problem.N + 1, nlp.problem.robot.nq)
         if warm_start.q.shape != shape:
             raise ValueError(f"warm_start.q must have shape {shape}, got {warm_start.q.shape}")
-        if not np.all(np.isfinite(warm_start.q)):
-            raise ValueError("warm_start.q has non-finite entries")
+        warm_start.check_finite("warm_start")  # (its u is not used, but a NaN u is a broken file)
         try:  # a start of another problem ended in Ipopt's 'Infeasible_Problem_Detected'
             warm_start.check_matches(nlp.problem)
         except ValueError as err:

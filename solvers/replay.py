@@ -36,14 +36,7 @@ class PlanReplay:
         if not isinstance(plan, Trajectory):
             raise ValueError(f"plan must be an ocp_slosh.Trajectory, got {type(plan).__name__}")
         plan.check_matches(problem)
-        for name in ("q", "u"):
-            bad = np.argwhere(~np.isfinite(getattr(plan, name)))
-            if len(bad):
-                k, j = (int(v) for v in bad[0])
-                raise ValueError(
-                    f"plan.{name} must be finite, got {getattr(plan, name)[k, j]} at sample {k}, "
-                    f"joint {j + 1} ({len(bad)} such entries)"
-                )
+        plan.check_finite("plan")
         self.problem, self.plan = problem, plan
         self.gain = positive(gain, "gain", allow_zero=True)
         self.last: dict[str, Any] = {}

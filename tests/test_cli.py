@@ -342,6 +342,13 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
             np.zeros((n, 3)),
             np.tile(np.eye(3), (n, 1, 1)),
         ).save(path)
+    nan_u = tmp_path / "nan_u.npz"  # A's start held still, one velocity lost
+    problem_a = osl.problems.load("A")
+    still = Trajectory.from_joints(
+        problem_a.robot, problem_a.grid.t, np.tile(problem_a.q0, (201, 1))
+    )
+    still.u[3, 2] = np.nan
+    still.save(nan_u)
     binary = tmp_path / "binary.toml"
     binary.write_bytes(b"\xff\xfe")
     out = ["--out", str(tmp_path / "o")]
@@ -380,10 +387,11 @@ def _bad_inputs(tmp_path: Path, coarse_toml: Path) -> list[list[str]]:
         ["receding", "--slosh-model", *out],  # a flag of another command: named by this one
         ["receding", "--problem", "", *out],  # read as the current folder
         ["sweep", "--length", "-1,0.2", "--store", str(tmp_path / "s.sqlite")],
+        ["plan", "--warm-start", str(nan_u), *out],  # q alone is used, but the file is broken
     ]
 
 
-@pytest.mark.parametrize("case", range(32))
+@pytest.mark.parametrize("case", range(33))
 def test_bad_input_exits_nonzero_with_one_line(case, tmp_path, coarse_toml, capsys) -> None:
     argv = _bad_inputs(tmp_path, coarse_toml)[case]
     rc = main(argv)
@@ -416,6 +424,7 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         30: r"problem '': expected a built-in problem name .* or a problem TOML file",
         # a negative list was taken for an unknown option ("expected one argument")
         31: r"--length: expected a positive number, got '-1'",
+        32: r"warm_start.u must be finite, got nan at sample 3, joint 3 \(1 such entries\)",
     }
     usage_errors = {23, 29, 31}  # argparse's: exit 2, the project's own input errors exit 1
     for case, pattern in expected.items():
