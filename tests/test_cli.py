@@ -411,7 +411,7 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
         15: r"--warm-start .*other.npz.*11 samples",
         17: r"warm_start='coarse' needs a horizon longer .*N = 50 steps, coarse_steps = 60",
         18: r"unknown problem 'C'",
-        19: r"tilt='dynamic' is an online option",
+        19: r"--tilt dynamic is an online law \(receding, mpc\); .* with --slosh-model instead",
         20: r"horizon must be at most the problem's N = 200 control steps",
         21: r"--warm-start must be auto, online, none, coarse or a saved trajectory .*'bogus'",
         22: r"binary.toml' is not UTF-8 text \(a TOML file is expected\): byte 0xff",
@@ -435,12 +435,12 @@ def test_bad_inputs_name_the_field(tmp_path, coarse_toml, capsys) -> None:
 def test_bad_input_is_found_before_any_run(tmp_path, monkeypatch, capsys) -> None:
     """These inputs failed only after a greedy rollout (or a whole problem) had run: now no
     run starts before the error."""
-    from ocp_slosh.cli import compare, plan  # noqa: PLC0415
+    from ocp_slosh.cli import compare, plan, receding  # noqa: PLC0415
 
     def must_not_run(*args, **kwargs):
         raise AssertionError("a run started before the bad input was found")
 
-    for module in (compare, plan):
+    for module in (compare, plan, receding):
         for name in ("run_online", "run_offline", "run_mpc"):
             if hasattr(module, name):
                 monkeypatch.setattr(module, name, must_not_run)
@@ -456,8 +456,14 @@ def test_bad_input_is_found_before_any_run(tmp_path, monkeypatch, capsys) -> Non
             "3",
         ): "--iterations 3 is the QP count per step of --mode iterations",
         ("compare", "--methods", "greedy,mpc", "--terminal"): "--terminal needs a reference",
-        ("compare", "--problem", "A,B", "--tilt", "dynamic"): "'dynamic' is an online option",
-        ("plan", "--tilt", "dynamic"): "'dynamic' is an online option",
+        ("compare", "--problem", "A,B", "--tilt", "dynamic"): "--tilt dynamic is an online law",
+        ("plan", "--tilt", "dynamic"): "--tilt dynamic is an online law",
+        ("plan", "--backend", "stagewise", "--no-manipulability"): (
+            "--backend stagewise does not take --no-manipulability; use --backend horizon"
+        ),
+        ("receding", "--problem", str(Path(__file__).parents[1] / "docs/scenario_a_smooth.toml")): (
+            "problem A-smooth sets (constraint family 6): plan it with ocp-slosh plan or"
+        ),
         ("compare", "--problem", str(Path(__file__).parents[1] / "docs/scenario_a_smooth.toml")): (
             "the greedy receding QP does not impose options.joint_acceleration_limit"
         ),

@@ -29,6 +29,7 @@ from .common import (
 )
 from .runs import (
     MPC_NAMED,
+    check_greedy_problem,
     check_mpc,
     check_offline_set,
     iterations_text,
@@ -229,12 +230,8 @@ def check_before_running(args: argparse.Namespace, problem: Any) -> None:
     offline set's own checks (``--tilt dynamic`` is an online law)."""
     methods = compare_methods(args)
     check_options_used(args, methods)
-    if "greedy" in methods and problem.joint_acceleration_limit is not None:
-        raise NotImplementedError(
-            "the greedy receding QP does not impose options.joint_acceleration_limit, which "
-            f"problem {problem.name} sets (constraint family 6): compare it with --methods "
-            "offline or --methods mpc,offline, which impose it"
-        )
+    if "greedy" in methods:
+        check_greedy_problem(problem, "compare it with --methods offline or --methods mpc,offline")
     if "mpc" in methods:  # the MPC's own checks (window, mode, init, ...) without its build
         check_mpc(problem, args.zetas[0], args)
     if "offline" in methods:

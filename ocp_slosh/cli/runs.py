@@ -38,11 +38,33 @@ def tilt_arg(tilt: str) -> bool | str:
 
 
 def check_offline_set(args: argparse.Namespace, problem: Any, zeta: float) -> None:
-    """The offline set's own checks of ``--tilt`` (``dynamic`` is an online law) for
-    ``problem`` at ``zeta``, before any run (a warm start, a comparison's first problem)."""
+    """The offline plan's checks, before any run (a warm start, a comparison's first
+    problem), in the CLI's words (the library's name its keywords): ``--tilt dynamic`` is an
+    online law, ``--backend stagewise`` plans with the manipulability term only; then the
+    offline set's own checks of ``problem`` at ``zeta``."""
     from ocp_slosh.constraints import ConstraintSet  # loaded lazily, as the CLI does
 
+    if args.tilt == "dynamic":
+        raise NotImplementedError(
+            "--tilt dynamic is an online law (receding, mpc); an offline plan models the "
+            "liquid with --slosh-model instead"
+        )
+    if getattr(args, "backend", "auto") == "stagewise" and args.no_manipulability:
+        raise ValueError(
+            "--backend stagewise does not take --no-manipulability; use --backend horizon "
+            "(or auto, which picks it)"
+        )
     ConstraintSet.for_solver(problem, zeta, tilt_arg(args.tilt), offline=True)
+
+
+def check_greedy_problem(problem: Any, instead: str) -> None:
+    """NotImplementedError, in the CLI's words, for a problem that sets the joint-acceleration
+    limit, which the greedy receding QP does not impose (``instead``: what to run)."""
+    if problem.joint_acceleration_limit is not None:
+        raise NotImplementedError(
+            "the greedy receding QP does not impose options.joint_acceleration_limit, which "
+            f"problem {problem.name} sets (constraint family 6): {instead}, which impose it"
+        )
 
 
 def online_options(args: argparse.Namespace) -> dict[str, Any]:
