@@ -82,7 +82,9 @@ class HorizonNLP:
             liquid's residual energy at arrival (as an equivalent amplitude) together with
             the glass's final tilt, which bound the surface angle relative to the glass
             after arrival (``horizon_transcription.slosh_bounds``).
-        slosh_bound_deg: surface angle bound during the motion [deg].
+        slosh_bound_deg: surface angle bound during the motion [deg], at the control
+            samples: between them the angle may exceed it a little (A zeta = 0.3: 0.318 deg
+            in ``evaluate``'s ``max_slosh_deg`` for 0.3); a planning row, not a judged family.
         residual_bound_deg: bound on the surface angle relative to the glass after arrival
             [deg] (the liquid's amplitude plus the glass's final tilt from upright).
         slosh_hessian: ``"exact"`` (default) or ``"gauss-newton"`` (leaves out the curvature

@@ -212,7 +212,8 @@ def _add_run_options(p: argparse.ArgumentParser, offline: bool) -> None:
         p.add_argument(
             "--slosh-model",
             action="store_true",
-            help="offline NLP: include the liquid pendulum model",
+            help="offline NLP: include the liquid pendulum model (surface angle within 0.3 "
+            "deg at the control samples, a little more between them; scored, not judged)",
         )
         p.add_argument(
             "--backend",
