@@ -272,7 +272,7 @@ class Trajectory:
         held command where the interval lies within one control step, so integrating ``u``
         gives ``q`` at every rate; the last sample's is the last step's command); container
         positions linear, rotations interpolated element-wise and projected on the nearest
-        rotation.
+        rotation (det +1).
         """
         t0, t1 = float(self.t[0]), float(self.t[-1])
         rate = check_sample_rate(rate, t1 - t0)
@@ -295,7 +295,11 @@ class Trajectory:
         x = self.x[k] + s * (self.x[k + 1] - self.x[k])
         R = self.R[k] + s[:, :, None] * (self.R[k + 1] - self.R[k])
         u_, _, vt = np.linalg.svd(R)
-        R = u_ @ vt  # nearest rotations
+        # the nearest rotations, det +1: between two rotations half a turn apart the blend
+        # can have det < 0, whose nearest orthogonal matrix u vt is a reflection
+        flip = np.ones((len(R), 3))
+        flip[:, 2] = np.sign(np.linalg.det(u_ @ vt))
+        R = (u_ * flip[:, None, :]) @ vt
         return {"t": t, "q": q, "u": u, "x": x, "R": R}
 
     def to_csv(self, path: str | Path, rate: float | None = None) -> Path:

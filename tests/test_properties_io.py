@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, assume, given, settings
+from hypothesis import HealthCheck, assume, example, given, settings
 from hypothesis import strategies as st
 from quaternion_oracle import quaternion_to_matrix
 
@@ -320,6 +320,8 @@ def rotations(draw: st.DrawFn) -> np.ndarray:
 
 @FAST
 @given(Rs=st.lists(rotations(), min_size=2, max_size=6), rate=st.none() | finite(5.0, 300.0))
+# half a turn apart (Rz(pi) to Ry(pi)): the resampled blend was projected on a reflection
+@example(Rs=[np.diag([-1.0, -1.0, 1.0])] * 5 + [np.diag([-1.0, 1.0, -1.0])], rate=12.0)
 def test_csv_quaternions_are_unit_and_reproduce_the_rotation(
     Rs: list[np.ndarray], rate: float | None, folder: Path
 ) -> None:
