@@ -640,6 +640,22 @@ def test_file_stems_tell_configurations_apart(tmp_path: Path) -> None:
     assert on_file[0] == on_file[1]
     assert stem("receding", "--problem", str(free), "--no-free-yaw") != on_file[0]
     assert stem("receding", "--free-yaw") != stem("receding")
+    # the drive's default given is the same run (it was named "_mujoco_ramp"), hold another
+    mujoco = stem("receding", "--plant", "mujoco")
+    assert stem("receding", "--plant", "mujoco", "--drive", "ramp") == mujoco
+    assert stem("receding", "--plant", "mujoco", "--drive", "hold") == f"{mujoco}_hold"
+    # track adds a file problem's tag once, also where the tag holds "_" (it came twice)
+    from ocp_slosh.cli.track import track_name  # noqa: PLC0415
+
+    args = parser.parse_args(["track", "x.npz", "--problem", str(copy)])
+    problem = problem_from_args(args)
+    assert track_name("receding_A-slow_a_zeta0.3", problem, args) == ["receding_A-slow_a_zeta0.3"]
+    under = tmp_path / "slow_b_c.toml"
+    under.write_text(text)
+    args = parser.parse_args(["track", "x.npz", "--problem", str(under)])
+    plan_stem = "receding_A-slow_b_c_zeta0.3"
+    assert track_name(plan_stem, problem_from_args(args), args) == [plan_stem]
+    assert track_name("receding_A_zeta0.3", problem_from_args(args), args)[-1] == "A-slow_b_c"
 
 
 def test_options_of_a_method_not_run_are_refused(tmp_path: Path, capsys) -> None:

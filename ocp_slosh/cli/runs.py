@@ -306,10 +306,12 @@ def mpc_tags(args: argparse.Namespace) -> list[str]:
 def closed_loop_tags(args: argparse.Namespace) -> list[str]:
     """File-name tags of the closed loop that differ from the ideal plant, e.g.
     ``["mujoco", "noise0.001", "lat1"]``."""
+    from ocp_slosh.plants import REFERENCES  # noqa: PLC0415 - the CLI loads the plants lazily
+
     loop = closed_loop_options(args)
     tags = [loop["plant"]] if "plant" in loop else []
-    if "plant_options" in loop:
-        tags.append(loop["plant_options"]["reference"])
+    if loop.get("plant_options", {}).get("reference", REFERENCES[0]) != REFERENCES[0]:
+        tags.append(loop["plant_options"]["reference"])  # not the default ramp: one run, one name
     if "noise" in loop:
         tags.append(f"noise{number_tag(loop['noise'])}")
     if "latency" in loop:

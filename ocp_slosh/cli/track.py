@@ -54,7 +54,7 @@ def track_name(plan_stem: str, problem: Any, args: argparse.Namespace) -> list[s
     tokens = set(stem.split("_"))
     tags = [stem]
     problem_name = problem_tag(problem, args)
-    if problem_name not in tokens:
+    if f"_{problem_name}_" not in f"_{stem}_":  # (a file's tag may hold "_" itself)
         tags.append(problem_name)
     steps = getattr(args, "steps", None)
     if steps is not None and f"N{steps}" not in tokens:
