@@ -40,6 +40,7 @@ def simulate(
     q0: np.ndarray | None = None,
     warn: bool = True,
     plant_options: Mapping[str, Any] | None = None,
+    zeta: float | None = None,
 ) -> Trajectory:
     """Close the loop around ``controller`` on ``problem`` for its N steps.
 
@@ -55,6 +56,13 @@ def simulate(
         warn: warn when the run's status is not ``success``.
         plant_options: keywords of the plant (MuJoCo: ``rate``, ``bandwidth``, ``reference``
             of :class:`ocp_slosh.plants.MujocoPlant`; the ideal plant takes none).
+        zeta: the corridor width [m] the run is judged on, for a controller that records
+            none in its ``describe()`` (the project's controllers do: giving another value is
+            an error). Without either the run is judged at zeta = 0, and its status message
+            says so.
+
+    The controller gets a copy of each measurement: one that changed its input changed the
+    recorded run. An exception in its ``step`` carries the step and time as a note.
 
     Returns the trajectory of the plant (true joint positions; ``traj.u`` their mean velocity
     over each step); ``info`` holds the controller's options, the ``command`` (N, n) [rad/s]
@@ -63,6 +71,11 @@ def simulate(
     and the verdict (``status``, ``status_message``, ...). On MuJoCo the ``"torque"`` family
     also counts the torque the tracker demanded beyond a joint's limit (saturation).
     """
+    if not isinstance(problem, Problem):  # a name failed with "'str' has no attribute 'robot'"
+        raise ValueError(
+            f"problem must be an ocp_slosh.Problem (ocp_slosh.problems.load('A'), say), got "
+            f"{type(problem).__name__} {short_repr(problem)}"
+        )
     if plant_options is not None and not isinstance(plant_options, Mapping):
         raise ValueError(
             f"plant_options must be a mapping of the plant's keywords (e.g. {{'reference': "
@@ -95,16 +108,24 @@ def simulate(
             f"{short_repr(controller)}"
         )
     _check_controller_problem(controller, problem)
+    describe = getattr(controller, "describe", None)
+    described: dict[str, Any] = dict(describe()) if callable(describe) else {}
+    judged_zeta = _judged_zeta(described, zeta)
     us = np.zeros((N, n))
     times, slack, statuses = np.zeros(N), np.zeros(N), []
     fallbacks = 0
     controller.reset()
     model.reset(qs[0])
     for k in range(N):
-        measured = qs[max(k - latency, 0)]
+        measured = qs[max(k - latency, 0)].copy()  # not a view of the record
         if noise:
-            measured = measured + rng.normal(0.0, noise, n)
-        us[k] = _checked_command(controller.step(measured, k * dt), n, k, dt)
+            measured += rng.normal(0.0, noise, n)
+        try:
+            command = controller.step(measured, k * dt)
+        except Exception as err:
+            err.add_note(f"in controller.step at step {k} (t = {k * dt:g} s) of simulate")
+            raise
+        us[k] = _checked_command(command, n, k, dt)
         qs[k + 1] = model.advance(us[k], dt)
         if not np.isfinite(qs[k + 1]).all():  # the controllers would carry on from estimates
             raise ValueError(
@@ -117,14 +138,17 @@ def simulate(
         statuses.append(str(last.get("status", "")))
         fallbacks += bool(last.get("fallback", False))
     traj = Trajectory.from_joints(problem.robot, problem.grid.t, qs)
-    describe = getattr(controller, "describe", None)
-    info: dict[str, Any] = dict(describe()) if callable(describe) else {}
+    info = described
+    if judged_zeta is not None:
+        info["zeta"] = judged_zeta
     info.update(
         plant=plant,
         **model.record(),
+        plant_options=dict(plant_options or {}),
         command=us,
         noise=noise,
         latency=int(latency),
+        seed=seed if noise else None,  # (no noise: nothing was drawn)
         step_times=times,
         slack=slack,
         slack_max=float(slack.max()) if N else 0.0,
@@ -137,9 +161,30 @@ def simulate(
     traj.info = info
     judged = verdict(traj, problem)
     info.update(judged.as_info())
+    if "zeta" not in info:  # a hand-written controller: the corridor it is judged on
+        info["status_message"] += (
+            "; judged at zeta = 0 m (the controller records no zeta: simulate(..., zeta=...))"
+        )
     if warn:
         warn_unless_success(judged, str(info.get("method", type(controller).__name__)))
     return traj
+
+
+def _judged_zeta(described: dict[str, Any], zeta: float | None) -> float | None:
+    """The zeta [m] ``simulate`` records for the verdict: the one given, which must agree with
+    the controller's own where it records one; None where neither gives one."""
+    from .constraints import check_zeta  # noqa: PLC0415 - the core's check, at run time
+
+    if zeta is None:
+        return None
+    zeta = check_zeta(zeta)
+    own = described.get("zeta")
+    if own is not None and abs(float(own) - zeta) > 1e-12:
+        raise ValueError(
+            f"zeta={zeta:g} m, but the controller was built for zeta = {float(own):g} m (its "
+            "describe()); a run is judged on the corridor it steered in"
+        )
+    return zeta
 
 
 def _check_controller_problem(controller: Any, problem: Any) -> None:

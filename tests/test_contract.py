@@ -82,6 +82,16 @@ def test_rule_names_the_worst_family_relative_to_its_tolerance() -> None:
     v.update(tilt=0.06, acceleration_corridor=0.03)  # the larger number is the smaller breach
     verdict = judge(v, 0.0)  # 1.2x vs 1.5x their tolerances
     assert verdict.status == "acceleration_corridor_violated" and verdict.worst_violation == 0.03
+    # the other family beyond its tolerance is named too, one within it is not
+    assert verdict.message.startswith("acceleration_corridor violated by 0.03 m/s^2")
+    assert "; also beyond tolerance: tilt 0.06 deg; arrival error" in verdict.message
+    v.update(tilt=0.04)
+    assert "also beyond" not in judge(v, 0.0).message
+    # fallback steps are counted as such (a dropped sample is no failed solve)
+    fell = judge(dict.fromkeys(TOLERANCES, 0.0), 0.5, solver_failures=11, failure_kind="fallback")
+    assert fell.message.endswith("but 11 step(s) fell back to the safe command")
+    failed = judge(dict.fromkeys(TOLERANCES, 0.0), 0.5, solver_failures=1)
+    assert failed.message.endswith("but 1 solve(s) failed")
     with pytest.raises(ValueError, match="unknown constraint families"):
         judge({"collision": 1.0}, 0.0)
 
@@ -552,7 +562,7 @@ def test_a_motion_no_arm_makes_is_judged_without_its_slosh(problem_a) -> None:
     assert np.isnan(m.max_slosh_deg) and np.isnan(m.spill_margin_mm) and m.spills is None
     assert "slosh not measured: R turns by 3.1 rad" in m.liquid
     # where, as the torque family's message says it: the step from t_19 (0.95 s), joint 7
-    where = f"at t = 0.95 s, joint 7 ({3.1 / problem.dt:.4g} rad/s against its limit {limit:.4g})"
+    where = f"at t = 0.95 s, joint 7 ({3.1 / problem.dt:.6g} rad/s against its limit {limit:.6g})"
     assert where in verdict(traj, problem).message
     with pytest.raises(ValueError, match=r"controller must be an object with step\(q, t\)"):
         osl.simulate(problem, lambda q, t: np.zeros(7))
@@ -582,3 +592,46 @@ def test_the_tilt_message_says_when_and_names_a_free_fall(problem_a) -> None:
     assert tilt_details(pushed, problem_a, {"tilt": 0.0}) == {}  # within its tolerance
     dynamic = SimpleNamespace(x=x, axis=upright, info={"tilt": "dynamic"})  # another measure
     assert tilt_details(dynamic, problem_a, {"tilt": 11.5}) == {}
+
+
+def test_a_user_controller_gets_copies_and_names_its_corridor(problem_a) -> None:
+    """A controller that changed its measurement in place changed simulate's record (the run
+    judged was not the plant's); one without describe() was judged at zeta = 0 without a word;
+    an exception in its step said nowhere when; a problem's name was an AttributeError.
+    Second model: the ideal plant's q_{k+1} = q_k + dt u_k from the commands sent."""
+    problem = problem_a.with_steps(40)
+    with warnings.catch_warnings():  # the plan on 40 steps may not succeed: its replay is
+        warnings.simplefilter("ignore")  # what is judged
+        plan = osl.plan_offline(problem, 0.3, on_failure="return")
+
+    class Replay:  # the plan's commands, open loop, and a scribble on what it is given
+        def reset(self) -> None:
+            self.k = 0
+
+        def step(self, q, t):
+            q += 0.1
+            self.k += 1
+            return plan.u[self.k - 1]
+
+    traj = osl.simulate(problem, Replay(), warn=False, latency=1)
+    integrated = problem.q0 + np.vstack([np.zeros(7), np.cumsum(plan.u * problem.dt, axis=0)])
+    np.testing.assert_allclose(traj.q, integrated, atol=1e-12)
+    assert "judged at zeta = 0 m (the controller records no zeta" in traj.info["status_message"]
+    assert osl.evaluate(traj, problem, zeta=0.0).status == traj.info["status"]
+    named = osl.simulate(problem, Replay(), warn=False, zeta=0.3)
+    assert named.info["zeta"] == 0.3 and "judged at zeta" not in named.info["status_message"]
+    assert named.info["status"] == osl.evaluate(named, problem, zeta=0.3).status == "success"
+    with pytest.raises(ValueError, match=r"zeta=0.1 m, but the controller was built for zeta"):
+        osl.simulate(problem, RecedingQP(problem, 0.3), zeta=0.1)
+    with pytest.raises(ValueError, match=r"problem must be an ocp_slosh.Problem .* got str 'A'"):
+        osl.simulate("A", Replay())
+
+    class Failing(Replay):
+        def step(self, q, t):
+            if self.k == 7:
+                raise RuntimeError("sensor bus down")
+            return super().step(q, t)
+
+    with pytest.raises(RuntimeError, match="sensor bus down") as caught:
+        osl.simulate(problem, Failing())
+    assert caught.value.__notes__ == ["in controller.step at step 7 (t = 0.35 s) of simulate"]
