@@ -103,15 +103,27 @@ def judge(
     if unknown:
         raise ValueError(f"unknown constraint families {sorted(unknown)}; known: {list(FAMILIES)}")
     name, value = worst_family(violations)
-    failures = f"; {solver_failures} failed solve(s)" if solver_failures else ""
+    # fallback steps are not all failed solves: a dropped measurement or an overrun budget
+    # falls back too (they read "11 solve(s) failed" where no solve had failed)
+    fell_back = failure_kind == "fallback"
+    counted = "step(s) fell back to the safe command" if fell_back else "solve(s) failed"
+    failures = f"; {solver_failures} {counted}" if solver_failures else ""
     if solver_failures and failure_status:
         failures += f" ({failure_status})"
     if name is not None and value > TOLERANCES[name]:
         unit = UNITS[name]
         where = f" {details[name]}" if details and details.get(name) else ""
+        # the others beyond their tolerance: the worst relative to its tolerance can be a
+        # small excess (0.00024 rad/s) beside a large one (3.3 deg of tilt)
+        others = [
+            f"{family} {violations[family]:.3g} {UNITS[family]}"
+            for family in FAMILIES
+            if family != name and violations.get(family, 0.0) > TOLERANCES[family]
+        ]
+        also = f"; also beyond tolerance: {', '.join(others)}" if others else ""
         message = (
             f"{name} violated by {value:.3g} {unit} (tolerance {TOLERANCES[name]:g} {unit})"
-            f"{where}; arrival error {arrival_error_mm:.3g} mm{failures}"
+            f"{where}{also}; arrival error {arrival_error_mm:.3g} mm{failures}"
         )
         return Verdict(f"{name}_violated", message, name, value)
     if not arrival_error_mm <= GOAL_TOLERANCE_MM:  # also catches NaN
@@ -124,7 +136,7 @@ def judge(
         own = f" ({failure_status})" if failure_status else ""
         message = (
             f"every constraint family within tolerance and the goal reached, but "
-            f"{solver_failures} solve(s) failed{own}"
+            f"{solver_failures} {counted}{own}"
         )
         return Verdict(failure_kind, message, name, value)
     return Verdict(

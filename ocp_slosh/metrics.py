@@ -194,8 +194,8 @@ def joint_limit_details(traj: Trajectory, problem: Problem) -> dict[str, str]:
         if excess[k, j] > 0:
             limit = lower[j] if values[k, j] < lower[j] else upper[j]
             out[family] = (
-                f"at t = {k * dt:.3g} s, joint {j + 1} ({values[k, j]:.4g} {unit} against "
-                f"its limit {limit:.4g})"
+                f"at t = {k * dt:.3g} s, joint {j + 1} ({values[k, j]:.6g} {unit} against "
+                f"its limit {limit:.6g})"  # (4 digits read -3.142 against -3.142)
             )
     return out
 

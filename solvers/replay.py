@@ -25,7 +25,8 @@ class PlanReplay:
     Args:
         problem: the problem the plan solves (its grid).
         plan: the planned trajectory (N+1 samples on the problem's grid).
-        gain: proportional gain on the joint position error [1/s] (0: pure feed-forward).
+        gain: proportional gain on the joint position error [1/s] (0: pure feed-forward;
+            below 2 / dt, beyond which the ideal plant's loop diverges, latency aside).
             Default 5, by measurement (benchmarks/tracking.py): on MuJoCo, whose drive ramps
             each command over its step and so runs half a step behind the plan, gain 10
             pushed against that lag and moved B's slosh 0.5 deg (11 %) off the plan; gain 0
@@ -39,6 +40,12 @@ class PlanReplay:
         plan.check_finite("plan")
         self.problem, self.plan = problem, plan
         self.gain = positive(gain, "gain", allow_zero=True)
+        if self.gain * problem.dt >= 2.0:  # the error's factor per step, 1 - gain dt, <= -1
+            raise ValueError(
+                f"gain must be below 2 / dt = {2.0 / problem.dt:g} 1/s on a grid of "
+                f"{problem.dt:g} s, got {self.gain:g}: each step's correction overshoots the "
+                "error and the loop diverges (the default 5)"
+            )
         self.last: dict[str, Any] = {}
 
     def reset(self) -> None:

@@ -190,3 +190,22 @@ def test_run_files_of_two_configurations_do_not_overwrite() -> None:
             run_stem(kind, problem, 0.3, build_parser().parse_args([kind, *e])) for e in extras
         ]
         assert len(set(stems)) == len(stems), stems
+
+
+def test_a_replay_gain_the_loop_cannot_hold_is_refused(coarse_toml, saved_plan, tmp_path, capsys):
+    """On the ideal plant the replay's position error goes as e_{k+1} = (1 - gain dt) e_k: from
+    gain dt = 2 on it grows every step (--gain 250 on 10 ms gave 82 deg of slosh and 1.45e3
+    Nm). The gain is refused there; just below it the replay of a measured start converges."""
+    base = ["track", str(saved_plan), "--problem", str(coarse_toml), "--out", str(tmp_path)]
+    assert main([*base, "--gain", "100"]) == 1  # 2 / dt on the 20 ms grid
+    err = capsys.readouterr().err.strip()
+    assert err.endswith("gain must be below 2 / dt = 100 1/s on a grid of 0.02 s, got 100: each "
+                        "step's correction overshoots the error and the loop diverges (the "
+                        "default 5)")  # fmt: skip
+    problem, plan = osl.problems.load(coarse_toml), Trajectory.load(saved_plan)
+    replay = osl.solvers.PlanReplay(problem, plan, gain=95.0)  # gain dt = 1.9
+    replay.reset()
+    e0 = 1e-3
+    u = replay.step(plan.q[0] + e0, 0.0)  # measured 1 mrad off the plan on every joint
+    after = plan.q[0] + e0 + problem.dt * u  # the ideal plant's next position
+    np.testing.assert_allclose(after - plan.q[1], (1 - 95.0 * problem.dt) * e0, atol=1e-12)
