@@ -184,6 +184,7 @@ def mujoco_model(robot: Robot, container: Container | None = None) -> Any:
             f"plant='mujoco' supports the shipped iiwa7 (its URDF has the inertias and "
             f"torque limits), got robot {robot.name!r}"
         )
+    _check_shipped_arm(robot)
     urdf = importlib.resources.files("ocp_slosh") / "data" / "iiwa7.urdf"
     with importlib.resources.as_file(urdf) as path:
         spec = mujoco.MjSpec.from_file(str(path))
@@ -200,6 +201,39 @@ def mujoco_model(robot: Robot, container: Container | None = None) -> Any:
             explicitinertial=True,
         )
     return spec.compile()
+
+
+def _check_shipped_arm(robot: Robot) -> None:
+    """ValueError unless ``robot``'s joints and bodies are the shipped iiwa 7's: MuJoCo loads
+    the shipped URDF, so any other file called iiwa7.urdf (masses x 5, say) was simulated as
+    the shipped arm while the ideal plant's torques were its own."""
+    shipped = Robot.iiwa7().model
+    model = robot.model
+    if model.njoints != shipped.njoints:
+        raise ValueError(
+            f"plant='mujoco' simulates the shipped iiwa 7 ({shipped.njoints - 1} joints); robot "
+            f"{robot.name!r} has {model.njoints - 1}: it is another arm of that name"
+        )
+    checks = (
+        ("mass [kg]", lambda m, j: [m.inertias[j].mass]),
+        ("centre of mass [m]", lambda m, j: m.inertias[j].lever),
+        ("rotational inertia [kg m^2]", lambda m, j: m.inertias[j].inertia.flatten()),
+        ("joint placement", lambda m, j: m.jointPlacements[j].homogeneous.flatten()),
+        ("effort limit [Nm]", lambda m, j: [m.effortLimit[j - 1]]),
+        ("velocity limit [rad/s]", lambda m, j: [m.velocityLimit[j - 1]]),
+        ("position limits [rad]", lambda m, j: [m.lowerPositionLimit[j - 1],
+                                                m.upperPositionLimit[j - 1]]),
+    )  # fmt: skip
+    for j in range(1, model.njoints):
+        for what, values in checks:
+            own, ship = np.asarray(values(model, j)), np.asarray(values(shipped, j))
+            if not np.allclose(own, ship, rtol=1e-9, atol=1e-12):
+                raise ValueError(
+                    f"plant='mujoco' simulates the shipped iiwa 7, but robot {robot.name!r} "
+                    f"differs from it in joint {j}'s {what} ({np.round(own, 6).tolist()} against "
+                    f"{np.round(ship, 6).tolist()}): another URDF of that name; use the ideal "
+                    "plant, or the shipped Robot.iiwa7()"
+                )
 
 
 def mujoco_joint_index(model: Any, robot: Robot) -> np.ndarray:

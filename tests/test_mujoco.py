@@ -172,3 +172,27 @@ def test_a_plan_beyond_the_torque_limits_is_flagged_and_saturates_on_mujoco(
     assert np.array_equal(tracking_data(tracked, fast).saturated.any(axis=0), saturated)
     path = plot_tracking(tracked, fast, tmp_path / "tracking.png")
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_another_urdf_named_iiwa7_is_not_simulated_as_the_shipped_arm(tmp_path) -> None:
+    """MuJoCo loads the shipped URDF: a file of that name with every mass x 5 was simulated as
+    the shipped arm (torque ratios 0.30 / 0.38 on MuJoCo against the ideal plant's RNEA 1.47 /
+    1.96). It is refused, naming the first difference; the shipped arm's copy is accepted."""
+    import importlib.resources  # noqa: PLC0415
+    import re  # noqa: PLC0415
+
+    from ocp_slosh.plants import mujoco_model  # noqa: PLC0415
+
+    text = (importlib.resources.files("ocp_slosh") / "data" / "iiwa7.urdf").read_text()
+    (tmp_path / "same").mkdir()
+    (tmp_path / "same" / "iiwa7.urdf").write_text(text)
+    mujoco_model(osl.Robot.from_urdf(tmp_path / "same" / "iiwa7.urdf", "flange"))
+    heavier = re.sub(
+        r'mass value="([0-9.eE+-]+)"', lambda m: f'mass value="{5 * float(m.group(1))!r}"', text
+    )
+    (tmp_path / "iiwa7.urdf").write_text(heavier)
+    robot = osl.Robot.from_urdf(tmp_path / "iiwa7.urdf", "flange")
+    shipped = osl.Robot.iiwa7().model.inertias[1].mass
+    assert robot.model.inertias[1].mass == pytest.approx(5 * shipped)
+    with pytest.raises(ValueError, match=r"differs from it in joint 1's mass \[kg\]"):
+        mujoco_model(robot)
