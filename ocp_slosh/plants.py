@@ -36,6 +36,9 @@ if TYPE_CHECKING:
 PLANTS = ("ideal", "mujoco")
 REFERENCES = ("ramp", "hold")  # the MuJoCo tracker's reference between two commands
 MUJOCO_OPTIONS = ("rate", "bandwidth", "reference")  # MujocoPlant's keywords
+#: the joint loop's and MuJoCo's fastest rate [Hz]: 100 x the default, ~3 s of compute per
+#: second simulated
+MAX_RATE = 1e5
 
 
 class IdealPlant:
@@ -67,8 +70,9 @@ class MujocoPlant:
         robot: the robot (the shipped iiwa 7: its URDF carries the inertias and torque limits).
         container: the container whose glass and liquid the arm carries (a point mass, see
             :func:`mujoco_model`); None: the bare arm.
-        rate: rate of the joint-level loop and of MuJoCo's integration [Hz]; a control step of
-            dt seconds takes ceil(dt rate) substeps of equal length.
+        rate: rate of the joint-level loop and of MuJoCo's integration [Hz], at most
+            :data:`MAX_RATE`; a control step of dt seconds takes ceil(dt rate) substeps of
+            equal length.
         bandwidth: natural frequency of the tracking error [rad/s] (critically damped:
             Kp = bandwidth^2, Kd = 2 bandwidth).
         reference: ``"ramp"`` (the command interpolated linearly from the previous one over
@@ -98,6 +102,11 @@ class MujocoPlant:
         self.data = mujoco.MjData(self.model)
         self._mujoco = mujoco
         self.robot, self.rate = robot, positive(rate, "rate")
+        if self.rate > MAX_RATE:  # 1e5 Hz already takes ~6 s per 2 s run; 1e9 would take 16 h
+            raise ValueError(
+                f"rate must be at most {MAX_RATE:g} Hz (a {1e6 / MAX_RATE:g} us substep), got "
+                f"{self.rate:g} Hz"
+            )
         bandwidth = positive(bandwidth, "bandwidth")
         self.kp, self.kd = bandwidth**2, 2.0 * bandwidth
         self._index = mujoco_joint_index(self.model, robot)

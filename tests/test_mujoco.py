@@ -48,6 +48,9 @@ def test_plant_names_are_checked(problem_a) -> None:
     panda = osl.Robot.from_example_robot_data("panda")
     with pytest.raises(ValueError, match="supports the shipped iiwa7"):
         MujocoPlant(panda)
+    # a rate whose run cannot end (1e9 Hz: about 16 h for A's 2 s) is refused up front
+    with pytest.raises(ValueError, match=r"rate must be at most 100000 Hz .* got 1e\+09 Hz"):
+        osl.simulate(problem_a, RecedingQP(problem_a, 0.3), "mujoco", plant_options={"rate": 1e9})
 
 
 def test_offline_plan_replayed_on_both_plants(problem_a) -> None:
