@@ -60,6 +60,8 @@ MAX_COMMAND_LAG = 5.0
 #: the most QPs per step of mode "iterations", and of the warm-up at rest before the motion
 #: (each QP 10-60 ms: 100 per step or 1000 at rest already take seconds to minutes)
 MAX_QPS, MAX_WARMUP = 100, 1000
+#: the defaults of fine, block [steps] and warmup [QPs] (None in the signature: not given)
+DEFAULT_FINE, DEFAULT_BLOCK, DEFAULT_WARMUP = 10, 10, 30
 LAG_STEPS = int(MAX_COMMAND_LAG) + 1
 #: terminal=True: how close the end of a window that stops before t_f stays to the reference
 #: plan: positions [rad] and the last node's joint velocities [rad/s]. Measured on A zeta=0.3,
@@ -96,6 +98,27 @@ def check_horizon(horizon: object, N: int) -> int | str:
 _BUILD_ONLY = ("self", "solver_options", "compiled")
 
 
+def _used_schedule(horizon: int | str, fine: int | None, block: int | None) -> tuple[int, int]:
+    """(fine, block) of the windows [steps], the defaults for those not given; a ValueError
+    for one given that a window of ``horizon`` steps would not use (the run was the default's,
+    under another file name): ``fine`` beyond the horizon, ``block`` where every step is fine."""
+    fine_used = whole(DEFAULT_FINE if fine is None else fine, "fine", 1, "a whole number of steps")
+    block_used = whole(
+        DEFAULT_BLOCK if block is None else block, "block", 1, "a whole number of steps"
+    )
+    if isinstance(horizon, int) and fine is not None and fine_used > horizon:
+        raise ValueError(
+            f"fine={fine!r} is more steps than the window holds (horizon={horizon}): every step "
+            f"of it is fine from fine={horizon} on"
+        )
+    if isinstance(horizon, int) and block is not None and fine_used >= horizon:
+        raise ValueError(
+            f"block={block!r} spaces the nodes after the first fine={fine_used} steps, and the "
+            f"window of horizon={horizon} steps has none after them"
+        )
+    return fine_used, block_used
+
+
 def _build_arguments(
     solver: str, solver_options: dict[str, Any] | None, compiled: object
 ) -> tuple[dict[str, Any], bool]:
@@ -127,8 +150,10 @@ class MPC:
             reach t_f (a ladder of lengths N, N/2, ... built once, see
             :mod:`~ocp_slosh.solvers.mpc_window`; ``block`` is the first window's and
             shrinks with the length).
-        fine: the first ``fine`` steps have a node and rows each; then every ``block`` steps.
-        block: node and row spacing after the fine part [steps].
+        fine: the first ``fine`` steps have a node and rows each; then every ``block`` steps
+            (default 10; more than a whole-number horizon is an error).
+        block: node and row spacing after the fine part [steps] (default 10; an error where
+            ``fine`` covers the whole window, which then has no block).
         mode: ``"rti"`` (one QP per step) or ``"iterations"`` (``iterations`` QPs).
         iterations: QPs per step in mode ``"iterations"`` (default 2; an error in mode
             ``"rti"``, which solves one).
@@ -141,8 +166,9 @@ class MPC:
             ``last_reset_time`` still counts its solve).
         warmup: QPs solved on the first window in ``reset()``, before the motion, each
             linearized at the previous one's plan (0: none); their time is in
-            ``last_reset_time``. Skipped with a reference plan (``init`` "greedy" or
-            "offline"): the steps linearize at the reference, so it would change nothing.
+            ``last_reset_time``; default 30. With a reference plan (``init`` "greedy" or
+            "offline") the steps linearize at the reference, where it would change nothing:
+            a warmup given there is an error.
         measurement_gain: how far (0..1] each step moves the window's start from the model's
             prediction (previous start + dt u) to the measured joints; 1: the measurement
             itself. A small gain filters measurement noise and latency (the command's joint
@@ -206,8 +232,8 @@ class MPC:
         problem: Problem,
         zeta: float = 0.0,
         horizon: int | str = "to_end",
-        fine: int = 10,
-        block: int = 10,
+        fine: int | None = None,
+        block: int | None = None,
         mode: str = "rti",
         iterations: int | None = None,
         rho: float = 3.0,
@@ -215,7 +241,7 @@ class MPC:
         solver_options: dict[str, Any] | None = None,
         budget: float | None = None,
         init: str = "rest",
-        warmup: int = 30,
+        warmup: int | None = None,
         measurement_gain: float = 0.1,
         command_lag: float = 0.0,
         slosh_model: bool = False,
@@ -267,15 +293,15 @@ class MPC:
         problem: Problem,
         zeta: float,
         horizon: int | str,
-        fine: int,
-        block: int,
+        fine: int | None,
+        block: int | None,
         mode: str,
         iterations: int | None,
         rho: float,
         solver: str,
         budget: float | None,
         init: str,
-        warmup: int,
+        warmup: int | None,
         measurement_gain: float,
         command_lag: float,
         slosh_model: bool,
@@ -309,9 +335,19 @@ class MPC:
             else whole(2 if iterations is None else iterations, "iterations", 1, maximum=MAX_QPS)
         )
         self.budget = None if budget is None else positive(budget, "budget [s]")
-        fine = whole(fine, "fine", 1, "a whole number of steps")
-        block = whole(block, "block", 1, "a whole number of steps")
-        self.warmup = whole(warmup, "warmup", what="a whole number", maximum=MAX_WARMUP)
+        fine, block = _used_schedule(horizon, fine, block)
+        self.warmup = whole(
+            DEFAULT_WARMUP if warmup is None else warmup,
+            "warmup",
+            what="a whole number",
+            maximum=MAX_WARMUP,
+        )
+        if warmup and init != "rest":  # accepted and skipped without a word
+            raise ValueError(
+                f"warmup={warmup!r} is QPs on the first window before a motion from rest "
+                f"(init='rest'); with init={init!r} the steps linearize at the reference plan, "
+                "where they would change nothing (warmup=0 or leave it out)"
+            )
         self.measurement_gain = positive(measurement_gain, "measurement_gain")
         if self.measurement_gain > 1.0:
             raise ValueError(f"measurement_gain must be in (0, 1], got {measurement_gain!r}")
@@ -732,7 +768,7 @@ class MPC:
             "rho": self.rho,
             "budget": self.budget,
             "init": self.init,
-            "warmup": self.warmup,
+            "warmup": self.warmup if self.init == "rest" else 0,  # (skipped with a reference)
             "measurement_gain": self.measurement_gain,
             "command_lag": self.command_lag,
             "slosh_model": self.slosh_model,

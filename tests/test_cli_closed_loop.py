@@ -97,6 +97,13 @@ def test_mpc_command_and_compare_with_the_mpc(coarse_toml, tmp_path, capsys) -> 
         (["mpc", "--terminal"], r"--terminal needs a reference plan.*got --init rest"),
         (["mpc", "--warmup", "5000"], r"^ocp-slosh mpc: error: --warmup must be a whole number"),
         (["mpc", "--reference", "slosh-aware"], r"--reference slosh-aware needs --init offline"),
+        # options the windows do not use ran the default's run under another file name
+        (
+            ["mpc", "--horizon", "10", "--init", "offline", "--warmup", "500"],
+            r"--warmup 500 is QPs on the first window before a motion from rest \(--init rest\)",
+        ),
+        (["mpc", "--horizon", "10", "--fine", "50"], r"--fine 50 is more steps than the window"),
+        (["mpc", "--horizon", "10", "--block", "7"], r"--block 7 spaces the nodes after the fir"),
         (["compare", "--methods", "greedy,nmpc"], r"methods of greedy,mpc,offline.*nmpc"),
     ],
 )
