@@ -173,12 +173,12 @@ def _add_zeta(p: argparse.ArgumentParser) -> None:
     )
 
 
-def _add_solver(p: argparse.ArgumentParser, of: str = "the receding QP") -> None:
+def _add_solver(p: argparse.ArgumentParser, of: str = "the receding QP", note: str = "") -> None:
     p.add_argument(
         "--solver",
         default=ROLLOUT_DEFAULTS["solver"],
         metavar="PLUGIN",
-        help=f"CasADi QP plugin of {of}: daqp, qpoases, osqp, proxqp, qrqp (default: daqp)",
+        help=f"CasADi QP plugin of {of}: daqp, qpoases, osqp, proxqp, qrqp (default: daqp)" + note,
     )
 
 
@@ -434,7 +434,12 @@ def _add_mpc_command(sub: _Subparsers) -> None:
     _add_problem(p)
     _add_steps(p)
     _add_zeta(p)
-    _add_solver(p, "the MPC's QPs")
+    _add_solver(
+        p,
+        "the MPC's QPs",
+        "; on the MPC's windows qrqp and osqp do not converge (qrqp: 12-25 s per step at its "
+        "iteration limit, a fallback each; osqp: failed solves), so daqp or qpoases",
+    )
     _add_mpc_options(p)
     p.add_argument(
         "--slosh-model",
