@@ -383,7 +383,7 @@ def split_run_options(
     :data:`CLOSED_LOOP` ones); ValueError naming any option that neither takes."""
     closed = {k: v for k, v in options.items() if k in CLOSED_LOOP}
     own = {k: v for k, v in options.items() if k not in CLOSED_LOOP}
-    check_options(controller, own, caller)
+    check_options(controller, own, caller, CLOSED_LOOP)  # both lists in the message
     return own, closed
 
 

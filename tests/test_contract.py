@@ -362,6 +362,9 @@ def test_evaluate_rejects_other_problems_and_non_trajectories(problem_a, problem
 def test_unknown_options_are_named(problem_a) -> None:
     with pytest.raises(ValueError, match=r"run_receding: unknown option\(s\) \['smoothing'\]"):
         osl.run_receding(problem_a, 0.1, smoothing=0.1)
+    # the closed loop's keywords are among those named (a typo of noise listed the QP's only)
+    with pytest.raises(ValueError, match=r"\['nois'\]; expected among \['plant', 'plant_opt"):
+        osl.solvers.run_mpc(problem_a, 0.1, nois=0.1)
     with pytest.raises(ValueError, match=r"plan_offline: unknown option\(s\) \['iters'\]"):
         osl.plan_offline(problem_a, 0.1, iters=3)
     bad = [
