@@ -44,9 +44,11 @@ def joint_kind_and_axis(model: pin.Model, joint_id: int) -> tuple[str, np.ndarra
     if kind in _UNALIGNED:
         axis = np.asarray(joint.extract().axis, dtype=float).reshape(3)
         return _UNALIGNED[kind], axis / np.linalg.norm(axis)
+    urdf_word = " (a URDF 'continuous' joint: unbounded, as cos/sin)" if "RUB" in kind else ""
     raise ValueError(
-        f"joint {model.names[joint_id]!r} has unsupported type {kind}; supported: revolute "
-        "and prismatic joints (RX/RY/RZ, RevoluteUnaligned, PX/PY/PZ, PrismaticUnaligned)"
+        f"joint {model.names[joint_id]!r} has unsupported type {kind}{urdf_word}; supported: "
+        "revolute and prismatic joints (RX/RY/RZ, RevoluteUnaligned, PX/PY/PZ, "
+        'PrismaticUnaligned): give the joint type="revolute" with limits in the URDF'
     )
 
 

@@ -78,6 +78,12 @@ class Problem:
     def __post_init__(self) -> None:
         if not isinstance(self.robot, Robot):
             raise ValueError(f"robot must be an ocp_slosh.Robot, got {type(self.robot).__name__}")
+        if self.robot.nq < 6:  # det(J J^T) of the 6-row Jacobian vanishes: m_max was noise
+            raise ValueError(
+                f"robot {self.robot.name!r} has {self.robot.nq} joints; a transport problem "
+                "needs at least 6: the manipulability index sqrt(det J J^T) of the container's "
+                "6-row Jacobian is 0 below that, and the tilt, yaw and path take 6"
+            )
         self.q0 = as_vector(self.q0, self.robot.nq, "q0")
         self.displacement = as_vector(self.displacement, 3, "displacement")
         # read-only: ``q = problem.q0; q[0] += 0.3`` changed the problem and left its start

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.resources
 from pathlib import Path
 
 import numpy as np
@@ -161,3 +162,25 @@ def test_safe_command_keeps_the_joint_box_on_both_sides(iiwa: osl.Robot) -> None
             assert u[j] == pytest.approx(-side * vmax[j])
     nan = np.full(7, np.nan)
     assert np.array_equal(iiwa.safe_command(q, nan, dt), np.zeros(7))
+
+
+def test_arms_the_method_cannot_plan_for_are_named(iiwa: osl.Robot, tmp_path: Path) -> None:
+    """A URDF 'continuous' joint was refused as "JointModelRUBZ" (a word not in the file); a
+    5-joint arm was accepted with m_max = 5e-10 (det J J^T of a 6-row Jacobian is 0 there: the
+    objective was noise over noise) and its offline plan failed on NaN gradients."""
+    text = (importlib.resources.files("ocp_slosh") / "data" / "iiwa7.urdf").read_text()
+    first = text.index('type="revolute"')
+    continuous = text[:first] + 'type="continuous"' + text[first + len('type="revolute"') :]
+    (tmp_path / "cont.urdf").write_text(continuous)
+    with pytest.raises(ValueError, match=r"JointModelRUBZ \(a URDF 'continuous' joint"):
+        osl.Robot.from_urdf(tmp_path / "cont.urdf", "flange")
+    # the iiwa with its last two joints fixed: 5 joints, whose J J^T is singular everywhere
+    five = text.replace('name="iiwa_joint_6" type="revolute"', 'name="iiwa_joint_6" type="fixed"')
+    five = five.replace('name="iiwa_joint_7" type="revolute"', 'name="iiwa_joint_7" type="fixed"')
+    (tmp_path / "five.urdf").write_text(five)
+    arm = osl.Robot.from_urdf(tmp_path / "five.urdf", "flange")
+    assert arm.nq == 5
+    J = pin.computeFrameJacobian(arm.model, arm.data, np.zeros(5), arm.frame_id, pin.WORLD)
+    assert np.linalg.matrix_rank(J) <= 5  # det(J J^T) of the 6 x 5 Jacobian is 0
+    with pytest.raises(ValueError, match="robot 'five' has 5 joints; a transport problem needs"):
+        osl.Problem(arm, np.zeros(5), [0.0, 0.2, 0.0], t_f=1.0, dt=0.02)
