@@ -16,6 +16,9 @@ import pinocchio as pin
 from matplotlib.animation import PillowWriter
 from matplotlib.figure import Figure
 
+from .plotting import checked_inputs, figure_path
+from .validation import positive
+
 if TYPE_CHECKING:
     from .problem import Problem
     from .robot import Robot
@@ -63,8 +66,12 @@ def animate(
     """
     from .liquid import simulate_slosh
 
-    if fps <= 0 or hold < 0:
-        raise ValueError(f"fps must be > 0 and hold >= 0, got fps={fps!r}, hold={hold!r}")
+    checked_inputs(traj, problem, None)  # another problem's arm was drawn with these joints
+    path = figure_path(path, ("gif",))  # (PillowWriter writes GIFs; .mp4 failed after rendering)
+    fps = positive(fps, "fps [frames/s]")
+    hold = positive(hold, "hold [s]", allow_zero=True)
+    glass_scale = positive(glass_scale, "glass_scale")
+    dpi = positive(dpi, "dpi")
     robot, container = problem.robot, problem.container
     slosh = simulate_slosh(traj.t, traj.x, traj.R, container, hold=hold)
     times = np.arange(0.0, traj.t[-1] + hold + 1e-9, 1.0 / fps)
@@ -101,7 +108,6 @@ def animate(
         line.set_data(pts[:, 0], pts[:, 1])
         line.set_3d_properties(pts[:, 2])
 
-    path = Path(path)
     writer = PillowWriter(fps=fps)
     with writer.saving(fig, str(path), dpi):
         for t, k, j in zip(times, k_of, j_of, strict=True):

@@ -134,7 +134,7 @@ def checked_inputs(
     :func:`~ocp_slosh.metrics.evaluate` checks it: the figure draws that problem's start,
     goal and glass), and ``path``'s folder checked, all before anything is drawn."""
     if path is not None:
-        writable_path(path)
+        figure_path(path)
     if isinstance(trajs, Trajectory):
         trajs = {_default_label(trajs): trajs}
     elif not isinstance(trajs, Mapping):
@@ -154,6 +154,22 @@ def checked_inputs(
         except ValueError as err:
             raise ValueError(f"{label!r}: {err}") from None
     return dict(trajs)
+
+
+def figure_path(path: str | Path, formats: tuple[str, ...] | None = None) -> Path:
+    """``path`` checked for a figure: its folder exists (:func:`writable_path`) and it ends in
+    an image format matplotlib writes (``formats``: those allowed, default all of them). A name
+    without one was written as ``name.png`` while ``name`` was returned."""
+    path = writable_path(path)
+    allowed = formats or tuple(sorted(Figure().canvas.get_supported_filetypes()))
+    suffix = path.suffix.lower().lstrip(".")
+    if suffix not in allowed:
+        got = f"ends in {path.suffix!r}" if suffix else "has no extension"
+        raise ValueError(
+            f"figure path {str(path)!r} {got}; expected one of "
+            f"{', '.join('.' + f for f in allowed)}"
+        )
+    return path
 
 
 def _default_label(traj: Trajectory) -> str:
@@ -351,6 +367,16 @@ def plot_summary(
     checked_inputs(traj, problem, path)
     if metrics is None:
         metrics = evaluate(traj, problem, hold=hold)
+    else:  # another run's metrics went into the title without a word
+        from .objective import shared_objective  # noqa: PLC0415
+
+        own = shared_objective(problem, traj.q, traj.u)
+        if not np.isclose(getattr(metrics, "objective", np.nan), own, rtol=1e-9, atol=1e-12):
+            raise ValueError(
+                f"metrics are not this trajectory's: their objective is "
+                f"{getattr(metrics, 'objective', None)!r}, the trajectory's {own!r} (pass "
+                "evaluate(traj, problem), or leave metrics out)"
+            )
     label = _default_label(traj)
     st = {label: {"color": "tab:blue", "linewidth": 1.6}}
     fig = Figure(figsize=(12, 8.5), layout="constrained")

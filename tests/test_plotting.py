@@ -154,6 +154,10 @@ def test_plot_summary_shows_the_run(runs, problem_a, tmp_path) -> None:
     for i, line in enumerate(joints.get_lines()[:7]):
         assert np.allclose(line.get_ydata(), ratio[:, i], rtol=1e-3)
     assert "ζ = 0.3" in fig.get_suptitle()
+    # its own metrics are taken; another run's went into the title without a word
+    plotting.plot_summary(traj, problem_a, metrics=osl.evaluate(traj, problem_a))
+    with pytest.raises(ValueError, match="metrics are not this trajectory's"):
+        plotting.plot_summary(traj, problem_a, metrics=osl.evaluate(runs["online ζ=0"], problem_a))
 
 
 def test_single_trajectory_and_empty_input(runs, problem_a) -> None:
@@ -182,6 +186,9 @@ def test_every_figure_checks_its_inputs_before_drawing(runs, problem_a, problem_
             plot(traj, problem_b)
         with pytest.raises(ValueError, match="the folder .*nofolder' does not exist"):
             plot(traj, problem_a, tmp_path / "nofolder" / "x.png")
+        # matplotlib wrote "x.png" where the name had no format, and "x" was returned
+        with pytest.raises(ValueError, match=r"figure path .*/x' has no extension; expected"):
+            plot(traj, problem_a, tmp_path / "x")
     with pytest.raises(ValueError, match="a mapping of label -> Trajectory, got list"):
         plotting.plot_paths([traj], problem_a)
     with pytest.raises(ValueError, match=r"styles names 'online z=0.3', which is not plotted"):
@@ -223,3 +230,19 @@ def test_animation_writes_a_gif(problem_a, rollouts, tmp_path) -> None:
     with Image.open(path) as im:
         assert im.format == "GIF"
         assert im.n_frames == round(5 * (problem_a.t_f + 1.0)) + 1  # motion, then 1 s hold
+    # refused before any frame: another problem's trajectory (its arm was drawn with these
+    # joints), a format the GIF writer cannot write (after rendering), bad numbers
+    traj = rollouts.get(problem_a, 0.3)
+    other = osl.Problem(problem_a.robot, problem_a.q0, [0.0, -0.5, 0.0], t_f=2.0, dt=0.01)
+    with pytest.raises(ValueError, match="goal"):
+        animate(traj, other, tmp_path / "b.gif")
+    with pytest.raises(ValueError, match=r"b.mp4' ends in '.mp4'; expected one of .gif$"):
+        animate(traj, problem_a, tmp_path / "b.mp4")
+    for bad, match in (
+        ({"fps": float("nan")}, "fps"),
+        ({"dpi": 0}, "dpi must be a finite number > 0, got 0"),
+        ({"glass_scale": -1}, "glass_scale"),
+    ):
+        with pytest.raises(ValueError, match=match):
+            animate(traj, problem_a, tmp_path / "b.gif", **bad)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif"]
