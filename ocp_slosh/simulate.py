@@ -21,7 +21,7 @@ from .objective import shared_objective
 from .plants import make_plant
 from .problem import Problem
 from .trajectory import Trajectory
-from .validation import positive, short_repr, whole
+from .validation import flag, positive, short_repr, whole
 
 
 class Controller(Protocol):
@@ -81,6 +81,7 @@ def simulate(
             f"plant_options must be a mapping of the plant's keywords (e.g. {{'reference': "
             f"'ramp'}}), got {short_repr(plant_options)}"
         )
+    warn = flag(warn, "warn")  # "no" was taken as True
     model = make_plant(plant, problem.robot, problem.container, **dict(plant_options or {}))
     noise = positive(noise, "noise", allow_zero=True)
     latency = whole(latency, "latency", what="a whole number of steps")

@@ -628,6 +628,8 @@ def test_a_user_controller_gets_copies_and_names_its_corridor(problem_a) -> None
         osl.simulate(problem, RecedingQP(problem, 0.3), zeta=0.1)
     with pytest.raises(ValueError, match=r"problem must be an ocp_slosh.Problem .* got str 'A'"):
         osl.simulate("A", Replay())
+    with pytest.raises(ValueError, match=r"warn must be True or False, got 'no'"):
+        osl.simulate(problem, Replay(), warn="no")
 
     class Failing(Replay):
         def step(self, q, t):
