@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from matplotlib.backend_bases import FigureCanvasBase
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 
@@ -161,7 +162,7 @@ def figure_path(path: str | Path, formats: tuple[str, ...] | None = None) -> Pat
     an image format matplotlib writes (``formats``: those allowed, default all of them). A name
     without one was written as ``name.png`` while ``name`` was returned."""
     path = writable_path(path)
-    allowed = formats or tuple(sorted(Figure().canvas.get_supported_filetypes()))
+    allowed = formats or tuple(sorted(FigureCanvasBase.get_supported_filetypes()))
     suffix = path.suffix.lower().lstrip(".")
     if suffix not in allowed:
         got = f"ends in {path.suffix!r}" if suffix else "has no extension"

@@ -15,6 +15,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from .constraints import check_zeta
 from .contract import warn_unless_success
 from .metrics import verdict
 from .objective import shared_objective
@@ -174,8 +175,6 @@ def simulate(
 def _judged_zeta(described: dict[str, Any], zeta: float | None) -> float | None:
     """The zeta [m] ``simulate`` records for the verdict: the one given, which must agree with
     the controller's own where it records one; None where neither gives one."""
-    from .constraints import check_zeta  # noqa: PLC0415 - the core's check, at run time
-
     if zeta is None:
         return None
     zeta = check_zeta(zeta)

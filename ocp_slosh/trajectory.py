@@ -133,8 +133,8 @@ class Trajectory:
         poses = [robot.fk(qk) for qk in q]
         x = np.array([p for p, _ in poses])
         R = np.array([r for _, r in poses])
-        u = np.diff(q, axis=0) / steps[:, None]  # the first step's length divided every step
-        return cls(np.asarray(t, dtype=float), q, u, x, R, dict(info or {}))
+        u = np.diff(q, axis=0) / steps[:, None]  # each step by its own length
+        return cls(t, q, u, x, R, dict(info or {}))
 
     def check_finite(self, label: str = "trajectory") -> None:
         """ValueError naming the first non-finite joint position or velocity (``label``: the

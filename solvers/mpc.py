@@ -336,8 +336,9 @@ class MPC:
         )
         self.budget = None if budget is None else positive(budget, "budget [s]")
         fine, block = _used_schedule(horizon, fine, block)
+        default_warmup = DEFAULT_WARMUP if init == "rest" else 0  # (a reference skips it)
         self.warmup = whole(
-            DEFAULT_WARMUP if warmup is None else warmup,
+            default_warmup if warmup is None else warmup,
             "warmup",
             what="a whole number",
             maximum=MAX_WARMUP,
@@ -768,7 +769,7 @@ class MPC:
             "rho": self.rho,
             "budget": self.budget,
             "init": self.init,
-            "warmup": self.warmup if self.init == "rest" else 0,  # (skipped with a reference)
+            "warmup": self.warmup,
             "measurement_gain": self.measurement_gain,
             "command_lag": self.command_lag,
             "slosh_model": self.slosh_model,
